@@ -1,0 +1,1 @@
+"""Foundation: units, geometry, paths, vehicle parameters and named array indices."""

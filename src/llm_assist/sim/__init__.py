@@ -1,0 +1,1 @@
+"""Closed-loop simulation: planner interface, simulator, controller, agents, history, observers."""

@@ -1,0 +1,1 @@
+"""World model: the semantic map, scenarios and the on-disk scenario format."""
