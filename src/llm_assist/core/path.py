@@ -48,13 +48,16 @@ class Path:
             raise ValueError("a Path needs at least one vertex")
         if not np.all(np.isfinite(pts)):
             raise ValueError("Path vertices must be finite")
-        hdg = polyline_headings(pts) if heading is None else np.asarray(heading, np.float64)
-        if hdg.shape != (len(pts),):
+        hdg = None if heading is None else np.asarray(heading, np.float64)
+        if hdg is not None and hdg.shape != (len(pts),):
             raise ValueError(f"heading must have shape ({len(pts)},), got {hdg.shape}")
         if drop_duplicates and len(pts) > 1:
             step = np.hypot(*np.diff(pts, axis=0).T)
             keep = np.concatenate([[True], step > 1e-9])
-            pts, hdg = pts[keep], hdg[keep]
+            pts = pts[keep]
+            hdg = None if hdg is None else hdg[keep]
+        if hdg is None:  # after de-duplication, so zero-length segments give no bogus heading
+            hdg = polyline_headings(pts)
         seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
         self.xy = pts
         self.heading = np.unwrap(hdg)
