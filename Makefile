@@ -11,7 +11,7 @@ EXTRAS ?= dev,local,openai
 # x86-64 machines; a portable AVX2 build works.
 export CMAKE_ARGS ?= -DGGML_NATIVE=OFF -DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON
 
-.PHONY: setup demo test lint typecheck pytest bench clean
+.PHONY: setup system-deps demo test lint typecheck pytest bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,6 +20,13 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 setup: $(STAMP)
+
+# Headless Chromium checks the HTML report in a test; installed from Debian when we can (root +
+# apt). Without it that one test skips with a message.
+system-deps:
+	@command -v chromium >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && \
+		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+		|| echo "note: chromium not installed; the report browser test will skip"; }
 
 demo: setup
 	$(VENV)/bin/llm-assist demo
@@ -30,7 +37,7 @@ lint: setup
 typecheck: setup
 	$(VENV)/bin/mypy
 
-pytest: setup
+pytest: setup system-deps
 	$(PY) -m pytest -q
 
 test: lint typecheck pytest
