@@ -1,0 +1,184 @@
+"""CLI: ``llm-assist benchmark`` (run / resume an experiment) and ``llm-assist report``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+__all__ = ["register"]
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    from rich.console import Console
+
+    Console(stderr=True).print(f"[bold red]error:[/] {message}", highlight=False)
+    return typer.Exit(code)
+
+
+def _resolve_config(spec: str):  # type: ignore[no-untyped-def]
+    """A preset name or a config file -> (config, preset or None)."""
+    from llm_assist.experiments.config import load_config
+    from llm_assist.experiments.presets import PRESETS
+
+    if spec in PRESETS:
+        return PRESETS[spec].config, PRESETS[spec]
+    p = Path(spec)
+    if p.suffix.lower() in (".toml", ".yaml", ".yml", ".json") or p.exists():
+        return load_config(p), None
+    raise typer.BadParameter(f"{spec!r} is neither a config file nor a preset "
+                             f"({', '.join(PRESETS)})", param_hint="--config")
+
+
+def _print_presets() -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from llm_assist.experiments.presets import PRESETS
+
+    t = Table(title="Experiment presets (--config NAME)")
+    for col in ("Name", "Reproduces", "Planners", "Modes", "What"):
+        t.add_column(col)
+    for p in PRESETS.values():
+        c = p.config
+        t.add_row(p.name, p.paper_table, ", ".join(x.label for x in c.planners),
+                  ", ".join(c.modes), c.description)
+    Console().print(t)
+
+
+def benchmark(
+    out: Annotated[Path | None, typer.Option("--out", help="Results folder (created; re-run "
+                                             "the same command to resume).")] = None,
+    config: Annotated[str | None, typer.Option("--config", "-c", help="Config file (.toml, "
+                                               ".yaml, .json) or preset name.")] = None,
+    backend: Annotated[str | None, typer.Option(help="local (process pool) or ray.")] = None,
+    address: Annotated[str | None, typer.Option(help="Address of an existing Ray cluster.")
+                       ] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel workers "
+                                                "(default: CPU count).")] = None,
+    llm: Annotated[str | None, typer.Option(help="LLM preset for the LLM planners "
+                                            "(embedded, scripted, openai, ...).")] = None,
+    seeds: Annotated[str | None, typer.Option(help="Run seeds, e.g. 0,1,2.")] = None,
+    per_type: Annotated[int | None, typer.Option("--per-type", min=1, help="Built-in "
+                                                 "scenarios per type.")] = None,
+    limit: Annotated[int | None, typer.Option(min=1, help="At most N scenarios per set.")
+                     ] = None,
+    timeout: Annotated[float | None, typer.Option(help="Per-scenario timeout [s].")] = None,
+    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed tasks "
+                                               "again.")] = False,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
+    list_presets: Annotated[bool, typer.Option("--list", help="List the presets and exit.")
+                            ] = False,
+    report: Annotated[bool, typer.Option("--report/--no-report", help="Write the report "
+                                         "into OUT/report when done.")] = False,
+) -> None:
+    """Run an experiment (planners x modes x scenarios x seeds) and print its table.
+
+    Killing the run loses at most the scenarios in flight: the same command resumes it.
+    """
+    from rich.console import Console
+
+    from llm_assist.experiments.config import ConfigError, LLMSpec
+    from llm_assist.experiments.runner import run_experiment
+    from llm_assist.experiments.store import StoreError
+
+    if list_presets:
+        _print_presets()
+        return
+    if config is None or out is None:
+        raise _fail("--config and --out are required (see --list for presets)")
+    console = Console()
+    try:
+        cfg, _ = _resolve_config(config)
+        changes: dict[str, object] = {}
+        if llm is not None:
+            changes["llm"] = LLMSpec(preset=llm, overrides={}, cache_mode=cfg.llm.cache_mode,
+                                     cache_path=cfg.llm.cache_path)
+        if seeds is not None:
+            try:
+                changes["seeds"] = tuple(int(s) for s in seeds.split(",") if s.strip())
+            except ValueError:
+                raise ConfigError(f"--seeds must be integers separated by commas, got {seeds!r}"
+                                  ) from None
+        if per_type is not None or limit is not None:
+            import dataclasses
+
+            sets = []
+            for s in cfg.scenarios:
+                kw: dict[str, object] = {}
+                if per_type is not None:
+                    kw["per_type"] = per_type
+                if limit is not None:
+                    kw["limit"] = limit
+                sets.append(dataclasses.replace(s, **kw))
+            changes["scenarios"] = tuple(sets)
+        if timeout is not None:
+            changes["timeout_s"] = timeout
+        if changes:
+            cfg = cfg.replace(**changes)
+        summary = run_experiment(cfg, out, backend=backend, workers=workers, address=address,
+                                 progress=progress, retry_failed=retry_failed)
+    except (ConfigError, StoreError) as exc:
+        raise _fail(str(exc)) from None
+    except KeyboardInterrupt:
+        raise _fail(f"interrupted; run the same command again to resume ({out})", 130) from None
+    print_results(out, console=console)
+    console.print(f"{summary.ran} run, {summary.skipped} already done, "
+                  f"{summary.errors + summary.timeouts + summary.crashed} failed "
+                  f"({summary.timeouts} timeouts, {summary.crashed} crashed) in "
+                  f"{summary.wall_time_s:.1f} s → {summary.out}", highlight=False)
+    if report:
+        from llm_assist.experiments.report import write_report
+
+        files = write_report(out, Path(out) / "report")
+        console.print(f"report: {files.html}")
+
+
+def print_results(results: Path | str, *, console: object = None) -> None:
+    """Print a results folder's table in the paper's format."""
+    from rich.console import Console
+
+    from llm_assist.experiments import tables
+    from llm_assist.experiments.store import ResultsStore
+
+    store = ResultsStore.open_existing(results)
+    cfg = store.config()
+    records = store.read_table().to_pylist()
+    if not records:
+        return
+    t = tables.build_table(records, title=cfg.table.title or cfg.name,
+                           row_header=cfg.table.row_header,
+                           order=cfg.table.rows or [p.label for p in cfg.planners],
+                           baseline=cfg.table.baseline, n_boot=1000)
+    con = console if isinstance(console, Console) else Console()
+    con.print(t.to_rich())
+
+
+def report(
+    results: Annotated[Path, typer.Argument(help="A results folder from `benchmark`.")],
+    out: Annotated[Path, typer.Option("--out", help="Where to write report.md / .html.")],
+    candidate: Annotated[str | None, typer.Option(help="Planner label to analyse per "
+                                                  "scenario.")] = None,
+    baseline: Annotated[str | None, typer.Option(help="Its baseline label.")] = None,
+    top: Annotated[int, typer.Option(min=0, help="Scenarios shown per side.")] = 3,
+    animations: Annotated[bool, typer.Option("--animations/--no-animations")] = True,
+) -> None:
+    """Write a Markdown report and a self-contained HTML page for a results folder."""
+    from rich.console import Console
+
+    from llm_assist.experiments.report import write_report
+    from llm_assist.experiments.store import StoreError
+
+    try:
+        files = write_report(results, out, candidate=candidate, baseline=baseline, top_k=top,
+                             animations=animations)
+    except StoreError as exc:
+        raise _fail(str(exc)) from None
+    Console().print(f"wrote {files.markdown} and {files.html}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``benchmark`` and ``report`` to the root CLI."""
+    app.command("benchmark")(benchmark)
+    app.command("report")(report)

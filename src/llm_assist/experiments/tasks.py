@@ -1,0 +1,231 @@
+"""Tasks: one scenario with one planner in one mode and seed — the unit the runners distribute.
+
+A task is small and picklable: it names its scenario by file path (plus the file's digest), so
+a worker (a local process or a Ray node) loads only what it runs. Its id is a content address:
+the planner's identity (name, parameters, LLM if it uses one), the mode, the scenario file's
+digest and the seed. The same experiment therefore always yields the same ids, which is what
+makes resuming exact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import zipfile
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from llm_assist.experiments.config import (
+    ConfigError,
+    ExperimentConfig,
+    Mode,
+    PlannerSpec,
+    ScenarioSetSpec,
+    canonical_json,
+)
+
+__all__ = [
+    "LLM_PLANNERS",
+    "ScenarioRef",
+    "Task",
+    "expand_tasks",
+    "file_digest",
+    "read_scenario_header",
+    "resolve_scenario_set",
+]
+
+LLM_PLANNERS = frozenset({"llm_assist_par", "llm_assist_unc", "llm_only"})
+"""Registered planners that query an LLM (their task id includes the LLM backend)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioRef:
+    """A scenario on disk.
+
+    Attributes:
+        set_name: Name of the scenario set it belongs to.
+        token: Scenario token.
+        scenario_type: Scenario type.
+        path: Absolute path of its ``*.scn.npz`` file.
+        digest: sha256 (16 hex digits) of the file's bytes.
+    """
+
+    set_name: str
+    token: str
+    scenario_type: str
+    path: str
+    digest: str
+
+
+@dataclass(frozen=True, slots=True)
+class Task:
+    """One unit of work.
+
+    Attributes:
+        experiment: Experiment name.
+        planner: The planner spec.
+        mode: ``nonreactive`` or ``reactive``.
+        scenario: The scenario.
+        seed: Run seed; ``None`` for deterministic planners.
+        llm: The LLM config (an :class:`llm_assist.llm.LLMConfig`) the planner gets, or ``None``.
+        timeout_s: Wall-clock limit [s].
+        history_path: Where to save the simulation history (``None``: not saved).
+        log_path: Where to write the JSONL log of LLM calls (``None``: not written).
+    """
+
+    experiment: str
+    planner: PlannerSpec
+    mode: Mode
+    scenario: ScenarioRef
+    seed: int | None
+    llm: Any = None
+    timeout_s: float = 1800.0
+    history_path: str | None = None
+    log_path: str | None = None
+
+    @property
+    def task_id(self) -> str:
+        """Content id (24 hex digits)."""
+        return task_id(self.planner, self.mode, self.scenario, self.seed, self.llm)
+
+    def describe(self) -> str:
+        """Short human-readable name."""
+        seed = "" if self.seed is None else f" seed={self.seed}"
+        return f"{self.planner.label} {self.mode} {self.scenario.token}{seed}"
+
+
+def uses_llm(planner: PlannerSpec) -> bool:
+    """Whether the planner's results depend on the LLM backend."""
+    return planner.llm is not None or planner.name in LLM_PLANNERS or ":" in planner.name
+
+
+def llm_identity(llm: Any) -> dict[str, Any] | None:
+    """The fields of an ``LLMConfig`` that change replies (not caches, threads or retries)."""
+    if llm is None:
+        return None
+    keep = ("backend", "model", "model_path", "base_url", "server_kind", "n_ctx")
+    return {k: getattr(llm, k, None) for k in keep}
+
+
+def task_id(planner: PlannerSpec, mode: str, scenario: ScenarioRef, seed: int | None,
+            llm: Any) -> str:
+    """The content id of a task."""
+    payload = {
+        "planner": planner.identity(),
+        "mode": mode,
+        "scenario": scenario.digest,
+        "token": scenario.token,
+        "seed": seed,
+        "llm": llm_identity(llm) if uses_llm(planner) else None,
+    }
+    return hashlib.sha256(canonical_json(payload).encode()).hexdigest()[:24]
+
+
+# ------------------------------------------------------------------------------------ scenarios
+def file_digest(path: str | Path) -> str:
+    """sha256 (16 hex digits) of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+def read_scenario_header(path: str | Path) -> tuple[str, str]:
+    """``(token, scenario_type)`` from a scenario file's header, without loading its arrays.
+
+    Raises:
+        ConfigError: The file is not a readable scenario file.
+    """
+    import json
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            header = json.loads(zf.read("scenario.json"))
+        return str(header["token"]), str(header["scenario_type"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ConfigError(f"{path}: not a readable scenario file ({exc})") from None
+
+
+def resolve_scenario_set(spec: ScenarioSetSpec, cache_dir: str | Path | None = None
+                         ) -> list[ScenarioRef]:
+    """The scenario files of a set, filtered and sorted by (type, token).
+
+    Built-in sets are generated once into the suite cache (see ``adapters``) and then read
+    like any folder.
+
+    Raises:
+        ConfigError: A missing folder, no matching scenarios, or unknown built-in types.
+    """
+    from llm_assist.experiments import adapters
+    from llm_assist.world.files import scenario_files
+
+    if spec.kind == "builtin":
+        files = adapters.builtin_scenario_files(spec, cache_dir)
+    else:
+        assert spec.path is not None
+        if not Path(spec.path).exists():
+            raise ConfigError(f"scenario set {spec.name!r}: {spec.path} does not exist")
+        files = scenario_files(spec.path)
+    refs = []
+    for f in files:
+        token, stype = read_scenario_header(f)
+        if spec.types and stype not in spec.types:
+            continue
+        refs.append(ScenarioRef(spec.name, token, stype, str(Path(f).resolve()), file_digest(f)))
+    refs.sort(key=lambda r: (r.scenario_type, r.token))
+    tokens = [r.token for r in refs]
+    if len(set(tokens)) != len(tokens):
+        dup = sorted({t for t in tokens if tokens.count(t) > 1})[:5]
+        raise ConfigError(f"scenario set {spec.name!r}: repeated scenario tokens {dup}")
+    if spec.kind == "folder" and spec.per_type is not None:
+        seen: dict[str, int] = {}
+        kept = []
+        for r in refs:
+            seen[r.scenario_type] = seen.get(r.scenario_type, 0) + 1
+            if seen[r.scenario_type] <= spec.per_type:
+                kept.append(r)
+        refs = kept
+    if spec.limit is not None:
+        refs = refs[: spec.limit]
+    if not refs:
+        what = f" of types {list(spec.types)}" if spec.types else ""
+        raise ConfigError(f"scenario set {spec.name!r}: no scenarios{what}")
+    return refs
+
+
+def expand_tasks(config: ExperimentConfig, scenarios: Iterable[ScenarioRef], *,
+                 llm_configs: dict[str | None, Any] | None = None,
+                 history_dir: str | Path | None = None,
+                 log_dir: str | Path | None = None) -> list[Task]:
+    """Every task of an experiment, in a stable order (planner, mode, scenario, seed).
+
+    Args:
+        config: The experiment.
+        scenarios: The resolved scenarios of all its sets.
+        llm_configs: LLM config per planner ``llm`` preset (``None`` key: the experiment's).
+        history_dir: Folder for histories (when ``config.save_histories``).
+        log_dir: Folder for the per-task JSONL logs.
+    """
+    refs = list(scenarios)
+    llm_configs = llm_configs or {}
+    tasks = []
+    for planner in config.planners:
+        llm = llm_configs.get(planner.llm) if uses_llm(planner) else None
+        seeds: tuple[int | None, ...] = config.seeds if planner.is_seeded else (None,)
+        for mode in config.modes:
+            for ref in refs:
+                for seed in seeds:
+                    t = Task(config.name, planner, mode, ref, seed, llm, config.timeout_s)
+                    tid = t.task_id
+                    hist = (str(Path(history_dir) / f"{tid}.npz")
+                            if history_dir is not None and config.save_histories else None)
+                    log = str(Path(log_dir) / f"{tid}.jsonl") if log_dir is not None else None
+                    tasks.append(Task(config.name, planner, mode, ref, seed, llm,
+                                      config.timeout_s, hist, log))
+    ids = [t.task_id for t in tasks]
+    if len(set(ids)) != len(ids):
+        raise ConfigError("two planners have the same identity (name, params, llm); "
+                          "they would produce identical rows")
+    return tasks
