@@ -1,0 +1,166 @@
+"""Exact, vectorised geometry of oriented boxes (the hot path of collision, TTC and lead search).
+
+Every ego pose and every tracked object is an oriented rectangle, so the shapely predicates
+PDM-Closed evaluates on them (``intersects``, polygon ``distance``, bumper-segment
+``intersects``) reduce to closed-form tests that numpy evaluates over whole batches:
+
+* :func:`boxes_intersect` - separating-axis test (touching counts as intersecting, as shapely);
+* :func:`box_distance` - 0 if the boxes intersect, else the smallest vertex-to-edge distance;
+* :func:`segment_intersects_box` - separating-axis test of a segment against a box;
+* :func:`close_pairs` - broad phase: index pairs whose bounding circles overlap, grouped by a
+  integer "layer" (the forecast time) without forming the full cross product.
+
+Corners are ``(..., 4, 2)`` in the order FL, RL, RR, FR (``BoxCorner``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.intp]
+
+__all__ = [
+    "box_corners_from_rear_axle",
+    "box_distance",
+    "boxes_intersect",
+    "close_pairs",
+    "point_segment_distance",
+    "segment_intersects_box",
+]
+
+
+def box_corners_from_rear_axle(
+    poses: FloatArray, rear_axle_to_center_m: float, half_length_m: float, half_width_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """Ego box centres ``(..., 2)`` and corners ``(..., 4, 2)`` from rear-axle poses ``(..., 3)``.
+
+    Same arithmetic as the reference ``state_array_to_coords_array``.
+    """
+    h = poses[..., 2]
+    c, s = np.cos(h), np.sin(h)
+    cx = poses[..., 0] + rear_axle_to_center_m * c
+    cy = poses[..., 1] + rear_axle_to_center_m * s
+    lon_x, lon_y = half_length_m * c, half_length_m * s
+    lat_x, lat_y = -half_width_m * s, half_width_m * c
+    corners = np.empty((*h.shape, 4, 2))
+    corners[..., 0, 0] = cx + lon_x + lat_x
+    corners[..., 0, 1] = cy + lon_y + lat_y
+    corners[..., 1, 0] = cx - lon_x + lat_x
+    corners[..., 1, 1] = cy - lon_y + lat_y
+    corners[..., 2, 0] = cx - lon_x - lat_x
+    corners[..., 2, 1] = cy - lon_y - lat_y
+    corners[..., 3, 0] = cx + lon_x - lat_x
+    corners[..., 3, 1] = cy + lon_y - lat_y
+    return np.stack([cx, cy], -1), corners
+
+
+def _separated_on(axis: FloatArray, a: FloatArray, b: FloatArray) -> BoolArray:
+    """Whether the projections of point sets ``a (..., n, 2)``, ``b (..., m, 2)`` on ``axis
+    (..., 2)`` are disjoint."""
+    pa = a[..., 0] * axis[..., None, 0] + a[..., 1] * axis[..., None, 1]
+    pb = b[..., 0] * axis[..., None, 0] + b[..., 1] * axis[..., None, 1]
+    return (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+
+
+def boxes_intersect(a: FloatArray, b: FloatArray) -> BoolArray:
+    """Whether boxes ``a`` and ``b`` (``(..., 4, 2)``, broadcast) share at least one point."""
+    a, b = np.broadcast_arrays(a, b)
+    sep = np.zeros(a.shape[:-2], dtype=bool)
+    for box in (a, b):
+        for i, j in ((0, 1), (1, 2)):
+            edge = box[..., j, :] - box[..., i, :]
+            sep |= _separated_on(edge, a, b)
+    return ~sep
+
+
+def segment_intersects_box(p0: FloatArray, p1: FloatArray, box: FloatArray) -> BoolArray:
+    """Whether segments ``p0 -> p1`` (``(..., 2)``) touch boxes ``(..., 4, 2)`` (same shape)."""
+    seg = np.stack([p0, p1], -2)
+    d = p1 - p0
+    normal = np.stack([-d[..., 1], d[..., 0]], -1)
+    sep = _separated_on(normal, seg, box)
+    for i, j in ((0, 1), (1, 2)):
+        sep |= _separated_on(box[..., j, :] - box[..., i, :], seg, box)
+    return ~sep
+
+
+def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distance from points ``p`` to segments ``a -> b`` (all ``(..., 2)``, broadcast)."""
+    ab = b - a
+    ap = p - a
+    denom = np.sum(ab * ab, -1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(denom > 0, np.sum(ap * ab, -1) / denom, 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    q = a + t[..., None] * ab
+    return np.sqrt(np.sum((p - q) ** 2, -1))
+
+
+def box_distance(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Euclidean distance between boxes ``(..., 4, 2)`` (0 where they intersect)."""
+    a, b = np.broadcast_arrays(a, b)
+    nxt = [1, 2, 3, 0]
+    # Vertices of one box against the 4 edges of the other, both ways: (..., 4 vertices, 4 edges).
+    d1 = point_segment_distance(a[..., :, None, :], b[..., None, :, :], b[..., None, nxt, :])
+    d2 = point_segment_distance(b[..., :, None, :], a[..., None, :, :], a[..., None, nxt, :])
+    dist = np.minimum(d1.min((-1, -2)), d2.min((-1, -2)))
+    return np.where(boxes_intersect(a, b), 0.0, dist)
+
+
+def close_pairs(
+    xy_a: FloatArray,
+    radius_a: FloatArray | float,
+    layer_a: npt.NDArray[np.integer],
+    xy_b: FloatArray,
+    radius_b: FloatArray,
+    layer_b: npt.NDArray[np.integer],
+) -> tuple[IntArray, IntArray]:
+    """Index pairs ``(i, j)`` with ``layer_a[i] == layer_b[j]`` and overlapping bounding circles.
+
+    A sort-and-sweep along x: both sets are keyed by ``x + layer * stride`` with a stride wider
+    than the scene, so a window search in the sorted ``b`` keys only meets the same layer. The
+    result is conservative (circles), never misses a touching pair, and costs
+    ``O((A + B) log B + pairs)`` instead of ``O(A B)``.
+
+    Args:
+        xy_a: ``(A, 2)`` centres.
+        radius_a: ``(A,)`` or scalar bounding radii.
+        layer_a: ``(A,)`` integer layers (e.g. forecast map index).
+        xy_b: ``(B, 2)`` centres.
+        radius_b: ``(B,)`` bounding radii.
+        layer_b: ``(B,)`` integer layers.
+
+    Returns:
+        ``(i, j)`` index arrays, ordered by ``i`` then by ``b``'s x.
+    """
+    empty = np.zeros(0, np.intp)
+    if len(xy_a) == 0 or len(xy_b) == 0:
+        return empty, empty
+    ra = np.broadcast_to(np.asarray(radius_a, np.float64), (len(xy_a),))
+    rb = np.asarray(radius_b, np.float64)
+    x0 = min(xy_a[:, 0].min(), xy_b[:, 0].min())
+    span = max(xy_a[:, 0].max(), xy_b[:, 0].max()) - x0
+    reach = float(ra.max() + rb.max()) + 1.0
+    stride = span + 4.0 * reach
+    key_b = (xy_b[:, 0] - x0) + layer_b * stride
+    order = np.argsort(key_b, kind="stable")
+    kb = key_b[order]
+    key_a = (xy_a[:, 0] - x0) + layer_a * stride
+    lo = np.searchsorted(kb, key_a - reach, side="left")
+    hi = np.searchsorted(kb, key_a + reach, side="right")
+    counts = hi - lo
+    total = int(counts.sum())
+    if total == 0:
+        return empty, empty
+    i = np.repeat(np.arange(len(xy_a)), counts)
+    # Position within each window: running index minus the window's start offset.
+    starts = np.cumsum(counts) - counts
+    j_sorted = lo[i] + (np.arange(total) - starts[i])
+    j = order[j_sorted]
+    keep = layer_a[i] == layer_b[j]
+    d2 = np.sum((xy_a[i] - xy_b[j]) ** 2, -1)
+    keep &= d2 <= (ra[i] + rb[j]) ** 2 + 1e-9
+    return i[keep], j[keep]

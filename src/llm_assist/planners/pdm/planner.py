@@ -1,0 +1,435 @@
+"""``PDMClosedPlanner``: the PDM-Closed pipeline as a composition of its stages (spec §1.4).
+
+Per step: route correction (first iteration) -> drivable-area map -> observation and forecast ->
+starting lane -> centerline and proposal paths -> IDM proposals -> LQR + bicycle simulation ->
+scoring -> emergency brake -> output (best proposal extended to 8 s, or the brake trajectory).
+
+Parameters (:class:`~llm_assist.planners.pdm.params.PDMParams`) can be changed on any step with
+:meth:`PDMClosedPlanner.set_params`; proposals are rebuilt from the current centerline when the
+lateral offsets change. :meth:`PDMClosedPlanner.evaluate` runs the same pipeline for another
+parameter set at the current step without advancing the planner (what LLM-Assist queries), and
+every step leaves a :class:`PDMStepResult` with each proposal's parameters, total score and
+sub-scores, the best index and the emergency-brake decision.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from llm_assist.core.indices import EgoIndex
+from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
+from llm_assist.planners.pdm.brake import BrakeDecision, brake_trajectory, check_emergency_brake
+from llm_assist.planners.pdm.config import FAITHFUL, PDMClosedConfig
+from llm_assist.planners.pdm.drivable import DrivableAreaMap, build_drivable_area_map
+from llm_assist.planners.pdm.idm import IDMPolicySet
+from llm_assist.planners.pdm.observation import build_forecast, overlapping_tokens
+from llm_assist.planners.pdm.params import IDM_PARAM_NAMES, PDMParams
+from llm_assist.planners.pdm.paths import PDMPath
+from llm_assist.planners.pdm.proposals import ProposalGenerator, ProposalSet
+from llm_assist.planners.pdm.route import Route, RouteError, correct_route, discrete_centerline
+from llm_assist.planners.pdm.route import starting_lane as find_starting_lane
+from llm_assist.planners.pdm.scorer import Scores, score
+from llm_assist.planners.pdm.simulation import simulate_proposals
+from llm_assist.sim.planner import Planner, PlannerInitialization, PlannerInput, Trajectory
+from llm_assist.world.map import Map
+from llm_assist.world.scenario import Scenario
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = ["PDMClosedPlanner", "PDMStepResult", "ProposalTable"]
+
+
+@dataclass(frozen=True, eq=False)
+class ProposalTable:
+    """The parameters of every proposal of a step (``(N,)`` arrays).
+
+    Attributes:
+        lateral_idx: Path index (0 = centerline).
+        longitudinal_idx: Policy index.
+        lateral_offset_m: Offset of the proposal's path [m], + = left.
+        fallback_target_velocity: [m/s].
+        speed_limit_fraction: Fraction of the lane's limit.
+        min_gap_to_lead_agent: [m].
+        headway_time: [s].
+        accel_max: [m/s^2].
+        decel_max: [m/s^2].
+        target_velocity: Free-road speed the IDM aimed at this step [m/s].
+    """
+
+    lateral_idx: npt.NDArray[np.intp]
+    longitudinal_idx: npt.NDArray[np.intp]
+    lateral_offset_m: FloatArray
+    fallback_target_velocity: FloatArray
+    speed_limit_fraction: FloatArray
+    min_gap_to_lead_agent: FloatArray
+    headway_time: FloatArray
+    accel_max: FloatArray
+    decel_max: FloatArray
+    target_velocity: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.lateral_idx)
+
+    @staticmethod
+    def of(proposals: ProposalSet, target_velocity: FloatArray) -> ProposalTable:
+        """The table of a proposal set."""
+        li = proposals.longitudinal_idx
+        cols = {n: proposals.policies.column(n)[li] for n in IDM_PARAM_NAMES}
+        return ProposalTable(
+            lateral_idx=proposals.lateral_idx, longitudinal_idx=li,
+            lateral_offset_m=proposals.offsets_m[proposals.lateral_idx],
+            target_velocity=np.asarray(target_velocity, np.float64), **cols)
+
+
+def _num(x: float) -> float | str:
+    """A JSON-safe float: non-finite values as the strings ``inf`` / ``-inf`` / ``nan``."""
+    x = float(x)
+    return x if math.isfinite(x) else str(x)
+
+
+@dataclass(frozen=True, eq=False)
+class PDMStepResult:
+    """Everything PDM-Closed decided at one step.
+
+    Attributes:
+        trajectory: The output trajectory (81 states at 0.1 s, rear axle).
+        params: The parameter record used (None for a parameter sweep).
+        proposals: Per-proposal parameters.
+        scores: Per-proposal total score and sub-scores.
+        best_index: ``argmax`` of the scores (ties to the lowest index).
+        brake: The emergency-brake decision (``brake.triggered``: the output is the brake).
+        simulated: ``(N, 41, 11)`` simulated proposal states.
+        reference_poses: ``(N, 41, 3)`` IDM reference poses of the proposals.
+        idm_velocity: ``(81,)`` IDM speeds of the output (zeros for a brake trajectory).
+        route_roadblock_ids: The (corrected) route.
+        centerline: ``(K, 3)`` raw centerline poses.
+        starting_lane_id: The lane the centerline starts on.
+        speed_limit_mps: The starting lane's limit (None if unknown).
+        iteration: The planner's own iteration counter at this step.
+    """
+
+    trajectory: Trajectory
+    params: PDMParams | None
+    proposals: ProposalTable
+    scores: Scores
+    best_index: int
+    brake: BrakeDecision
+    simulated: FloatArray
+    reference_poses: FloatArray
+    idm_velocity: FloatArray
+    route_roadblock_ids: tuple[str, ...]
+    centerline: FloatArray
+    starting_lane_id: str
+    speed_limit_mps: float | None
+    iteration: int
+
+    @property
+    def emergency_brake(self) -> bool:
+        """Whether the emergency brake produced the output."""
+        return self.brake.triggered
+
+    @property
+    def best_score(self) -> float:
+        """Score of the best proposal."""
+        return float(self.scores.total[self.best_index])
+
+    def proposal_records(self) -> list[dict[str, Any]]:
+        """One JSON-safe dict per proposal: parameters, score and every sub-score."""
+        p, s = self.proposals, self.scores
+        return [
+            {
+                "index": i,
+                "lateral_idx": int(p.lateral_idx[i]),
+                "longitudinal_idx": int(p.longitudinal_idx[i]),
+                "lateral_offset": float(p.lateral_offset_m[i]),
+                **{n: float(getattr(p, n)[i]) for n in IDM_PARAM_NAMES},
+                "target_velocity": float(p.target_velocity[i]),
+                "score": float(s.total[i]),
+                "no_collision": float(s.no_collision[i]),
+                "drivable_area": float(s.drivable_area[i]),
+                "driving_direction": float(s.driving_direction[i]),
+                "progress": float(s.progress[i]),
+                "progress_raw_m": float(s.progress_raw_m[i]),
+                "ttc": float(s.ttc[i]),
+                "comfortable": float(s.comfort[i]),
+                "time_to_at_fault_collision_s": _num(s.collision_time_s[i]),
+                "time_to_ttc_infraction_s": _num(s.ttc_time_s[i]),
+            }
+            for i in range(len(p))
+        ]
+
+    def to_dict(self, *, include_proposals: bool = True) -> dict[str, Any]:
+        """JSON-safe summary (the planner report)."""
+        out: dict[str, Any] = {
+            "iteration": self.iteration,
+            "best_proposal": self.best_index,
+            "best_score": self.best_score,
+            "emergency_brake": self.brake.triggered,
+            "emergency_brake_reason": self.brake.reason,
+            "time_to_infraction_s": _num(self.brake.time_to_infraction_s),
+            "num_proposals": len(self.proposals),
+            "params": None if self.params is None else self.params.to_dict(),
+            "starting_lane_id": self.starting_lane_id,
+            "speed_limit_mps": self.speed_limit_mps,
+            "route_roadblock_ids": list(self.route_roadblock_ids),
+        }
+        if include_proposals:
+            out["proposals"] = self.proposal_records()
+        return out
+
+
+class PDMClosedPlanner(Planner):
+    """PDM-Closed (Dauner et al., CoRL 2023) with an LLM parameter interface.
+
+    Args:
+        config: Constants, quirk flags and default parameters (default: ``FAITHFUL``).
+        params: Initial parameters (default: ``config.params``).
+    """
+
+    name = "pdm_closed"
+
+    def __init__(self, config: PDMClosedConfig = FAITHFUL, params: PDMParams | None = None
+                 ) -> None:
+        super().__init__()
+        if not isinstance(config, PDMClosedConfig):
+            raise TypeError(f"config must be a PDMClosedConfig, got {type(config).__name__}")
+        self.config = config
+        self._params = self._coerce(params if params is not None else config.params)
+        self._map: Map | None = None
+        self._route_given: Route | None = None
+        self._route: Route | None = None
+        self._iteration = 0
+        self._collided: set[str] = set()
+        self._centerline: tuple[str, FloatArray, PDMPath] | None = None
+        self._drivable_cache: dict[tuple[str, ...], DrivableAreaMap] = {}
+        self._path_cache: dict[tuple[PDMPath, float], PDMPath] = {}
+        self._last: PDMStepResult | None = None
+
+    # ----------------------------------------------------------------------------- lifecycle
+    def initialize(self, initialization: PlannerInitialization,
+                   scenario: Scenario | None = None) -> None:
+        """Load the map and route; resets every per-scenario state."""
+        self._map = initialization.map
+        self._route_given = Route.load(initialization.map, initialization.route_roadblock_ids)
+        self._route = None
+        self._iteration = 0
+        self._collided = set()
+        self._centerline = None
+        self._drivable_cache = {}
+        self._path_cache = {}
+        self._last = None
+        gc.collect()
+
+    @property
+    def params(self) -> PDMParams:
+        """The parameters used by the next step."""
+        return self._params
+
+    def set_params(self, params: PDMParams | Mapping[str, Any]) -> None:
+        """Use these parameters from the next step on (a mapping updates the current ones).
+
+        Raises:
+            ValueError: on invalid values (the field is named); the current set is kept.
+        """
+        self._params = self._coerce(params)
+
+    def _coerce(self, params: PDMParams | Mapping[str, Any]) -> PDMParams:
+        if isinstance(params, PDMParams):
+            return params
+        return PDMParams.from_mapping(params, base=getattr(self, "_params", self.config.params))
+
+    @property
+    def last_result(self) -> PDMStepResult | None:
+        """The result of the last committed step."""
+        return self._last
+
+    @property
+    def iteration(self) -> int:
+        """Steps planned so far."""
+        return self._iteration
+
+    def report(self) -> dict[str, Any]:
+        """JSON-safe details of the last step."""
+        return {} if self._last is None else self._last.to_dict()
+
+    # ----------------------------------------------------------------------------- planning
+    def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
+        """Plan one step with the current parameters and advance the planner."""
+        params = self._params
+        result = self._run(planner_input, params.path_offsets[1:],
+                           IDMPolicySet.from_params(params), params.emergency_brake, params,
+                           commit=True)
+        self._last = result
+        return result.trajectory
+
+    def evaluate(self, planner_input: PlannerInput,
+                 params: PDMParams | Mapping[str, Any] | None = None) -> PDMStepResult:
+        """Run the step for another parameter set without advancing the planner.
+
+        Args:
+            planner_input: The current input (the same the step was planned with).
+            params: A record, a mapping of changes to the current parameters, or None (the
+                current parameters).
+        """
+        p = self._params if params is None else self._coerce(params)
+        return self._run(planner_input, p.path_offsets[1:], IDMPolicySet.from_params(p),
+                         p.emergency_brake, p, commit=False)
+
+    def evaluate_proposals(
+        self,
+        planner_input: PlannerInput,
+        lateral_offsets: Sequence[float],
+        policies: IDMPolicySet,
+        *,
+        emergency_brake: bool = True,
+    ) -> PDMStepResult:
+        """Score an arbitrary proposal set (e.g. a sweep) at the current step, without advancing.
+
+        Args:
+            planner_input: The current input.
+            lateral_offsets: Extra path offsets [m] (the centerline is always path 0).
+            policies: Longitudinal policies (crossed with the paths).
+            emergency_brake: Whether the brake may replace the best proposal.
+        """
+        offsets = tuple(dict.fromkeys(float(o) for o in lateral_offsets if float(o) != 0.0))
+        return self._run(planner_input, offsets, policies, emergency_brake, None, commit=False)
+
+    # ----------------------------------------------------------------------------- pipeline
+    def _run(
+        self,
+        planner_input: PlannerInput,
+        offsets: Sequence[float],
+        policies: IDMPolicySet,
+        emergency_brake: bool,
+        params: PDMParams | None,
+        *,
+        commit: bool,
+    ) -> PDMStepResult:
+        if self._map is None or self._route_given is None:
+            raise RuntimeError("PDMClosedPlanner.initialize must be called before planning")
+        cfg = self.config
+        quirks = cfg.quirks
+        vehicle = cfg.vehicle
+        dt = cfg.sampling.dt_s
+        scene_map = self._map
+        ego = np.asarray(planner_input.ego_state, np.float64)
+        if ego.shape != (len(EgoIndex),) or not np.all(np.isfinite(ego)):
+            raise ValueError(f"ego state must be 11 finite numbers, got {ego!r}")
+        gc_was_enabled = gc.isenabled()
+        gc.disable()  # the reference trick: no collection pauses inside a step
+        try:
+            # 1. Route correction at the first iteration.
+            route = self._route
+            if route is None:
+                corrected = correct_route(scene_map, self._route_given, ego[:3], cfg.route)
+                route = Route.load(scene_map, corrected)
+                if commit:
+                    self._route = route
+            # 2. Drivable area around the ego centre.
+            center, corners = box_corners_from_rear_axle(
+                ego[:3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
+                vehicle.half_width_m)
+            drivable = build_drivable_area_map(scene_map, float(center[0]), float(center[1]),
+                                               cfg.observation.map_radius_m,
+                                               self._drivable_cache)
+            # 3. Observation: forecast, red lights, collided ids.
+            persistent = quirks.persistent_ignore_lists
+            prior = self._collided if persistent else set()
+            forecast = build_forecast(planner_input.observation, center,
+                                      planner_input.traffic_lights, route.lane_ids, scene_map,
+                                      prior, cfg.observation, cfg.sampling)
+            ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
+            if commit and persistent:
+                self._collided = set(ignored)
+            # 4. Starting lane, centerline and proposal paths.
+            lane = find_starting_lane(scene_map, route, drivable, ego, vehicle)
+            if lane is None:
+                raise RouteError("the route has no lanes to start from")
+            centerline = self._centerline
+            if centerline is None or not quirks.paths_fixed_after_first_iteration:
+                poses, _ = discrete_centerline(scene_map, route, lane,
+                                               cfg.route.centerline_search_depth)
+                centerline = (lane.id, poses, PDMPath(poses))
+                if commit:
+                    self._centerline = centerline
+                    self._path_cache = {}
+            center_path = centerline[2]
+            paths = (center_path, *(self._offset_path(center_path, o) for o in offsets))
+            proposals = ProposalSet(paths, np.array([0.0, *offsets], np.float64), policies)
+            # 5. Proposals, 6. simulation, 7. scores.
+            generator = ProposalGenerator(proposals, ego, forecast, ignored, lane.speed_limit_mps,
+                                          vehicle, cfg.sampling, cfg.idm, quirks)
+            rollout = generator.rollout()
+            n_prop = cfg.sampling.proposal_num_poses
+            reference = rollout.poses[:, : n_prop + 1]
+            simulated = simulate_proposals(reference, ego, dt, vehicle.wheel_base_m, cfg.tracker,
+                                           cfg.bicycle,
+                                           reference_jerk_band=quirks.reference_jerk_band)
+            scores = score(simulated, forecast, ignored, drivable, route.lane_id_set, center_path,
+                           scene_map, vehicle, cfg.scorer, dt,
+                           yaw_default_window=quirks.yaw_default_window,
+                           progress_clip_negative=quirks.progress_clip_negative)
+            # 8. Emergency brake, else the best proposal extended to the output horizon.
+            best = scores.best_index
+            speed = float(np.hypot(ego[EgoIndex.VELOCITY_X], ego[EgoIndex.VELOCITY_Y]))
+            decision = check_emergency_brake(float(scores.collision_time_s[best]),
+                                             float(scores.ttc_time_s[best]), speed, cfg.brake,
+                                             enabled=emergency_brake)
+            if decision.triggered:
+                out_poses, out_speed = brake_trajectory(
+                    ego, vehicle, cfg.sampling.trajectory_num_poses, dt, cfg.brake,
+                    reverse_poses=quirks.brake_reverse_poses)
+            else:
+                out_poses, out_speed = generator.extend(best)
+            trajectory = self._trajectory(planner_input.now_us, out_poses, out_speed)
+            result = PDMStepResult(
+                trajectory=trajectory,
+                params=params,
+                proposals=ProposalTable.of(proposals, rollout.target_velocities),
+                scores=scores,
+                best_index=best,
+                brake=decision,
+                simulated=simulated,
+                reference_poses=reference.copy(),
+                idm_velocity=out_speed,
+                route_roadblock_ids=route.roadblock_ids,
+                centerline=centerline[1],
+                starting_lane_id=lane.id,
+                speed_limit_mps=lane.speed_limit_mps,
+                iteration=self._iteration,
+            )
+            if commit:
+                self._iteration += 1
+            return result
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+
+    def _offset_path(self, centerline: PDMPath, offset_m: float) -> PDMPath:
+        key = (centerline, float(offset_m))  # keyed by the object, so never a stale match
+        path = self._path_cache.get(key)
+        if path is None:
+            path = centerline.offset(offset_m)
+            if len(self._path_cache) > 64:
+                self._path_cache.clear()
+            self._path_cache[key] = path
+        return path
+
+    def _trajectory(self, t0_us: int, poses: FloatArray, speed: FloatArray) -> Trajectory:
+        cfg = self.config
+        k = len(poses)
+        states = np.zeros((k, len(EgoIndex)))
+        states[:, :3] = poses
+        if not cfg.quirks.zero_output_velocities:
+            states[:, EgoIndex.VELOCITY_X] = speed
+            acc = np.diff(speed) / cfg.sampling.dt_s
+            states[:, EgoIndex.ACCELERATION_X] = np.append(acc, acc[-1] if len(acc) else 0.0)
+        time_us = t0_us + cfg.sampling.dt_us * np.arange(k, dtype=np.int64)
+        return Trajectory(time_us, states)

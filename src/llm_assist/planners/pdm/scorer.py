@@ -1,0 +1,462 @@
+"""The PDM scorer (spec §6): nuPlan's closed-loop metrics re-implemented on simulated proposals.
+
+:func:`score` is a pure function of the simulated states and the step's world (forecast,
+drivable-area map, route lanes, centerline, map). It evaluates
+
+* multiplicative metrics: no at-fault collision (1 / 0.5 static / 0 agent), drivable-area
+  compliance, driving-direction compliance (1 / 0.5 / 0);
+* weighted metrics: progress along the centerline (normalised by the best multiplicatively
+  admissible proposal), time-to-collision within 1 s, comfort;
+
+and aggregates ``score = prod(multiplicative) * (5 progress + 5 ttc + 2 comfort) / 12``.
+
+Collision and TTC checks are vectorised: a broad phase over bounding circles, exact box tests,
+and the reference's per-track ignore lists reduced to one rule. A track that an ego polygon
+overlaps is classified at its *first* overlap (in time, then projection order); an at-fault first
+overlap scores, any other puts the track on the proposal's ignore list. Later overlaps of the same
+track therefore never change the result, so only first overlaps are classified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from llm_assist.core.indices import EgoIndex
+from llm_assist.core.vehicle import VehicleParameters
+from llm_assist.planners.pdm.boxes import (
+    box_corners_from_rear_axle,
+    boxes_intersect,
+    close_pairs,
+    segment_intersects_box,
+)
+from llm_assist.planners.pdm.config import ComfortBounds, ScorerConfig
+from llm_assist.planners.pdm.drivable import DrivableAreaMap
+from llm_assist.planners.pdm.observation import Forecast
+from llm_assist.planners.pdm.paths import PDMPath
+from llm_assist.world.map import Layer, Map
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.intp]
+
+__all__ = [
+    "EgoAreaIndex",
+    "MultiMetricIndex",
+    "Scores",
+    "WeightedMetricIndex",
+    "aggregate_scores",
+    "comfort_checks",
+    "driving_direction_scores",
+    "ego_areas",
+    "score",
+]
+
+
+class EgoAreaIndex(IntEnum):
+    """Columns of the ego-area flags ``(N, T, 3)``."""
+
+    MULTIPLE_LANES = 0
+    NON_DRIVABLE_AREA = 1
+    ONCOMING_TRAFFIC = 2
+
+
+class MultiMetricIndex(IntEnum):
+    """Rows of the multiplicative metrics ``(3, N)``."""
+
+    NO_COLLISION = 0
+    DRIVABLE_AREA = 1
+    DRIVING_DIRECTION = 2
+
+
+class WeightedMetricIndex(IntEnum):
+    """Rows of the weighted metrics ``(3, N)``."""
+
+    PROGRESS = 0
+    TTC = 1
+    COMFORTABLE = 2
+
+
+@dataclass(frozen=True, eq=False)
+class Scores:
+    """Scores of ``N`` proposals.
+
+    Attributes:
+        total: ``(N,)`` final scores in [0, 1].
+        no_collision: ``(N,)`` 1, 0.5 (at-fault hit of a static object) or 0 (of an agent).
+        drivable_area: ``(N,)`` 1 or 0.
+        driving_direction: ``(N,)`` 1, 0.5 or 0.
+        progress: ``(N,)`` normalised progress (the weighted metric).
+        progress_raw_m: ``(N,)`` progress of the box centre along the centerline [m].
+        ttc: ``(N,)`` 1 or 0.
+        comfort: ``(N,)`` 1 or 0.
+        collision_time_s: ``(N,)`` first at-fault collision [s after now], inf if none.
+        ttc_time_s: ``(N,)`` first TTC infraction [s], inf if none.
+        ego_areas: ``(N, T + 1, 3)`` flags indexed by ``EgoAreaIndex``.
+        comfort_checks: ``(N, 6)`` the six comfort checks (lon accel, lat accel, jerk, lon jerk,
+            yaw accel, yaw rate).
+    """
+
+    total: FloatArray
+    no_collision: FloatArray
+    drivable_area: FloatArray
+    driving_direction: FloatArray
+    progress: FloatArray
+    progress_raw_m: FloatArray
+    ttc: FloatArray
+    comfort: FloatArray
+    collision_time_s: FloatArray
+    ttc_time_s: FloatArray
+    ego_areas: BoolArray
+    comfort_checks: BoolArray
+
+    def __len__(self) -> int:
+        return len(self.total)
+
+    @property
+    def multiplicative(self) -> FloatArray:
+        """``(3, N)`` rows indexed by ``MultiMetricIndex``."""
+        return np.stack([self.no_collision, self.drivable_area, self.driving_direction])
+
+    @property
+    def weighted(self) -> FloatArray:
+        """``(3, N)`` rows indexed by ``WeightedMetricIndex``."""
+        return np.stack([self.progress, self.ttc, self.comfort])
+
+    @property
+    def best_index(self) -> int:
+        """``argmax(total)``; ties go to the lowest index (reference)."""
+        return int(np.argmax(self.total))
+
+
+# ------------------------------------------------------------------------------- aggregation
+def aggregate_scores(
+    multiplicative: FloatArray,
+    progress_raw_m: FloatArray,
+    ttc: FloatArray,
+    comfort: FloatArray,
+    cfg: ScorerConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """Final scores and normalised progress (spec §6.10).
+
+    Args:
+        multiplicative: ``(3, N)`` multiplicative metrics.
+        progress_raw_m: ``(N,)`` raw progress [m].
+        ttc: ``(N,)`` TTC scores.
+        comfort: ``(N,)`` comfort scores.
+        cfg: Weights and the progress guard.
+
+    Returns:
+        ``(total, normalised_progress)``, both ``(N,)``.
+    """
+    m = np.prod(multiplicative, axis=0)
+    raw = progress_raw_m * m
+    best = float(np.max(raw)) if len(raw) else 0.0
+    if best > cfg.progress_distance_threshold_m:
+        progress = raw / best
+    else:
+        progress = np.where(m == 0.0, 0.0, 1.0)
+    w = np.array(cfg.weights)
+    weighted = (w[0] * progress + w[1] * ttc + w[2] * comfort) / w.sum()
+    return m * weighted, progress
+
+
+# ------------------------------------------------------------------------------- ego areas
+def ego_areas(
+    corners: FloatArray, centers: FloatArray, drivable: DrivableAreaMap, on_route: BoolArray
+) -> BoolArray:
+    """Ego-area flags ``(N, T, 3)`` (spec §6.3) from ego corners ``(N, T, 4, 2)`` and centres.
+
+    Containment is strict (a corner on a lane edge is in neither lane).
+    """
+    n, t = centers.shape[:2]
+    pts = np.concatenate([corners, centers[:, :, None, :]], axis=2).reshape(-1, 2)
+    point_idx, poly_idx = drivable.containment(pts)
+    nt, slot = np.divmod(point_idx, 5)
+    out = np.zeros((n * t, 3), bool)
+    corner = slot < 4
+    covered = np.zeros((n * t, 4), bool)
+    covered[nt[corner], slot[corner]] = True
+    # Corners per (pose, polygon): how many polygons hold a corner, and whether one holds all 4.
+    key = nt[corner] * max(len(drivable), 1) + poly_idx[corner]
+    uniq, counts = np.unique(key, return_counts=True)
+    pose_of_key = uniq // max(len(drivable), 1)
+    polys_with_corner = np.bincount(pose_of_key, minlength=n * t)
+    all_four = np.zeros(n * t, bool)
+    all_four[pose_of_key[counts == 4]] = True
+    out[:, EgoAreaIndex.MULTIPLE_LANES] = (polys_with_corner > 1) & ~all_four
+    out[:, EgoAreaIndex.NON_DRIVABLE_AREA] = ~covered.all(axis=1)
+    center_hit = (~corner) & on_route[poly_idx] if len(poly_idx) else np.zeros(0, bool)
+    center_on_route = np.zeros(n * t, bool)
+    center_on_route[nt[center_hit]] = True
+    out[:, EgoAreaIndex.ONCOMING_TRAFFIC] = ~center_on_route
+    return out.reshape(n, t, 3)
+
+
+def driving_direction_scores(centers: FloatArray, oncoming: BoolArray, cfg: ScorerConfig
+                             ) -> FloatArray:
+    """Driving-direction compliance ``(N,)`` (spec §6.6): the largest distance travelled in one
+    contiguous stretch outside the route lanes decides 1 / 0.5 / 0."""
+    n, t = oncoming.shape
+    step = np.zeros((n, t))
+    step[:, 1:] = np.sqrt(np.sum((centers[:, 1:] - centers[:, :-1]) ** 2, -1))
+    step[~oncoming] = 0.0
+    run = np.zeros((n, t), np.intp)
+    run[:, 1:] = np.cumsum(oncoming[:, 1:] != oncoming[:, :-1], axis=1)
+    flat = np.arange(n)[:, None] * t + run
+    sums = np.bincount(flat.ravel(), weights=step.ravel(), minlength=n * t).reshape(n, t)
+    worst = sums.max(axis=1)
+    return np.where(worst < cfg.direction_compliance_threshold_m, 1.0,
+                    np.where(worst < cfg.direction_violation_threshold_m, 0.5, 0.0))
+
+
+# ------------------------------------------------------------------------------- comfort
+@lru_cache(maxsize=32)
+def _savgol_matrix(n: int, window: int, poly: int, deriv: int, delta: float) -> FloatArray:
+    """The Savitzky-Golay filter (SciPy, mode 'interp') along ``n`` samples as a matrix."""
+    from scipy.signal import savgol_filter
+
+    m = np.asarray(savgol_filter(np.eye(n), window_length=min(window, n), polyorder=poly,
+                                 deriv=deriv, delta=delta, axis=0), dtype=np.float64)
+    m.setflags(write=False)
+    return m
+
+
+def _filt(y: FloatArray, window: int, poly: int, deriv: int = 0, delta: float = 1.0
+          ) -> FloatArray:
+    out: FloatArray = y @ _savgol_matrix(y.shape[-1], window, poly, deriv, delta).T
+    return out
+
+
+def _within(x: FloatArray, lo: float, hi: float) -> BoolArray:
+    out: BoolArray = np.all((x > lo) & (x < hi), axis=-1)
+    return out
+
+
+def comfort_checks(states: FloatArray, dt: float, bounds: ComfortBounds, *,
+                   yaw_default_window: bool = True) -> BoolArray:
+    """The six comfort checks ``(N, 6)`` of simulated states ``(N, T, 11)`` (spec §6.8)."""
+    n_t = states.shape[1]
+    delta = float(np.diff(np.arange(n_t, dtype=np.float64) * dt).mean())
+    ax = states[..., EgoIndex.ACCELERATION_X]
+    ay = states[..., EgoIndex.ACCELERATION_Y]
+    mag = np.hypot(ax, ay)
+    lon = np.round(_filt(ax, n_t, 2), 8)
+    lat = np.round(_filt(ay, n_t, 2), 8)
+    jerk = np.round(_filt(np.round(_filt(mag, 8, 2), 8), n_t, 2, 1, delta), 8)
+    lon_jerk = np.round(_filt(np.round(_filt(ax, 8, 2), 8), n_t, 2, 1, delta), 8)
+    h = states[..., EgoIndex.HEADING]
+    unwrapped = h.copy()
+    unwrapped[..., 1:] = h[..., 1:] - 2.0 * np.pi * np.cumsum(
+        np.round(np.diff(h, axis=-1) / (2.0 * np.pi)), axis=-1)
+    yaw_window = 5 if yaw_default_window else n_t
+    yaw_acc = np.round(_filt(unwrapped, yaw_window, 3, 2, delta), 8)
+    yaw_rate = np.round(_filt(unwrapped, yaw_window, 2, 1, delta), 8)
+    b = bounds
+    return np.stack([
+        _within(lon, b.min_lon_accel_mps2, b.max_lon_accel_mps2),
+        _within(lat, -b.max_abs_lat_accel_mps2, b.max_abs_lat_accel_mps2),
+        _within(jerk, -b.max_abs_jerk_mps3, b.max_abs_jerk_mps3),
+        _within(lon_jerk, -b.max_abs_lon_jerk_mps3, b.max_abs_lon_jerk_mps3),
+        _within(yaw_acc, -b.max_abs_yaw_accel_radps2, b.max_abs_yaw_accel_radps2),
+        _within(yaw_rate, -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps),
+    ], axis=-1)
+
+
+# ------------------------------------------------------------------------------- interactions
+def _bearing(pose: FloatArray, point: FloatArray) -> FloatArray:
+    """Angle between the pose heading and the direction to a point (NaN when coincident, as
+    the reference's unclipped ``arccos``)."""
+    d = point - pose[..., :2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = (np.cos(pose[..., 2]) * d[..., 0] + np.sin(pose[..., 2]) * d[..., 1]) / np.hypot(
+            d[..., 0], d[..., 1])
+        out: FloatArray = np.arccos(cos)
+    return out
+
+
+def _first_hits(prop: IntArray, obj: IntArray, order_key: IntArray) -> IntArray:
+    """Indices of the first hit (smallest ``order_key``) of every (proposal, object) pair."""
+    if len(prop) == 0:
+        return np.zeros(0, np.intp)
+    idx = np.lexsort((order_key, obj, prop))
+    p, o = prop[idx], obj[idx]
+    first = np.ones(len(idx), bool)
+    first[1:] = (p[1:] != p[:-1]) | (o[1:] != o[:-1])
+    out: IntArray = idx[first]
+    return out
+
+
+def _box_hits(
+    ego_centers: FloatArray,
+    ego_corners: FloatArray,
+    layer: IntArray,
+    forecast: Forecast,
+    valid_objects: BoolArray,
+    ego_radius: float,
+) -> tuple[IntArray, IntArray]:
+    """(ego index, object index) of overlapping boxes; ego boxes ``(E, 4, 2)`` on forecast map
+    ``layer (E,)``."""
+    n_maps = int(layer.max()) + 1 if len(layer) else 0
+    objs = np.flatnonzero(valid_objects)
+    if n_maps == 0 or len(objs) == 0:
+        empty = np.zeros(0, np.intp)
+        return empty, empty
+    maps = np.arange(n_maps)
+    t_s = maps * forecast.stride * forecast.dt_s
+    centers_b = forecast.centers[objs][None] + t_s[:, None, None] * forecast.dxy[objs][None]
+    xy_b = centers_b.reshape(-1, 2)
+    layer_b = np.repeat(maps, len(objs))
+    radius_b = np.tile(forecast.radii[objs], n_maps)
+    ia, ib = close_pairs(ego_centers, ego_radius, layer, xy_b, radius_b, layer_b)
+    if len(ia) == 0:
+        return ia, ia
+    k = objs[ib % len(objs)]
+    m = layer_b[ib]
+    obj_corners = forecast.corners[k] + (m * forecast.stride * forecast.dt_s)[:, None, None] * (
+        forecast.dxy[k][:, None, :])
+    hit = boxes_intersect(ego_corners[ia], obj_corners)
+    return ia[hit], k[hit]
+
+
+def score(
+    states: FloatArray,
+    forecast: Forecast,
+    ignored: set[str] | frozenset[str],
+    drivable: DrivableAreaMap,
+    route_lane_ids: frozenset[str],
+    centerline: PDMPath,
+    scene_map: Map,
+    vehicle: VehicleParameters,
+    cfg: ScorerConfig,
+    dt: float,
+    *,
+    yaw_default_window: bool = True,
+    progress_clip_negative: bool = True,
+) -> Scores:
+    """Score simulated proposals (spec §6).
+
+    Args:
+        states: ``(N, T + 1, 11)`` simulated ego states (``EgoIndex``, rear axle), t = 0 now.
+        forecast: Objects and their constant-velocity forecast.
+        ignored: Tokens the collision and TTC checks skip (collided ids).
+        drivable: Drivable-area map of the step.
+        route_lane_ids: On-route lanes (oncoming = centre outside them).
+        centerline: The centerline progress is measured on.
+        scene_map: The map (intersection layer for TTC).
+        vehicle: Ego geometry.
+        cfg: Scorer constants.
+        dt: Step [s].
+        yaw_default_window: Quirk 10 (see ``PDMQuirks``).
+        progress_clip_negative: Quirk 11 (see ``PDMQuirks``).
+    """
+    n, t1, _ = states.shape
+    centers, corners = box_corners_from_rear_axle(
+        states[..., :3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
+        vehicle.half_width_m)
+    areas = ego_areas(corners, centers, drivable, drivable.on_route_mask(route_lane_ids))
+    off_lane = areas[..., EgoAreaIndex.MULTIPLE_LANES] | areas[..., EgoAreaIndex.NON_DRIVABLE_AREA]
+    speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
+    valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
+                        forecast.num_boxes)
+    ego_radius = float(np.hypot(vehicle.half_length_m, vehicle.half_width_m))
+    stride = forecast.stride
+    time_idx = np.tile(np.arange(t1), n)
+    prop_idx = np.repeat(np.arange(n), t1)
+
+    # --- no at-fault collision ---------------------------------------------------------
+    no_collision = np.ones(n)
+    collision_idx = np.full(n, np.inf)
+    ia, k = _box_hits(centers.reshape(-1, 2), corners.reshape(-1, 4, 2), time_idx // stride,
+                      forecast, valid, ego_radius)
+    if len(ia):
+        first = _first_hits(prop_idx[ia], k, time_idx[ia])
+        ia, k = ia[first], k[first]
+        pn, pt = prop_idx[ia], time_idx[ia]
+        st = states[pn, pt]
+        obj_center = forecast.centers[k] + forecast.sample_time_s(pt)[:, None] * forecast.dxy[k]
+        ego_stopped = speed[pn, pt] <= cfg.collision_stopped_speed_mps
+        track_stopped = ~forecast.is_agent[k] | (forecast.speeds[k]
+                                                 <= cfg.track_stopped_speed_mps)
+        behind = _bearing(st[:, :3], obj_center) > cfg.agent_behind_tolerance_rad
+        ego_c = corners[pn, pt]
+        obj_corners = forecast.corners[k] + forecast.sample_time_s(pt)[:, None, None] * (
+            forecast.dxy[k][:, None, :])
+        front = segment_intersects_box(ego_c[:, 0], ego_c[:, 3], obj_corners)
+        active = ~ego_stopped & ~track_stopped & ~behind
+        at_fault = (~ego_stopped & track_stopped) | (active & front) | (
+            active & ~front & off_lane[pn, pt])
+        value = np.where(forecast.is_agent[k], 0.0, cfg.static_collision_score)
+        np.minimum.at(no_collision, pn[at_fault], value[at_fault])
+        np.minimum.at(collision_idx, pn[at_fault], pt[at_fault].astype(np.float64))
+
+    # --- drivable area and driving direction --------------------------------------------
+    drivable_score = np.where(areas[..., EgoAreaIndex.NON_DRIVABLE_AREA].any(axis=1), 0.0, 1.0)
+    direction = driving_direction_scores(centers, areas[..., EgoAreaIndex.ONCOMING_TRAFFIC], cfg)
+
+    # --- progress along the centerline -------------------------------------------------
+    s = centerline.project(centers[:, [0, -1]])
+    progress_raw = s[:, 1] - s[:, 0]
+    if progress_clip_negative:
+        progress_raw = np.maximum(progress_raw, 0.0)
+
+    # --- time to collision ------------------------------------------------------------
+    ttc = np.ones(n)
+    ttc_idx = np.full(n, np.inf)
+    offsets = np.asarray(cfg.ttc_future_steps, np.intp)
+    n_f = len(offsets)
+    heading = states[..., EgoIndex.HEADING]
+    dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], -1)  # (N, T, 2)
+    shift = dxy[:, :, None, :] * (offsets * dt)[None, None, :, None]  # (N, T, F, 2)
+    proj_centers = centers[:, :, None, :] + shift
+    proj_corners = corners[:, :, None, :, :] + shift[..., None, :]
+    f_idx = np.tile(np.arange(n_f), n * t1)
+    tt = np.repeat(time_idx, n_f)
+    pp = np.repeat(prop_idx, n_f)
+    moving = speed[pp, tt] >= cfg.ttc_stopped_speed_mps
+    sel = np.flatnonzero(moving)
+    ia, k = _box_hits(proj_centers.reshape(-1, 2)[sel], proj_corners.reshape(-1, 4, 2)[sel],
+                      (tt[sel] + offsets[f_idx[sel]]) // stride, forecast, valid, ego_radius)
+    if len(ia):
+        ia = sel[ia]
+        first = _first_hits(pp[ia], k, tt[ia] * n_f + f_idx[ia])
+        ia, k = ia[first], k[first]
+        pn, pt, pf = pp[ia], tt[ia], f_idx[ia]
+        future = pt + offsets[pf]
+        obj_center = forecast.centers[k] + forecast.sample_time_s(future)[:, None] * (
+            forecast.dxy[k])
+        rear = states[pn, pt, :3]
+        bearing = _bearing(rear, obj_center)
+        ahead = bearing < cfg.agent_ahead_tolerance_rad
+        not_behind = ~(bearing > cfg.agent_behind_tolerance_rad)
+        risky = off_lane[pn, pt].copy()
+        need_map = ~ahead & not_behind & ~risky
+        if need_map.any():
+            risky[need_map] = scene_map.points_in_layer(Layer.INTERSECTION, rear[need_map, :2])
+        infraction = ahead | (risky & not_behind)
+        ttc[pn[infraction]] = 0.0
+        np.minimum.at(ttc_idx, pn[infraction], pt[infraction].astype(np.float64))
+
+    # --- comfort and aggregation ------------------------------------------------------
+    checks = comfort_checks(states, dt, cfg.comfort, yaw_default_window=yaw_default_window)
+    comfort: FloatArray = np.asarray(checks.all(axis=1), dtype=np.float64)
+    multi = np.stack([no_collision, drivable_score, direction])
+    total, progress = aggregate_scores(multi, progress_raw, ttc, comfort, cfg)
+    return Scores(
+        total=total,
+        no_collision=no_collision,
+        drivable_area=drivable_score,
+        driving_direction=direction,
+        progress=progress,
+        progress_raw_m=progress_raw,
+        ttc=ttc,
+        comfort=comfort,
+        collision_time_s=collision_idx * dt,
+        ttc_time_s=ttc_idx * dt,
+        ego_areas=areas,
+        comfort_checks=checks,
+    )

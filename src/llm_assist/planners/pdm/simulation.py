@@ -1,0 +1,268 @@
+"""Simulation of the proposals (spec §5): batch LQR tracker + kinematic bicycle model.
+
+nuPlan's two-stage controller, vectorised over all proposals: every proposal starts from the
+actual ego state and tracks its reference poses for 40 steps. The maths equals the reference's
+dense formulation; three reformulations remove its cost without changing the solutions:
+
+* velocity fit: the normal matrix does not depend on the poses (``cos^2 + sin^2 = 1``), so the
+  whole fit is one constant ``(M, M)`` matrix, computed once;
+* curvature fit: in the curvature profile ``c`` the normal matrix is tridiagonal,
+  ``diag(v^2 dt^2) + q/dt^2 D^T D + q0 e0 e0^T``, solved by a batched Thomas sweep;
+* lateral LQR: the 10-step product of the unit upper-triangular step matrices has a closed form
+  in prefix sums of ``v dt`` and ``v dt / L``.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from llm_assist.core.geometry import principal_angle, wrap_angle
+from llm_assist.core.indices import EgoIndex
+from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = [
+    "fit_curvature_profile",
+    "fit_velocity_profile",
+    "lateral_lqr",
+    "longitudinal_lqr",
+    "propagate_bicycle",
+    "simulate_proposals",
+]
+
+
+@lru_cache(maxsize=16)
+def _velocity_fit_matrix(
+    num_displacements: int, dt: float, jerk_penalty: float, reference_band: bool
+) -> FloatArray:
+    """Constant linear map ``G`` with ``velocity_profile = p @ G.T`` (``p`` defined below).
+
+    In the unknowns ``z = [v0, a_0 .. a_{M-2}]`` the design matrix row of displacement ``k`` is
+    ``(cos h_k, sin h_k) [dt, dt^2 (k times), 0 ...]``, so ``A^T A`` does not depend on the headings
+    and ``A^T y = L p`` with ``p_k = cos h_k dx_k + sin h_k dy_k``.
+    """
+    m = num_displacements
+    rows = np.zeros((m, m))  # rows[k] = design row of displacement k (without the direction)
+    rows[:, 0] = dt
+    rows[:, 1:] = np.where(np.tri(m, m - 1, -1, dtype=bool), dt**2, 0.0)
+    band = np.zeros((m - 2, m - 1))
+    eye = np.eye(m - 2)
+    band[:, 1:] = eye
+    if reference_band:
+        band[:, :-1] = -eye  # tuplan_garage overwrites the +1 band: only the last row keeps it
+    else:
+        band[:, :-1] -= eye
+    reg = np.hstack([np.zeros((m - 2, 1)), band])
+    normal = rows.T @ rows + jerk_penalty * (reg.T @ reg)
+    to_profile = np.hstack([np.ones((m, 1)), np.where(np.tri(m, m - 1, -1, dtype=bool), dt, 0.0)])
+    g = to_profile @ np.linalg.pinv(normal) @ rows.T
+    g.setflags(write=False)
+    return g
+
+
+def fit_velocity_profile(
+    poses: FloatArray, dt: float, jerk_penalty: float, *, reference_band: bool = True
+) -> FloatArray:
+    """Least-squares speed profile ``(B, M)`` of pose sequences ``(B, M + 1, 3)`` (spec §5.2).
+
+    Minimises ``sum |dp_k - (cos h_k, sin h_k)(dt v0 + dt^2 sum_{i<k} a_i)|^2 + lambda |R z|^2``
+    and returns ``v_k = v0 + dt sum_{i<k} a_i``. ``R`` is the first-difference matrix of the
+    accelerations; with ``reference_band`` it is tuplan_garage's actual matrix, whose
+    construction keeps only ``-a_i`` in all rows but the last (``PDMQuirks``).
+    """
+    dxy = np.diff(poses[..., :2], axis=-2)  # (B, M, 2)
+    h = poses[..., :-1, 2]
+    p = np.cos(h) * dxy[..., 0] + np.sin(h) * dxy[..., 1]
+    g = _velocity_fit_matrix(p.shape[-1], dt, jerk_penalty, reference_band)
+    out: FloatArray = p @ g.T
+    return out
+
+
+def fit_curvature_profile(
+    heading_displacements: FloatArray,
+    velocity_profile: FloatArray,
+    dt: float,
+    curvature_rate_penalty: float,
+    initial_curvature_penalty: float,
+) -> FloatArray:
+    """Least-squares curvature profile ``(B, M)`` (spec §5.2).
+
+    Minimises ``sum (dtheta_k - v_k dt c_k)^2 + q0 c_0^2 + q sum ((c_{k+1} - c_k) / dt)^2``.
+    """
+    v = velocity_profile
+    b, m = v.shape
+    w = curvature_rate_penalty / dt**2
+    diag = (v * dt) ** 2 + 2.0 * w
+    diag[:, 0] += initial_curvature_penalty - w
+    diag[:, -1] -= w
+    rhs = v * dt * heading_displacements
+    # Thomas algorithm for the symmetric tridiagonal system with constant off-diagonal -w.
+    c_prime = np.empty((b, m))
+    d_prime = np.empty((b, m))
+    c_prime[:, 0] = -w / diag[:, 0]
+    d_prime[:, 0] = rhs[:, 0] / diag[:, 0]
+    for i in range(1, m):
+        denom = diag[:, i] + w * c_prime[:, i - 1]
+        c_prime[:, i] = -w / denom
+        d_prime[:, i] = (rhs[:, i] + w * d_prime[:, i - 1]) / denom
+    out = np.empty((b, m))
+    out[:, -1] = d_prime[:, -1]
+    for i in range(m - 2, -1, -1):
+        out[:, i] = d_prime[:, i] - c_prime[:, i] * out[:, i + 1]
+    return out
+
+
+def longitudinal_lqr(v: FloatArray, v_ref: FloatArray, cfg: TrackerConfig, dt: float
+                     ) -> FloatArray:
+    """One-step longitudinal LQR acceleration: ``-B q (v - v_ref) / (B^2 q + r)``, ``B = H dt``."""
+    b = cfg.tracking_horizon * dt
+    out: FloatArray = -(b * cfg.q_longitudinal) * (v - v_ref) / (
+        b * cfg.q_longitudinal * b + cfg.r_longitudinal)
+    return out
+
+
+def lateral_lqr(
+    lateral_state: FloatArray,
+    velocities: FloatArray,
+    curvatures: FloatArray,
+    cfg: TrackerConfig,
+    dt: float,
+    wheel_base_m: float,
+) -> FloatArray:
+    """Steering-rate command of the one-step lateral LQR over the tracking horizon (spec §5.3).
+
+    Args:
+        lateral_state: ``(B, 3)`` lateral error, heading error, steering angle.
+        velocities: ``(B, H)`` speeds over the horizon.
+        curvatures: ``(B, H)`` reference curvatures over the horizon.
+        cfg: Weights.
+        dt: Step [s].
+        wheel_base_m: Wheel base.
+    """
+    a = velocities * dt  # Phi[0, 1]
+    bb = velocities * (dt / wheel_base_m)  # Phi[1, 2]
+    gam = -velocities * curvatures * dt  # affine heading term
+    n = a.shape[-1]
+    beta_excl = np.cumsum(bb, -1) - bb  # sum_{j<i} b_j
+    alpha = a.sum(-1)
+    beta = bb.sum(-1)
+    c_term = np.sum(a * beta_excl, -1)
+    steps = np.arange(n, dtype=np.float64)
+    b1_excl = dt * (np.cumsum(steps * bb, -1) - steps * bb)  # B1 before step i
+    big_b0 = np.sum(a * b1_excl, -1)
+    big_b1 = dt * np.sum(steps * bb, -1)
+    big_b2 = n * dt
+    g1_excl = np.cumsum(gam, -1) - gam
+    g0 = np.sum(a * g1_excl, -1)
+    g1 = gam.sum(-1)
+    x0, x1, x2 = lateral_state[:, 0], lateral_state[:, 1], lateral_state[:, 2]
+    e0 = x0 + alpha * x1 + c_term * x2 + g0
+    e1 = wrap_angle(x1 + beta * x2 + g1)
+    e2 = wrap_angle(x2)
+    q0, q1, q2 = cfg.q_lateral
+    num = q0 * big_b0 * e0 + q1 * big_b1 * e1 + q2 * big_b2 * e2
+    den = q0 * big_b0**2 + q1 * big_b1**2 + q2 * big_b2**2 + cfg.r_lateral
+    out: FloatArray = -num / den
+    return out
+
+
+def propagate_bicycle(
+    states: FloatArray,
+    accel_cmd: FloatArray,
+    steering_rate_cmd: FloatArray,
+    dt: float,
+    wheel_base_m: float,
+    cfg: BicycleConfig,
+) -> FloatArray:
+    """One step of the batch kinematic bicycle model (spec §5.4), states ``(B, 11)``."""
+    e = EgoIndex
+    v = states[:, e.VELOCITY_X]
+    h = states[:, e.HEADING]
+    delta = states[:, e.STEERING_ANGLE]
+    acc = states[:, e.ACCELERATION_X]
+    new_acc = dt / (dt + cfg.accel_time_constant_s) * (accel_cmd - acc) + acc
+    ideal_delta = dt * steering_rate_cmd + delta
+    lagged = dt / (dt + cfg.steering_angle_time_constant_s) * (ideal_delta - delta) + delta
+    steer_rate = (lagged - delta) / dt
+    out = np.empty_like(states)
+    out[:, e.X] = states[:, e.X] + v * np.cos(h) * dt
+    out[:, e.Y] = states[:, e.Y] + v * np.sin(h) * dt
+    out[:, e.HEADING] = principal_angle(h + v * np.tan(delta) / wheel_base_m * dt)
+    out[:, e.VELOCITY_X] = v + new_acc * dt
+    out[:, e.VELOCITY_Y] = 0.0
+    out[:, e.STEERING_ANGLE] = np.clip(delta + steer_rate * dt, -cfg.max_steering_angle_rad,
+                                       cfg.max_steering_angle_rad)
+    out[:, e.ANGULAR_VELOCITY] = out[:, e.VELOCITY_X] * np.tan(out[:, e.STEERING_ANGLE]
+                                                               ) / wheel_base_m
+    out[:, e.ANGULAR_ACCELERATION] = (out[:, e.ANGULAR_VELOCITY]
+                                      - states[:, e.ANGULAR_VELOCITY]) / dt
+    out[:, e.ACCELERATION_X] = new_acc
+    out[:, e.ACCELERATION_Y] = 0.0
+    out[:, e.STEERING_RATE] = steer_rate
+    return out
+
+
+def simulate_proposals(
+    reference_poses: FloatArray,
+    initial_state: FloatArray,
+    dt: float,
+    wheel_base_m: float,
+    tracker: TrackerConfig,
+    bicycle: BicycleConfig,
+    *,
+    reference_jerk_band: bool = True,
+) -> FloatArray:
+    """Track every proposal's reference poses from the ego state (spec §5.1).
+
+    Args:
+        reference_poses: ``(B, M + 1, 3)`` rear-axle reference poses, index 0 = now.
+        initial_state: ``(11,)`` current ego state (``EgoIndex``).
+        dt: Step [s].
+        wheel_base_m: Wheel base of tracker and model.
+        tracker: LQR parameters.
+        bicycle: Motion model parameters.
+        reference_jerk_band: Use tuplan_garage's jerk regulariser (see
+            :func:`fit_velocity_profile`).
+
+    Returns:
+        Simulated states ``(B, M + 1, 11)``; row 0 is the ego state for every proposal.
+    """
+    ref = np.asarray(reference_poses, np.float64)
+    bsz, k1, _ = ref.shape
+    m = k1 - 1
+    v_prof = fit_velocity_profile(ref, dt, tracker.jerk_penalty,
+                                  reference_band=reference_jerk_band)
+    dtheta = wrap_angle(np.diff(ref[..., 2], axis=-1))
+    k_prof = fit_curvature_profile(dtheta, v_prof, dt, tracker.curvature_rate_penalty,
+                                   tracker.initial_curvature_penalty)
+    horizon = tracker.tracking_horizon
+    out = np.empty((bsz, k1, len(EgoIndex)))
+    out[:, 0] = np.asarray(initial_state, np.float64)
+    steps = np.arange(horizon, dtype=np.float64) * dt
+    for k in range(m):
+        cur = out[:, k]
+        r = ref[:, k]
+        ex, ey = cur[:, 0] - r[:, 0], cur[:, 1] - r[:, 1]
+        sin_r, cos_r = np.sin(r[:, 2]), np.cos(r[:, 2])
+        lat = np.column_stack([-ex * sin_r + ey * cos_r, wrap_angle(cur[:, 2] - r[:, 2]),
+                               cur[:, EgoIndex.STEERING_ANGLE]])
+        v = cur[:, EgoIndex.VELOCITY_X]
+        k_ref = min(k + horizon, m - 1)
+        v_ref = v_prof[:, k_ref]
+        curv = np.empty((bsz, horizon))
+        avail = k_ref - k
+        curv[:, :avail] = k_prof[:, k:k_ref]
+        curv[:, avail:] = k_prof[:, k_ref, None]
+        stop = (v_ref <= tracker.stopping_velocity_mps) & (v <= tracker.stopping_velocity_mps)
+        accel = longitudinal_lqr(v, v_ref, tracker, dt)
+        vel = v[:, None] + steps[None, :] * accel[:, None]
+        steer = lateral_lqr(lat, vel, curv, tracker, dt, wheel_base_m)
+        if stop.any():
+            accel = np.where(stop, -tracker.stopping_proportional_gain * (v - v_ref), accel)
+            steer = np.where(stop, 0.0, steer)
+        out[:, k + 1] = propagate_bicycle(cur, accel, steer, dt, wheel_base_m, bicycle)
+    return out
