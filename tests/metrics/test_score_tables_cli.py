@@ -184,3 +184,4 @@ def test_config_validation() -> None:
     cfg = MetricsConfig(weights={"ego_is_comfortable": 1.0})
     assert cfg.to_dict()["weights"] == {"ego_is_comfortable": 1.0}
     assert json.dumps(CLOSED_LOOP.to_dict())
+    assert hash(CLOSED_LOOP) == hash(MetricsConfig()) and MetricsConfig() == CLOSED_LOOP

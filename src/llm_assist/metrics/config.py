@@ -8,6 +8,7 @@ flags; the defaults reproduce the reference.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field, fields
 from enum import StrEnum
@@ -156,6 +157,9 @@ class MetricsConfig:
         overlap = set(self.weights) & set(self.multipliers)
         if overlap:
             raise ValueError(f"MetricsConfig: metrics both weighted and multiplier: {sorted(overlap)}")
+
+    def __hash__(self) -> int:
+        return hash(json.dumps(self.to_dict(), sort_keys=True))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict of every parameter."""

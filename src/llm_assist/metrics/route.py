@@ -102,7 +102,7 @@ class PointLookup:
     points: FloatArray
     lanes: list[RouteEntry]
     connectors: list[RouteEntry]
-    _sets: list[frozenset[str]] = field(default_factory=list)
+    _sets: list[frozenset[str]] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._sets.extend(frozenset(a + b) for a, b in zip(self.lanes, self.connectors, strict=True))
