@@ -35,7 +35,7 @@ __all__ = ["Comparison", "ReportFiles", "pick_comparison", "scenario_deltas", "w
 _CSS = """
 body{font:14px/1.45 system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#1d232b;
 background:#fafbfc}
-main{max-width:1180px;margin:0 auto;padding:24px 28px 60px}
+main{max-width:1400px;margin:0 auto;padding:24px 28px 60px}
 h1{font-size:24px;margin:0 0 4px}h2{font-size:19px;margin:34px 0 10px;border-bottom:1px solid
 #dde2e8;padding-bottom:4px}h3{font-size:15px;margin:20px 0 8px}
 .meta{color:#5a6675;font-size:12.5px}.note{color:#5a6675;font-size:12.5px;margin:6px 0}
@@ -45,7 +45,7 @@ th,td{border:1px solid #dde2e8;padding:4px 8px;text-align:right;white-space:nowr
 th{background:#f1f4f7;text-align:left}td:first-child{text-align:left}
 table.results tbody th{background:#f7f9fb}
 .grid{display:flex;flex-wrap:wrap;gap:14px}.grid figure{margin:0;background:#fff;border:1px solid
-#dde2e8;padding:8px}figcaption{font-size:12px;color:#5a6675;margin-top:4px}
+#dde2e8;padding:8px;max-width:calc(50% - 26px)}.wide{overflow-x:auto}figcaption{font-size:12px;color:#5a6675;margin-top:4px}
 img{max-width:100%;height:auto}.case{background:#fff;border:1px solid #dde2e8;padding:10px 14px;
 margin:12px 0}.pos{color:#0a7a34}.neg{color:#b3261e}
 blockquote{margin:6px 0;padding:4px 10px;border-left:3px solid #9db4cf;background:#f5f8fb;
@@ -110,9 +110,9 @@ class _Doc:
         cap = f"<caption>{html.escape(caption)}</caption>" if caption else ""
         body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in r) + "</tr>"
                        for r in rows)
-        self.html.append(f"<table>{cap}<thead><tr>"
+        self.html.append(f"<div class='wide'><table>{cap}<thead><tr>"
                          + "".join(f"<th>{html.escape(h)}</th>" for h in head)
-                         + f"</tr></thead><tbody>{body}</tbody></table>")
+                         + f"</tr></thead><tbody>{body}</tbody></table></div>")
 
     def image(self, path: Path, caption: str) -> None:
         self.images.append(path)
@@ -207,9 +207,10 @@ def _per_type_chart(records: Sequence[Mapping[str, Any]], mode: str, order: Sequ
     ax.set_xticklabels([t.replace("_", " ") for t in types], rotation=35, ha="right", fontsize=7)
     ax.set_ylabel("Score (x100)")
     ax.set_ylim(0, 105)
-    ax.set_title(f"Score per scenario type — {tables.CHALLENGE_NAMES.get(mode, mode)}",
+    fig.suptitle(f"Score per scenario type — {tables.CHALLENGE_NAMES.get(mode, mode)}",
                  fontsize=10)
-    ax.legend(fontsize=7, ncols=min(4, len(labels)), frameon=False, loc="lower left")
+    ax.legend(fontsize=7, ncols=min(4, len(labels)), frameon=False, loc="lower center",
+              bbox_to_anchor=(0.5, 1.0))
     ax.grid(axis="y", alpha=0.25)
     fig.tight_layout()
     fig.savefig(path)
@@ -247,10 +248,16 @@ def _roc_section(doc: _Doc, config: ExperimentConfig, records: Sequence[Mapping[
             doc.html.append("</div>")
             rows = []
             for c in curves:
+                merged: dict[float, list[Any]] = {}
                 for p in roc_mod.propose_thresholds(c, pred, steps):
-                    rows.append([f"< {c.threshold:g}", f"{c.auc:.3f}", p.rule,
-                                 f"{p.invoke_below:.3f}", f"{p.tpr:.2f}", f"{p.fpr:.2f}",
-                                 f"{p.scenario_rate:.2f}", _fmt(p.step_rate)])
+                    if p.invoke_below in merged:  # several rules, one cut
+                        merged[p.invoke_below][2] += f", {p.rule}"
+                        continue
+                    merged[p.invoke_below] = [f"< {c.threshold:g}", f"{c.auc:.3f}", p.rule,
+                                              f"{p.invoke_below:.3f}", f"{p.tpr:.2f}",
+                                              f"{p.fpr:.2f}", f"{p.scenario_rate:.2f}",
+                                              _fmt(p.step_rate)]
+                rows += list(merged.values())
             doc.table(["Bad = score", "AUC", "Rule", "Invoke LLM when best predicted <", "TPR",
                        "FPR", "Scenarios invoking", "Steps invoking"], rows,
                       caption=f"Proposed invocation thresholds, {tables.CHALLENGE_NAMES[mode]}")
@@ -397,13 +404,13 @@ def write_report(results: str | Path, out: str | Path, *, candidate: str | None 
                                baseline=config.table.baseline, n_boot=n_boot)
     doc.heading("Results", anchor="table")
     doc.md.append(table.to_markdown(ci=True))
-    doc.html.append(table.to_html(ci=True))
+    doc.html.append("<div class='wide'>" + table.to_html(ci=True) + "</div>")
     for note in table.footnotes(ci=True):
         doc.html.append(f"<p class='note'>{html.escape(note)}</p>")
     _paper_section(doc, config)
 
     # Runtime.
-    rt = tables.runtime_table(records)
+    rt = tables.runtime_table(records, order)
     if rt:
         doc.heading("Runtime accounting", anchor="runtime")
         doc.table(["Planner", "Mode", "Runs", "Planner ms/step", "p95 ms", "LLM call rate",
@@ -476,11 +483,11 @@ def _paper_section(doc: _Doc, config: ExperimentConfig) -> None:
     if preset is None or not preset.reference:
         return
     ref = tables.build_table(reference_records(preset.reference),
-                             title=f"The paper's numbers ({preset.paper_table}; nuPlan Val14)",
+                             title=f"{preset.paper_table}, GPT-3/4 on nuPlan",
                              row_header=config.table.row_header, ci=False, n_boot=0,
                              plain=True)
     doc.heading("The paper's numbers", level=3)
     doc.md.append(ref.to_markdown(ci=False))
-    doc.html.append(ref.to_html(ci=False))
+    doc.html.append("<div class='wide'>" + ref.to_html(ci=False) + "</div>")
     if preset.notes:
         doc.para(preset.notes, cls="note")

@@ -155,7 +155,10 @@ def _worker_main(conn: mpc.Connection, task_fn: TaskFn, parent_pid: int) -> None
             return
         if task is None:
             return
-        row = task_fn(task)
+        try:
+            row = task_fn(task)
+        except Exception as exc:  # a task function that raises loses only its own task
+            row = error_row(task, "error", f"task raised {type(exc).__name__}: {exc}")
         try:
             conn.send(row)
         except (BrokenPipeError, OSError):
@@ -314,7 +317,11 @@ def _ray_entry(payload: bytes, sys_path: list[str]) -> bytes:
         if p and p not in sys.path and os.path.isdir(p):
             sys.path.insert(0, p)
     task_fn, task = pickle.loads(payload)
-    return pickle.dumps(task_fn(task))
+    try:
+        row = task_fn(task)
+    except Exception as exc:
+        row = error_row(task, "error", f"task raised {type(exc).__name__}: {exc}")
+    return pickle.dumps(row)
 
 
 @dataclass

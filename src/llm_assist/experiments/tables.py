@@ -144,7 +144,8 @@ class ResultTable:
         return best
 
     def _header(self, *, ci: bool) -> list[str]:
-        head = ["Challenge", self.row_header] + [h for h, _ in self.columns]
+        head = ["Challenge", self.row_header] + [
+            f"{h} [95% CI]" if ci and key == "score" else h for h, key in self.columns]
         if self.baseline is not None:
             head.append(f"Δ Score vs {self.baseline}" + (" [95% CI]" if ci else ""))
         if not self.plain:
@@ -156,7 +157,7 @@ class ResultTable:
         out = []
         for _, key in self.columns:
             c = r.cells[key]
-            t = c.text(ci=ci)
+            t = c.text(ci=ci and key == "score")  # intervals on the score only: stays readable
             if not math.isnan(c.mean) and round(c.mean, 2) == best.get(key) and len(
                 self.group(r.mode)) > 1:
                 t = f"{bold[0]}{t}{bold[1]}"
@@ -170,7 +171,7 @@ class ResultTable:
 
     def to_markdown(self, *, ci: bool = True) -> str:
         """GitHub Markdown: best value per column in bold, as in the paper."""
-        head = self._header(ci=False)
+        head = self._header(ci=ci)
         lines = [f"**{self.title}**", ""] if self.title else []
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for mode in self.modes:
@@ -187,7 +188,7 @@ class ResultTable:
         """How to read the table, one sentence each."""
         notes = ["Values x100: mean over scenarios (over seeds first); failed runs count as 0."]
         if ci:
-            notes.append("Brackets: 95% bootstrap interval over scenarios and seeds.")
+            notes.append("Brackets: 95% bootstrap interval of the score over scenarios and seeds.")
         if self.baseline is not None:
             notes.append(f"Δ: paired difference of the score to {self.baseline} (same scenarios).")
         notes.append("Dangerous: scenarios with a collision, TTC, drivable, comfort or direction "
@@ -196,7 +197,7 @@ class ResultTable:
 
     def to_html(self, *, ci: bool = True) -> str:
         """An HTML ``<table>`` (no styles of its own; the report adds CSS)."""
-        head = self._header(ci=False)
+        head = self._header(ci=ci)
         out = [f"<table class='results'><caption>{html.escape(self.title)}</caption>",
                "<thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead>",
                "<tbody>"]
@@ -401,13 +402,20 @@ def per_type_scores(records: Iterable[Mapping[str, Any]]
             for k, d in out.items()}
 
 
-def runtime_table(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Runtime accounting per (planner, mode): planner time, LLM call rate, latency, tokens."""
+def runtime_table(records: Iterable[Mapping[str, Any]], order: Sequence[str] = ()
+                  ) -> list[dict[str, Any]]:
+    """Runtime accounting per (planner, mode): planner time, LLM call rate, latency, tokens.
+
+    Rows are sorted by mode, then by ``order`` (planner labels), then by appearance.
+    """
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for r in records:
         groups.setdefault((r["planner"], r["mode"]), []).append(r)
+    labels = list(dict.fromkeys([*order, *(p for p, _ in groups)]))
+    rank = {(p, m): (mi, labels.index(p)) for p, m in groups
+            for mi in [MODES.index(m) if m in MODES else len(MODES)]}
     out = []
-    for (planner, mode), rs in groups.items():
+    for (planner, mode), rs in sorted(groups.items(), key=lambda kv: rank[kv[0]]):
         steps = sum(int(r["num_steps"] or 0) for r in rs)
         requests = sum(int(r["llm_requests"] or 0) for r in rs)
         llm_steps = sum(int(r["llm_steps"] or 0) for r in rs)
