@@ -1,0 +1,405 @@
+"""Shared machinery of the LLM-Assist planners: client handling, the query loop, the choice.
+
+The loop of a triggered step (paper, Sec. 3 and supplement): candidate 0 is PDM-Closed's own
+result; each query asks the LLM (or the search schedule) for a new candidate, which PDM's
+scorer rates; the loop ends as soon as a candidate *clears* the triggers (no threshold fires on
+it) or the query budget is spent. The choice then takes, among the candidates scoring at least
+as well as PDM's default in the same evaluation, a clearing one first, then the highest score,
+then the earliest. So the chosen trajectory never scores below PDM's under PDM's scorer, and
+with no usable candidate PDM's result stands.
+
+Failure is normal: a timeout, refusal, empty or truncated reply, parse error, out-of-range or
+rejected parameter set makes that query a failed candidate with its reason logged; nothing the
+LLM does can raise out of ``compute_planner_trajectory``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from llm_assist.llm.client import LLMClient
+from llm_assist.llm.config import LLMConfig, make_client
+from llm_assist.llm.errors import (
+    LLMConstraintUnsupportedError,
+    LLMError,
+    LLMReplyError,
+    LLMTruncatedError,
+)
+from llm_assist.llm.types import ChatMessage, Completion, OutputConstraint, SamplingParams
+from llm_assist.planners.assist.config import AssistConfig
+from llm_assist.planners.assist.params import ParValue
+from llm_assist.planners.assist.pdm_view import PDMOutcome, ProposalScores
+from llm_assist.planners.assist.prompts import prompt_hash
+from llm_assist.planners.assist.reasoning_log import (
+    CallRecord,
+    CandidateRecord,
+    QueryRecord,
+    ReasoningLog,
+)
+from llm_assist.planners.assist.scene_text import EntityNamer, ProposalRow
+from llm_assist.planners.assist.trigger import Trigger, TriggerDecision
+from llm_assist.sim.planner import Planner, PlannerInitialization, PlannerInput, Trajectory
+from llm_assist.world.scenario import Scenario
+
+__all__ = ["AssistPlannerBase", "Candidate", "clear_client_cache", "derive_seed", "select"]
+
+_log = logging.getLogger(__name__)
+
+_CLIENTS: dict[LLMConfig, LLMClient] = {}
+_CLIENTS_LOCK = threading.Lock()
+
+
+def clear_client_cache() -> None:
+    """Forget the shared clients built from configs (closing those that can be closed)."""
+    with _CLIENTS_LOCK:
+        for c in _CLIENTS.values():
+            close = getattr(c, "close", None)
+            if callable(close):
+                close()
+        _CLIENTS.clear()
+
+
+def _shared_client(config: LLMConfig) -> LLMClient:
+    """One client per config per process: a local model is loaded once, not per scenario."""
+    with _CLIENTS_LOCK:
+        client = _CLIENTS.get(config)
+        if client is None:
+            client = make_client(config)
+            _CLIENTS[config] = client
+        return client
+
+
+def derive_seed(base: int, iteration: int, query: int) -> int:
+    """A reproducible per-(step, query) seed in [0, 2**31)."""
+    h = hashlib.sha256(f"{base}:{iteration}:{query}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A candidate trajectory of one triggered step.
+
+    Attributes:
+        index: 0 = PDM's default; then in the order produced.
+        source: ``"pdm"``, ``"llm"`` or ``"search"``.
+        trajectory: The trajectory, or None when the candidate failed.
+        score: Its predicted score, or None when it failed.
+        reference_score: PDM's default score in the same evaluation.
+        metrics: Sub-scores.
+        cleared: Whether it resolves the triggers.
+        emergency_brake: Whether the brake fired for it.
+        args: PAR parameters, if any.
+        waypoints: UNC waypoints (scene frame), if any.
+        outcome: The PDM evaluation, if any (its score table feeds back to the LLM).
+        query: The query that produced it.
+        error: Why it failed.
+    """
+
+    index: int
+    source: str
+    trajectory: Trajectory | None = None
+    score: float | None = None
+    reference_score: float | None = None
+    metrics: Mapping[str, float] = field(default_factory=dict)
+    cleared: bool = False
+    emergency_brake: bool = False
+    args: Mapping[str, ParValue] | None = None
+    waypoints: tuple[tuple[float, float], ...] | None = None
+    outcome: PDMOutcome | None = None
+    query: int | None = None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether it produced a scored trajectory."""
+        return self.trajectory is not None and self.score is not None
+
+    @property
+    def eligible(self) -> bool:
+        """Scored and at least as good as PDM's default in the same evaluation."""
+        if not self.ok:
+            return False
+        assert self.score is not None
+        ref = self.reference_score
+        return ref is None or self.score >= ref - 1e-12
+
+    def record(self) -> CandidateRecord:
+        """The log form."""
+        args = None if self.args is None else {k: list(v) if isinstance(v, tuple) else v
+                                                for k, v in self.args.items()}
+        return CandidateRecord(self.index, self.source, self.query, args, self.waypoints,
+                               self.score, self.reference_score, dict(self.metrics),
+                               self.cleared, self.emergency_brake, self.error)
+
+
+def select(candidates: Sequence[Candidate]) -> int:
+    """Index (into ``candidates``) of the choice: eligible, clearing first, best, earliest."""
+    best = 0
+    key: tuple[bool, float] | None = None
+    for i, c in enumerate(candidates):
+        if not c.eligible:
+            continue
+        assert c.score is not None
+        k = (c.cleared, c.score)
+        if key is None or k > key:
+            best, key = i, k
+    return best
+
+
+@dataclass
+class QueryOutcome:
+    """What one query step produced (internal to the loop)."""
+
+    candidate: Candidate | None = None
+    query: QueryRecord | None = None
+    stop: bool = False
+
+
+@dataclass
+class Asked:
+    """One reply of a request, or why there is none (``fatal``: stop querying this step)."""
+
+    text: str | None
+    completion: Completion | None
+    error: str | None
+    fatal: bool
+    constrained: bool
+
+
+def score_rows(scores: ProposalScores) -> list[ProposalRow]:
+    """Predicted-score table rows of a PDM evaluation."""
+    return [ProposalRow(float(scores.total[i]), scores.params[i])
+            for i in range(scores.num_proposals) if i < len(scores.params)]
+
+
+def diagnosis(outcome: PDMOutcome) -> str:
+    """One line naming the failing sub-scores of PDM's best proposal."""
+    m = outcome.scores.best_metrics
+    bad = [f"{k}={v:.2f}" for k, v in m.items() if v < 1.0]
+    text = (f"best proposal {outcome.scores.best_index} scores "
+            f"{outcome.scores.best_score:.2f}")
+    text += "; low sub-scores: " + ", ".join(bad) if bad else "; no sub-score below 1"
+    if outcome.scores.emergency_brake:
+        text += "; the emergency brake fired"
+    return text
+
+
+class AssistPlannerBase(Planner):
+    """Common base of PAR, UNC, LLM-only and search-assist.
+
+    Args:
+        client: An LLM client, an :class:`LLMConfig` to build one (shared per process), or
+            None for the default config (the embedded local model).
+        config: Planner settings.
+    """
+
+    name = "llm_assist_base"
+
+    def __init__(self, client: LLMClient | LLMConfig | None = None,
+                 config: AssistConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or AssistConfig()
+        self._client_spec = client
+        self._client: LLMClient | None = client if not isinstance(client, LLMConfig | None) \
+            else None
+        self._client_error: str | None = None
+        self._grammar_supported = True
+        self.trigger = Trigger(self.config.trigger)
+        self.namer = EntityNamer()
+        self.log = ReasoningLog(self.config.log_dir)
+        self._init: PlannerInitialization | None = None
+        self._report: dict[str, Any] = {}
+        self._scenario_key: str | None = None
+        self._scenario_count = 0
+        self.stats = {"steps": 0, "calls": 0, "queries": 0, "llm_time_s": 0.0,
+                      "failed_queries": 0, "chosen_llm": 0}
+
+    # ------------------------------------------------------------------------ lifecycle
+    def set_scenario_key(self, key: str) -> None:
+        """Name the next scenario's reasoning log (the runner may call this before initialize)."""
+        self._scenario_key = key
+
+    def _start(self, initialization: PlannerInitialization, scenario: Scenario | None) -> None:
+        self._init = initialization
+        self.trigger.initialize(initialization)
+        self.namer.reset()
+        self._scenario_count += 1
+        key = self._scenario_key or (scenario.token if scenario is not None else None)
+        if key is None:
+            digest = hashlib.sha256(
+                ("|".join(initialization.route_roadblock_ids)
+                 + repr(tuple(round(float(v), 3) for v in initialization.mission_goal))).encode()
+            ).hexdigest()[:10]
+            key = f"{self.name}-{self._scenario_count:04d}-{digest}"
+        self._scenario_key = None
+        self.log.start(key)
+        self._report = {}
+        self.stats = dict.fromkeys(self.stats, 0)
+        self.stats["llm_time_s"] = 0.0
+
+    @property
+    def initialization(self) -> PlannerInitialization:
+        """The current scenario's initialization (after ``initialize``)."""
+        if self._init is None:
+            raise RuntimeError(f"{self.name}: initialize() was not called")
+        return self._init
+
+    def report(self) -> dict[str, Any]:
+        """JSON-safe details of the last step (``llm_call`` holds the reasoning record)."""
+        return self._report
+
+    # ------------------------------------------------------------------------ LLM access
+    @property
+    def client(self) -> LLMClient | None:
+        """The LLM client, built on first use; None (with the reason logged) if unavailable."""
+        if self._client is None and self._client_error is None:
+            spec = self._client_spec if isinstance(self._client_spec, LLMConfig) else LLMConfig()
+            try:
+                self._client = _shared_client(spec)
+            except Exception as exc:  # a missing backend must not stop the simulation
+                self._client_error = f"{type(exc).__name__}: {exc}"
+                _log.warning("%s: LLM backend unavailable, PDM-Closed drives alone: %s",
+                             self.name, self._client_error)
+        return self._client
+
+    def _sampling(self, iteration: int, query: int,
+                  constraint: OutputConstraint | None) -> SamplingParams:
+        cfg = self.config
+        max_tokens = cfg.max_tokens
+        if constraint is not None and constraint.max_output_bytes:
+            max_tokens = max(max_tokens, constraint.max_output_bytes)
+        return SamplingParams(temperature=cfg.temperature, top_p=cfg.top_p,
+                              seed=derive_seed(cfg.seed, iteration, query),
+                              max_tokens=max_tokens, timeout_s=cfg.timeout_s)
+
+    def _ask(self, messages: Sequence[ChatMessage], iteration: int, query: int,
+             constraint: OutputConstraint | None, n: int = 1) -> list[Asked]:
+        """Send one request; every failure becomes an ``Asked`` with an error, never raises."""
+        client = self.client
+        if client is None:
+            return [Asked(None, None, f"backend unavailable: {self._client_error}", True,
+                           False)] * n
+        if not self._grammar_supported:
+            constraint = None
+        for _ in range(2):  # the second pass only after an unsupported constraint
+            params = self._sampling(iteration, query, constraint)
+            try:
+                comps = client.complete(messages, params, constraint, n)
+                return [Asked(c.text, c, None, False, constraint is not None) for c in comps]
+            except LLMConstraintUnsupportedError:
+                self._grammar_supported = False
+                constraint = None
+                continue
+            except LLMTruncatedError as exc:
+                # Parse what arrived: a block closed before the cut-off still counts.
+                out = [Asked(c.text, c, None, False, constraint is not None)
+                       for c in exc.completions]
+                return out + [Asked(None, None, "truncated", False, False)] * (n - len(out))
+            except LLMReplyError as exc:
+                return [Asked(None, None, f"{type(exc).__name__}: {exc}", False,
+                               constraint is not None)] * n
+            except LLMError as exc:
+                return [Asked(None, None, f"{type(exc).__name__}: {exc}", True,
+                               constraint is not None)] * n
+            except Exception as exc:  # a backend bug must not stop the simulation either
+                _log.exception("%s: LLM client raised unexpectedly", self.name)
+                return [Asked(None, None, f"{type(exc).__name__}: {exc}", True, False)] * n
+        return [Asked(None, None, "no attempt made", True, False)] * n
+
+    def _ask_one(self, messages: Sequence[ChatMessage], iteration: int, query: int,
+                 constraint: OutputConstraint | None) -> Asked:
+        """:meth:`_ask` for a single completion."""
+        return self._ask(messages, iteration, query, constraint, 1)[0]
+
+    @staticmethod
+    def _query_record(index: int, messages: Sequence[ChatMessage], new: Sequence[ChatMessage],
+                      asked: Asked, parse: Mapping[str, Any] | None,
+                      candidate: int | None) -> QueryRecord:
+        full = "\n".join(f"{m.role}:{m.content}" for m in messages)
+        c = asked.completion
+        return QueryRecord(
+            index=index, prompt_hash=prompt_hash(full),
+            prompt=tuple(m.to_dict() for m in new), reply=asked.text,
+            finish_reason=None if c is None else c.finish_reason,
+            latency_s=0.0 if c is None else c.latency_s,
+            prompt_tokens=0 if c is None else c.prompt_tokens,
+            completion_tokens=0 if c is None else c.completion_tokens,
+            model_id="" if c is None else c.model_id, cached=False if c is None else c.cached,
+            parse=parse, backend_error=asked.error, candidate=candidate,
+            constrained=asked.constrained,
+        )
+
+    # ------------------------------------------------------------------------ the loop
+    def _run_loop(self, planner_input: PlannerInput, decision: TriggerDecision,
+                  cand0: Candidate, propose: Callable[[int, int], QueryOutcome],
+                  system_hash: str) -> Candidate:
+        """Query until a candidate clears or the budget is spent; choose; log; report."""
+        candidates = [cand0]
+        queries: list[QueryRecord] = []
+        stop_reason = "budget"
+        t0 = time.perf_counter()
+        for q in range(self.config.max_queries):
+            out = propose(q, len(candidates))
+            if out.query is not None:
+                queries.append(out.query)
+            if out.candidate is not None:
+                candidates.append(out.candidate)
+                if not out.candidate.ok:
+                    self.stats["failed_queries"] += 1
+                elif out.candidate.cleared and out.candidate.eligible:
+                    stop_reason = "cleared"
+                    break
+            if out.stop:
+                stop_reason = "backend_error"
+                break
+        chosen = candidates[select(candidates)]
+        llm_time = sum(r.latency_s for r in queries) if queries else time.perf_counter() - t0
+        record = CallRecord(
+            planner=self.name, step=planner_input.iteration, time_us=planner_input.now_us,
+            trigger=tuple(decision.to_list()), system_prompt_hash=system_hash,
+            queries=tuple(queries), candidates=tuple(c.record() for c in candidates),
+            chosen=chosen.index, stop_reason=stop_reason, llm_time_s=llm_time,
+            scenario=self.log.scenario,
+        )
+        self.stats["calls"] += 1
+        self.stats["queries"] += len(queries) if queries else len(candidates) - 1
+        self.stats["llm_time_s"] += llm_time
+        if chosen.source != "pdm":
+            self.stats["chosen_llm"] += 1
+        self._report["llm_call"] = self.log.add(record)
+        self._report["chosen_source"] = chosen.source
+        self._report["llm_time_s"] = round(llm_time, 6)
+        return chosen
+
+    def _base_report(self, outcome: PDMOutcome | None, decision: TriggerDecision,
+                     pdm_report: Mapping[str, Any] | None) -> None:
+        self.stats["steps"] += 1
+        rep: dict[str, Any] = {
+            "trigger": decision.to_list(),
+            "llm_called": decision.fired,
+            "chosen_source": "pdm",
+            "llm_time_s": 0.0,
+        }
+        if outcome is not None:
+            rep["pdm_scores"] = outcome.scores.summary()
+        if pdm_report:
+            rep["pdm"] = dict(pdm_report)
+        self._report = rep
+
+    def summary(self) -> dict[str, Any]:
+        """Call rate, queries per call and LLM time per step of the current scenario."""
+        s = self.stats
+        steps = max(1, int(s["steps"]))
+        calls = int(s["calls"])
+        return {
+            "steps": int(s["steps"]), "calls": calls, "call_rate": calls / steps,
+            "queries": int(s["queries"]), "queries_per_call": s["queries"] / calls if calls else 0.0,
+            "failed_queries": int(s["failed_queries"]), "chosen_llm": int(s["chosen_llm"]),
+            "llm_time_s": float(s["llm_time_s"]), "llm_time_per_step_s": s["llm_time_s"] / steps,
+        }

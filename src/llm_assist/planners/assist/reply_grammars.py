@@ -1,0 +1,86 @@
+"""GBNF grammars of replies in the paper's own output formats (for grammar-capable backends).
+
+``llm_assist.llm.grammars`` offers a reasoning-first PAR grammar that always sets every
+parameter, and a JSON UNC grammar. These two follow the prompt listings instead, so the prompt
+and the constraint never disagree:
+
+* PAR: a python block of 0..8 ``new_args["name"] = value`` lines (only the changed
+  parameters, as the prompt asks), then ``Reasoning: ...``;
+* UNC: ``Trajectory: [(x, y), (x, y), (x, y), (x, y)]``, then ``Reasoning: ...``.
+
+Numbers have bounded digits so even a 135M model cannot ramble; values are still validated by
+:mod:`llm_assist.planners.assist.parsing` after decoding.
+"""
+
+from __future__ import annotations
+
+from llm_assist.llm.grammars import gbnf_literal
+from llm_assist.llm.types import OutputConstraint
+from llm_assist.planners.assist.params import PAR_KEYS, PAR_SPECS, ParamKind
+
+__all__ = ["par_paper_grammar", "unc_paper_grammar"]
+
+# Printable ASCII without the backtick.
+_TEXT = r"[ -_a-~]"
+
+
+def par_paper_grammar(max_reason_chars: int = 200, max_list_len: int = 5,
+                      include_brake: bool = True) -> OutputConstraint:
+    """The PAR reply as the paper's prompt shows it: a python block, then the rationale.
+
+    Args:
+        max_reason_chars: Longest rationale.
+        max_list_len: Longest list of offsets or speed fractions.
+        include_brake: Whether ``emergency_brake`` may be set.
+    """
+    if not 1 <= max_list_len <= 10 or not 0 <= max_reason_chars <= 2000:
+        raise ValueError("need 1 <= max_list_len <= 10 and 0 <= max_reason_chars <= 2000")
+    keys = [k for k in PAR_KEYS if include_brake or k != "emergency_brake"]
+    more = max_list_len - 1
+    rules: list[str] = []
+    longest = 0
+    for i, key in enumerate(keys):
+        kind = PAR_SPECS[key].kind
+        head = f'new_args["{key}"] = '
+        if key == "lateral_offsets":
+            body = f'"[" snum (", " snum){{0,{more}}} "]"'
+            longest = max(longest, len(head) + 2 + max_list_len * 7)
+        elif key == "speed_limit_fraction":
+            body = f'"[" frac (", " frac){{0,{more}}} "]"'
+            longest = max(longest, len(head) + 2 + max_list_len * 6)
+        elif kind == ParamKind.FLAG:
+            body = '("0.0" | "1.0")'
+        else:
+            body = "unum"
+        longest = max(longest, len(head) + 6)
+        rules.append(f"p{i} ::= {gbnf_literal(head)} {body} \"\\n\"")
+    stmt = " | ".join(f"p{i}" for i in range(len(keys)))
+    lines = [
+        f'root ::= "```python\\n" stmt{{0,{len(keys)}}} "```\\nReasoning: " reason',
+        f"stmt ::= {stmt}",
+        *rules,
+        f"reason ::= {_TEXT}{{1,{max(1, max_reason_chars)}}}",
+        'snum ::= "-"? unum',
+        'unum ::= [0-9] [0-9]? "." [0-9] [0-9]?',
+        # Fractions in (0, 1]: 0.0 would make IDM's target speed zero.
+        'frac ::= "0." ([1-9] [0-9]? | "0" [1-9]) | "1.0"',
+    ]
+    max_bytes = 10 + len(keys) * (longest + 1) + 15 + max(1, max_reason_chars)
+    return OutputConstraint.gbnf("\n".join(lines) + "\n", name="par_paper",
+                                 max_output_bytes=max_bytes)
+
+
+def unc_paper_grammar(num_waypoints: int = 4, max_reason_chars: int = 200) -> OutputConstraint:
+    """The UNC reply as the paper's prompt shows it: the trajectory line, then the rationale."""
+    if not 1 <= num_waypoints <= 16 or not 0 <= max_reason_chars <= 2000:
+        raise ValueError("need 1 <= num_waypoints <= 16 and 0 <= max_reason_chars <= 2000")
+    pts = " \", \" ".join(["wp"] * num_waypoints)
+    lines = [
+        f'root ::= "Trajectory: [" {pts} "]\\nReasoning: " reason',
+        'wp ::= "(" num ", " num ")"',
+        'num ::= "-"? [0-9] [0-9]? [0-9]? "." [0-9] [0-9]?',
+        f"reason ::= {_TEXT}{{1,{max(1, max_reason_chars)}}}",
+    ]
+    max_bytes = 14 + num_waypoints * 20 + 13 + max(1, max_reason_chars)
+    return OutputConstraint.gbnf("\n".join(lines) + "\n", name="unc_paper",
+                                 max_output_bytes=max_bytes)

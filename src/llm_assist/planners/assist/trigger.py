@@ -1,0 +1,253 @@
+"""When to call the LLM: thresholds on PDM's predicted scores plus optional absolute triggers.
+
+Score triggers (the paper's gate) compare PDM's *best* proposal with thresholds: its total
+predicted score and its sub-scores (collision, drivable, direction, TTC, comfort, progress).
+PDM's progress is relative to its best proposal (and set to 1 for all when none moves more than
+0.1 m), so a car stuck behind an obstacle can score 1.0 and never call the LLM. Two absolute
+triggers cover that (both off in the paper preset):
+
+* **stuck**: the ego has been slower than ``stuck_speed_mps`` for ``stuck_time_s`` while its
+  route is free (no red light on the route within ``free_route_lookahead_m`` ahead, and the
+  mission goal farther than ``goal_radius_m``);
+* **emergency brake**: PDM's emergency brake fired this step.
+
+Every decision lists all the reasons that fired, in a fixed order, for the reasoning log.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from llm_assist.core.geometry import to_local
+from llm_assist.core.indices import EgoIndex, TrafficLightStatus
+from llm_assist.planners.assist.pdm_view import PDMOutcome, ProposalScores
+from llm_assist.sim.planner import PlannerInitialization, PlannerInput
+
+__all__ = ["Trigger", "TriggerConfig", "TriggerDecision", "TriggerReason"]
+
+_METRIC_FIELDS = (
+    ("collision", "collision_below"),
+    ("drivable", "drivable_below"),
+    ("direction", "direction_below"),
+    ("ttc", "ttc_below"),
+    ("comfort", "comfort_below"),
+    ("progress", "progress_below"),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class TriggerConfig:
+    """Thresholds of the invocation policy; ``None`` disables a trigger.
+
+    A score trigger fires when the best proposal's value is strictly below its threshold.
+
+    Attributes:
+        total_below: On the total predicted score.
+        collision_below: On the no-at-fault-collision sub-score (1, 0.5 static object, 0).
+        drivable_below: On drivable-area compliance (1 or 0).
+        direction_below: On driving-direction compliance (1, 0.5, 0).
+        ttc_below: On time-to-collision (1 or 0).
+        comfort_below: On comfort (1 or 0).
+        progress_below: On normalised progress.
+        stuck_speed_mps: Speed below which the ego counts as stopped (None: no stuck trigger).
+        stuck_time_s: How long it must be stopped.
+        free_route_lookahead_m: Red lights on the route this far ahead make the route not free.
+        goal_radius_m: Within this distance of the mission goal, stopping is expected.
+        on_emergency_brake: Fire when PDM's emergency brake fired.
+        always: Fire on every step (LLM-only planner, tests).
+    """
+
+    total_below: float | None = 0.8
+    collision_below: float | None = 1.0
+    drivable_below: float | None = 1.0
+    direction_below: float | None = None
+    ttc_below: float | None = 1.0
+    comfort_below: float | None = 1.0
+    progress_below: float | None = None
+    stuck_speed_mps: float | None = None
+    stuck_time_s: float = 3.0
+    free_route_lookahead_m: float = 30.0
+    goal_radius_m: float = 5.0
+    on_emergency_brake: bool = False
+    always: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("total_below", *(f for _, f in _METRIC_FIELDS)):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and 0.0 <= v <= 1.0 + 1e-9):
+                raise ValueError(f"TriggerConfig.{name} must be in [0, 1] or None, got {v}")
+        if self.stuck_speed_mps is not None and not (
+            math.isfinite(self.stuck_speed_mps) and self.stuck_speed_mps > 0
+        ):
+            raise ValueError("stuck_speed_mps must be > 0 or None")
+        for name in ("stuck_time_s", "free_route_lookahead_m", "goal_radius_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"TriggerConfig.{name} must be >= 0, got {v}")
+
+
+@dataclass(frozen=True, slots=True)
+class TriggerReason:
+    """One trigger that fired.
+
+    Attributes:
+        name: ``"total"``, a metric name, ``"stuck"``, ``"emergency_brake"`` or ``"always"``.
+        value: The observed value (score, seconds stuck, 1 for events).
+        threshold: The threshold it crossed.
+    """
+
+    name: str
+    value: float
+    threshold: float
+
+    def __str__(self) -> str:
+        if self.name == "stuck":
+            return f"stuck {self.value:.1f}s>={self.threshold:.1f}s"
+        if self.name in ("emergency_brake", "always"):
+            return self.name
+        return f"{self.name}={self.value:.2f}<{self.threshold:.2f}"
+
+
+@dataclass(frozen=True, slots=True)
+class TriggerDecision:
+    """The reasons that fired at one step (empty: do not call the LLM)."""
+
+    reasons: tuple[TriggerReason, ...] = ()
+
+    @property
+    def fired(self) -> bool:
+        """Whether the LLM is called."""
+        return bool(self.reasons)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the reasons."""
+        return tuple(r.name for r in self.reasons)
+
+    def to_list(self) -> list[dict[str, Any]]:
+        """JSON-ready form."""
+        return [{"name": r.name, "value": round(r.value, 6), "threshold": r.threshold,
+                 "text": str(r)} for r in self.reasons]
+
+
+class Trigger:
+    """The invocation policy, with the little state the stuck timer needs (reset per scenario).
+
+    Args:
+        config: Thresholds.
+    """
+
+    def __init__(self, config: TriggerConfig | None = None) -> None:
+        self.config = config or TriggerConfig()
+        self._init: PlannerInitialization | None = None
+        self._route_connectors: frozenset[str] = frozenset()
+        self._below_since_us: int | None = None
+        self._last_now_us: int | None = None
+
+    def initialize(self, initialization: PlannerInitialization) -> None:
+        """Start a scenario: remember the route's lane connectors and reset the stuck timer."""
+        self._init = initialization
+        m = initialization.map
+        self._route_connectors = frozenset(
+            lid for rb in initialization.route_roadblock_ids if rb in m.roadblocks
+            for lid in m.roadblocks[rb].lane_ids if m.lanes[lid].is_connector
+        )
+        self._below_since_us = None
+        self._last_now_us = None
+
+    # ----------------------------------------------------------------------------- scores
+
+    def score_reasons(self, scores: ProposalScores) -> list[TriggerReason]:
+        """The score triggers that fire for a set of proposals (its best proposal)."""
+        cfg = self.config
+        out: list[TriggerReason] = []
+        best = scores.best_score
+        if cfg.total_below is not None and best < cfg.total_below:
+            out.append(TriggerReason("total", best, cfg.total_below))
+        metrics = scores.best_metrics
+        for metric, field_name in _METRIC_FIELDS:
+            thr = getattr(cfg, field_name)
+            if thr is not None and metric in metrics and metrics[metric] < thr:
+                out.append(TriggerReason(metric, metrics[metric], thr))
+        return out
+
+    # ----------------------------------------------------------------------------- stuck
+
+    def stuck_seconds(self, planner_input: PlannerInput) -> float:
+        """Seconds the ego has been below the stuck speed (0 if moving or disabled).
+
+        Uses the input buffer to look back on the first call, then a timer across steps.
+        """
+        v_min = self.config.stuck_speed_mps
+        if v_min is None:
+            return 0.0
+        now = planner_input.now_us
+        speeds = np.hypot(planner_input.ego_states[:, EgoIndex.VELOCITY_X],
+                          planner_input.ego_states[:, EgoIndex.VELOCITY_Y])
+        if speeds[-1] >= v_min:
+            self._below_since_us = None
+        elif self._below_since_us is None or self._last_now_us is None or now <= self._last_now_us:
+            # First slow sample seen: look back through the buffer for the start of the stop.
+            k = len(speeds) - 1
+            while k > 0 and speeds[k - 1] < v_min:
+                k -= 1
+            self._below_since_us = int(planner_input.time_us[k])
+        self._last_now_us = now
+        return 0.0 if self._below_since_us is None else (now - self._below_since_us) / 1e6
+
+    def route_is_free(self, planner_input: PlannerInput) -> bool:
+        """No red light on the route close ahead, and the mission goal not reached."""
+        cfg = self.config
+        ego = planner_input.ego_state[:3]
+        init = self._init
+        if init is not None:
+            goal = init.mission_goal
+            if math.hypot(goal[0] - ego[0], goal[1] - ego[1]) <= cfg.goal_radius_m:
+                return False
+            for lane_id, status in planner_input.traffic_lights.items():
+                if status != TrafficLightStatus.RED or lane_id not in self._route_connectors:
+                    continue
+                entry = init.map.lanes[lane_id].baseline.xy[0]
+                local = to_local(entry, ego)
+                if -2.0 <= local[0] <= cfg.free_route_lookahead_m and abs(local[1]) < 10.0:
+                    return False
+        return True
+
+    # ----------------------------------------------------------------------------- decision
+
+    def decide(self, planner_input: PlannerInput, outcome: PDMOutcome | None) -> TriggerDecision:
+        """Which triggers fire at this step, given PDM's own result (None for LLM-only)."""
+        cfg = self.config
+        reasons: list[TriggerReason] = []
+        if cfg.always:
+            reasons.append(TriggerReason("always", 1.0, 1.0))
+        if outcome is not None:
+            reasons.extend(self.score_reasons(outcome.scores))
+            if cfg.on_emergency_brake and outcome.scores.emergency_brake:
+                reasons.append(TriggerReason("emergency_brake", 1.0, 1.0))
+        stuck_s = self.stuck_seconds(planner_input)
+        if (cfg.stuck_speed_mps is not None and stuck_s >= cfg.stuck_time_s
+                and self.route_is_free(planner_input)):
+            reasons.append(TriggerReason("stuck", stuck_s, cfg.stuck_time_s))
+        return TriggerDecision(tuple(reasons))
+
+    def clears(self, decision: TriggerDecision, candidate: PDMOutcome) -> bool:
+        """Whether a candidate resolves what triggered the call (ends the query loop early).
+
+        Score triggers must not fire on the candidate; if the brake triggered, the candidate's
+        brake must not fire; if the ego was stuck, the candidate must move at least 1 m.
+        """
+        if self.score_reasons(candidate.scores):
+            return False
+        names = decision.names
+        if "emergency_brake" in names and candidate.scores.emergency_brake:
+            return False
+        if "stuck" in names:
+            xy = candidate.trajectory.states[:, :2]
+            if float(np.hypot(*(xy[-1] - xy[0]))) < 1.0:
+                return False
+        return True
