@@ -246,3 +246,16 @@ def clean_centerline(xy: npt.ArrayLike) -> tuple[FloatArray, npt.NDArray[np.intp
     return pts, idx
 
 
+
+
+def turn_type(baseline: Path) -> str:
+    """nuPlan turn type of a connector from its heading change: STRAIGHT within 30 degrees,
+    LEFT / RIGHT beyond, UTURN beyond 150 degrees."""
+    dh = float(baseline.heading[-1] - baseline.heading[0])
+    if abs(dh) > np.deg2rad(150):
+        return "UTURN"
+    if dh > np.deg2rad(30):
+        return "LEFT"
+    if dh < -np.deg2rad(30):
+        return "RIGHT"
+    return "STRAIGHT"

@@ -57,6 +57,7 @@ from llm_assist.scenarios.importers.lanegeometry import (
     single_polygon,
     sliced_edges,
     strip_polygon,
+    turn_type,
 )
 from llm_assist.world.map import Area, Lane, Layer, Map, Roadblock
 
@@ -538,17 +539,6 @@ def _edge_path(edge: FloatArray, centre: FloatArray) -> Path:
     return Path(np.vstack([edge[0], edge[0] + d]))
 
 
-def _turn_type(baseline: Path) -> str:
-    dh = float(baseline.heading[-1] - baseline.heading[0])
-    if abs(dh) > np.deg2rad(150):
-        return "UTURN"
-    if dh > np.deg2rad(30):
-        return "LEFT"
-    if dh < -np.deg2rad(30):
-        return "RIGHT"
-    return "STRAIGHT"
-
-
 def _stop_line(strip: Strip, s: float, sid: str) -> Area:
     """A 0.5 m deep stop-line polygon across the lane at arc length ``s``."""
     s0, s1 = max(0.0, s - 0.25), min(strip.length, s + 0.25)
@@ -697,7 +687,7 @@ def _connector_records(
             c.id, rbc_of_conn[c.id], strip.polygon, base, left, right,
             min(limits) if limits else None, tuple(c.incoming), tuple(c.outgoing),
             is_connector=True, stop_line_ids=tuple(dict.fromkeys(stops)),
-            turn_type=_turn_type(base),
+            turn_type=turn_type(base),
         ))
     return records, tl_sources
 
