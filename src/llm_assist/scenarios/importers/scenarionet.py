@@ -219,14 +219,18 @@ def scenarios_from_description(
 
 # --------------------------------------------------------------------------------- conversion
 def _time_axis(meta: Mapping[str, Any], n: int) -> FloatArray:
+    """Sample times [s] from 0. Logged times within a quarter step of the nominal grid (Waymo's
+    0.09998 s jitter) are snapped to it, so that fixed-horizon planners see whole steps."""
+    rate = meta.get("sample_rate")
+    dt = float(rate) if isinstance(rate, int | float) and 0 < float(rate) < 10 else 0.1
+    grid = np.arange(n, dtype=np.float64) * dt
     ts = meta.get("ts")
     if ts is not None:
         t = np.asarray(ts, dtype=np.float64).reshape(-1)
         if len(t) == n and np.all(np.isfinite(t)) and np.all(np.diff(t) > 0):
-            return t - t[0]
-    rate = meta.get("sample_rate")
-    dt = float(rate) if isinstance(rate, int | float) and 0 < float(rate) < 10 else 0.1
-    return np.arange(n, dtype=np.float64) * dt
+            t = t - t[0]
+            return grid if np.max(np.abs(t - grid)) < dt / 4 else t
+    return grid
 
 
 def _speed_limit(feat: Mapping[str, Any], ftype: str, cfg: ScenarioNetConfig) -> float | None:
