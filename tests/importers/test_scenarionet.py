@@ -1,0 +1,228 @@
+"""ScenarioNet importer on the real Waymo and nuScenes samples, plus synthetic bad input."""
+
+from __future__ import annotations
+
+import gzip
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from llm_assist.core.geometry import box_corners, wrap_angle
+from llm_assist.core.indices import EgoIndex, ObjectType, TrafficLightStatus
+from llm_assist.scenarios.importers.errors import ScenarioImportError
+from llm_assist.scenarios.importers.scenarionet import (
+    ScenarioNetConfig,
+    import_scenarionet_file,
+    scenarios_from_description,
+)
+from llm_assist.scenarios.importers.windows import WindowConfig
+from llm_assist.world.files import load_scenario, save_scenario, scenario_equal
+from llm_assist.world.map import Layer
+from llm_assist.world.scenario import Scenario
+from tests.importers.replay import imported
+from tests.support.paths import shared_data_dir
+
+MAX_IMPORT_S = 2.0
+
+
+def _files(pattern: str) -> list[Path]:
+    return sorted(shared_data_dir("scenarionet").glob(pattern))
+
+
+@pytest.fixture(scope="module", params=["waymo_*.pkl.gz"])
+def waymo(request: pytest.FixtureRequest) -> list[Scenario]:
+    files = _files(request.param)
+    assert len(files) == 2
+    return [imported(f)[0][0] for f in files]
+
+
+@pytest.mark.parametrize("name", [
+    "waymo_2a1e44d405a6833f", "waymo_c403d5992cab9e0", "nuscenes_scene-0061",
+    "nuscenes_scene-0103", "nuscenes_scene-0553", "nuscenes_scene-0655"])
+def test_every_sample_imports_fast(name: str) -> None:
+    path = shared_data_dir("scenarionet") / f"{name}.pkl.gz"
+    scenarios, seconds = imported(path)
+    print(f"import {name}: {seconds:.2f} s CPU")  # reported by pytest -s
+    assert seconds < MAX_IMPORT_S
+    assert len(scenarios) == 1
+    s = scenarios[0]
+    assert s.scenario_type == "unknown" and s.metadata["source"] == "scenarionet"
+    if name.startswith("waymo"):  # 9.1 s log: full history, shorter scenario
+        assert (s.num_history, s.num_iterations) == (20, 71)
+    else:  # ~19 s log: a full 15 s nuPlan-length scenario
+        assert (s.num_history, s.num_iterations) == (20, 150)
+    assert np.allclose(np.diff(s.time_us), 100_000)
+    lanes = [ln for ln in s.map.lanes.values() if not ln.is_connector]
+    assert len(lanes) > 50 and len(s.map.roadblocks) > 50
+    assert s.route_roadblock_ids and s.tracks.num_tracks > 20
+
+
+def test_waymo_model_content(waymo: list[Scenario]) -> None:
+    for s in waymo:
+        m = s.map
+        lanes = [ln for ln in m.lanes.values() if not ln.is_connector]
+        conns = [ln for ln in m.lanes.values() if ln.is_connector]
+        # Lane graph: lanes and connectors alternate, every connector joins lanes.
+        assert conns and all(m.lanes[o].is_connector for ln in lanes for o in ln.outgoing)
+        assert all(not m.lanes[o].is_connector for c in conns for o in (*c.incoming, *c.outgoing))
+        assert sum(bool(c.incoming) and bool(c.outgoing) for c in conns) > 0.8 * len(conns)
+        # Speed limits everywhere (Waymo's own where given, defaults elsewhere).
+        assert all(ln.speed_limit_mps is not None and ln.speed_limit_mps > 0
+                   for ln in m.lanes.values())
+        # Roadblocks group several lanes; roadblock connectors alternate with roadblocks.
+        assert max(len(rb.lane_ids) for rb in m.roadblocks.values() if not rb.is_connector) >= 3
+        for rb in m.roadblocks.values():
+            assert all(m.roadblocks[o].is_connector != rb.is_connector for o in rb.outgoing)
+        # Tracks: vehicles and pedestrians with finite valid states.
+        types = set(s.tracks.types.tolist())
+        assert {ObjectType.VEHICLE, ObjectType.PEDESTRIAN} <= types
+        # Traffic lights: 8 controlled lanes in each scene, on signalised connectors.
+        tl = s.traffic_lights
+        assert len(tl.connector_ids) == 8
+        assert all(m.lanes[c].is_connector and m.lanes[c].has_traffic_light
+                   for c in tl.connector_ids)
+        assert set(np.unique(tl.status).tolist()) <= {int(x) for x in TrafficLightStatus}
+        assert m.areas[Layer.CROSSWALK] and m.areas[Layer.INTERSECTION]
+        # Route: connected roadblocks, the first containing the ego at iteration 0.
+        route = s.route_roadblock_ids
+        assert len(route) >= 3
+        assert all(b in m.roadblocks[a].outgoing for a, b in zip(route, route[1:], strict=False))
+        x, y = s.initial_ego_state[:2]
+        assert any(rid in route for rid in m.objects_at_point(Layer.ROADBLOCK, x, y)
+                   + m.objects_at_point(Layer.ROADBLOCK_CONNECTOR, x, y))
+
+
+def test_waymo_lights_reflect_logged_states(waymo: list[Scenario]) -> None:
+    first, second = waymo
+    assert (first.traffic_lights.status == TrafficLightStatus.RED).any()
+    assert (second.traffic_lights.status == TrafficLightStatus.GREEN).all()
+
+
+def test_ego_is_rear_axle_and_kinematically_consistent(waymo: list[Scenario]) -> None:
+    path = shared_data_dir("scenarionet") / "waymo_2a1e44d405a6833f.pkl.gz"
+    with gzip.open(path) as fh:
+        raw = pickle.load(fh)  # our own reference data: plain pickle is fine in the test
+    sdc = raw["tracks"][raw["metadata"]["sdc_id"]]["state"]
+    s = waymo[0]
+    e = s.ego_states
+    centre = s.vehicle.rear_axle_to_center(e[:, :3])
+    np.testing.assert_allclose(centre[:, :2], sdc["position"][:91, :2], atol=1e-3)
+    speed = np.hypot(*sdc["velocity"][:91].T)
+    assert np.median(np.abs(e[:, EgoIndex.VELOCITY_X] - speed)) < 0.2
+    assert np.all(np.abs(e[:, EgoIndex.VELOCITY_Y]) < 1.0)
+    dh = wrap_angle(np.diff(e[:, EgoIndex.HEADING])) / 0.1
+    assert np.median(np.abs(e[1:-1, EgoIndex.ANGULAR_VELOCITY] - dh[1:])) < 0.05
+    v = e[:, EgoIndex.VELOCITY_X]
+    steer = np.arctan(s.vehicle.wheel_base_m * e[:, EgoIndex.ANGULAR_VELOCITY] / v)
+    np.testing.assert_allclose(e[:, EgoIndex.STEERING_ANGLE], steer, atol=1e-9)
+    assert np.all(np.abs(e[:, EgoIndex.ACCELERATION_X]) < 4.0)
+
+
+@pytest.mark.parametrize("pattern", ["waymo_*.pkl.gz", "nuscenes_*.pkl.gz"])
+def test_logged_ego_stays_on_the_drivable_area_in_the_driving_direction(pattern: str) -> None:
+    """Tracks and map line up: computed directly from the map."""
+    for path in _files(pattern):
+        s = imported(path)[0][0]
+        m, e = s.map, s.ego_states
+        centre = s.vehicle.rear_axle_to_center(e[:, :3])
+        corners = box_corners(centre, s.vehicle.length_m, s.vehicle.width_m).reshape(-1, 2)
+        on_lane = np.array([bool(a or b) for a, b in zip(
+            m.objects_at_points(Layer.LANE, corners),
+            m.objects_at_points(Layer.LANE_CONNECTOR, corners), strict=True)])
+        near = m.distance_to_drivable_area(corners) < 0.3
+        drivable = (on_lane | near).reshape(-1, 4).all(axis=1).mean()
+        agree = []
+        for (x, y, h), lane_ids, conn_ids in zip(
+                centre, m.objects_at_points(Layer.LANE, centre[:, :2]),
+                m.objects_at_points(Layer.LANE_CONNECTOR, centre[:, :2]), strict=True):
+            errors = [abs(float(wrap_angle(b.interpolate(b.project(np.array([x, y])))[2] - h)))
+                      for b in (m.lanes[i].baseline for i in (*lane_ids, *conn_ids))]
+            agree.append(bool(errors) and min(errors) < np.pi / 4)
+        assert drivable >= 0.9, f"{path.name}: drivable-area fraction {drivable:.2f}"
+        assert np.mean(agree) >= 0.9, f"{path.name}: driving-direction fraction {np.mean(agree)}"
+
+
+def test_windows_of_requested_length() -> None:
+    path = shared_data_dir("scenarionet") / "nuscenes_scene-0103.pkl.gz"
+    cfg = ScenarioNetConfig(window=WindowConfig(duration_s=5.0, stride_s=5.0))
+    scenarios = import_scenarionet_file(path, cfg)
+    assert len(scenarios) == 3  # 196 samples: iteration 0 at 2 s, 7 s, 12 s
+    assert [s.num_iterations for s in scenarios] == [50, 50, 50]
+    assert scenarios[0].map is scenarios[1].map
+    assert scenarios[1].time_us[scenarios[1].num_history] == 7_000_000
+    assert len({s.token for s in scenarios}) == 3
+
+
+def test_scenario_file_round_trip(tmp_path: Path) -> None:
+    s = imported(shared_data_dir("scenarionet") / "waymo_c403d5992cab9e0.pkl.gz")[0][0]
+    back = load_scenario(save_scenario(s, tmp_path / f"{s.token}.scn.npz"))
+    assert scenario_equal(s, back)
+
+
+# --------------------------------------------------------------------------------- bad input
+def _tiny_description() -> dict:
+    """A minimal nuScenes-like description: two lanes end to end, no connectivity."""
+    t = 40
+    x = np.linspace(0, 39, t)
+    ego = {"type": "VEHICLE", "state": {
+        "position": np.column_stack([x, np.zeros(t), np.zeros(t)]), "heading": np.zeros(t),
+        "velocity": np.column_stack([np.full(t, 10.0), np.zeros(t)]), "valid": np.ones(t),
+        "length": np.full(t, 4.5), "width": np.full(t, 2.0)}, "metadata": {}}
+    lane = {"type": "LANE_SURFACE_STREET"}
+    return {
+        "id": "tiny", "version": "test", "length": t,
+        "metadata": {"sdc_id": "ego", "dataset": "synthetic", "ts": np.arange(t) * 0.1},
+        "tracks": {"ego": ego},
+        "dynamic_map_states": {},
+        "map_features": {
+            "a": {**lane, "polyline": np.column_stack([np.linspace(-20, 20, 41), np.zeros(41)])},
+            "b": {**lane, "polyline": np.column_stack([np.linspace(20, 60, 41), np.zeros(41)])},
+        },
+    }
+
+
+def test_inferred_connectivity_and_defaults() -> None:
+    (s,) = scenarios_from_description(_tiny_description())
+    m = s.map
+    # a -> joint connector -> b, inferred from the touching end points.
+    assert m.lanes["a"].outgoing and m.lanes[m.lanes["a"].outgoing[0]].outgoing == ("b",)
+    assert m.lanes["a"].speed_limit_mps == pytest.approx(50 / 3.6)
+    assert s.num_history == 20 and s.num_iterations == 20
+    assert s.tracks.num_tracks == 0
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda d: d.pop("map_features"), "map_features"),
+    (lambda d: d["metadata"].update(sdc_id="nobody"), "sdc_id"),
+    (lambda d: d.update(map_features={}), "no lanes"),
+    (lambda d: d["tracks"]["ego"]["state"].update(heading=np.zeros(3)), "heading"),
+])
+def test_malformed_descriptions_name_the_problem(mutate, needle: str, tmp_path: Path) -> None:
+    d = _tiny_description()
+    mutate(d)
+    path = tmp_path / "bad.pkl"
+    path.write_bytes(pickle.dumps(d))
+    with pytest.raises(ScenarioImportError) as err:
+        import_scenarionet_file(path)
+    assert needle in str(err.value) and "bad.pkl" in str(err.value)
+
+
+def test_unreadable_and_unsafe_files(tmp_path: Path) -> None:
+    truncated = tmp_path / "truncated.pkl.gz"
+    truncated.write_bytes(gzip.compress(pickle.dumps(_tiny_description()))[:200])
+    garbage = tmp_path / "garbage.pkl"
+    garbage.write_bytes(os.urandom(64))
+
+    class Evil:
+        def __reduce__(self) -> tuple[object, tuple[str]]:
+            return (os.system, ("echo pwned",))
+
+    evil = tmp_path / "evil.pkl"
+    evil.write_bytes(pickle.dumps({"tracks": Evil()}))
+    for path, needle in ((truncated, "readable"), (garbage, "readable"), (evil, "unsafe")):
+        with pytest.raises(ScenarioImportError) as err:
+            import_scenarionet_file(path)
+        assert needle in str(err.value) and path.name in str(err.value)
