@@ -249,7 +249,7 @@ def write_db(path: Path, map_name: str = "us-nv-las-vegas-strip") -> tuple[str, 
         t_us = LOG_START_US + k * FRAME_US
         x, y = local_to_utm(np.array(ego_local(k * FRAME_US / 1e6)))[0]
         # Ego poses carry their own timestamps (slightly off the lidar_pc ones, as in nuPlan).
-        con.execute("INSERT INTO ego_pose VALUES (?, ?, ?, ?, ?, 0, ?, 0, 0, ?, ?, 0, 0, 0.05, 0, "
+        con.execute("INSERT INTO ego_pose VALUES (?, ?, ?, ?, ?, 0, ?, 0, 0, ?, ?, ?, 0, 0.05, 0, "
                     "0, 0, 0, 0, 32611)", (token(5, k), log, t_us + 1234, x, y, qw, qz,
                                             EGO_SPEED_MPS, 0.0))
     for s, ks in scene_frames.items():

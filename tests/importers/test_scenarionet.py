@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gzip
+import itertools
 import os
 import pickle
 from pathlib import Path
@@ -89,7 +90,7 @@ def test_waymo_model_content(waymo: list[Scenario]) -> None:
         # Route: connected roadblocks, the first containing the ego at iteration 0.
         route = s.route_roadblock_ids
         assert len(route) >= 3
-        assert all(b in m.roadblocks[a].outgoing for a, b in zip(route, route[1:], strict=False))
+        assert all(b in m.roadblocks[a].outgoing for a, b in itertools.pairwise(route))
         x, y = s.initial_ego_state[:2]
         assert any(rid in route for rid in m.objects_at_point(Layer.ROADBLOCK, x, y)
                    + m.objects_at_point(Layer.ROADBLOCK_CONNECTOR, x, y))

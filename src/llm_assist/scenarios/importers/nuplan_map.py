@@ -26,7 +26,7 @@ from __future__ import annotations
 import sqlite3
 from collections import defaultdict
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -325,6 +325,9 @@ class NuPlanMapSource:
                 turn_type=turn_type(base),
             ))
 
+        rank = {str(f): k for members in group_lanes.values()
+                for k, (_, f) in enumerate(sorted(members))}
+        records = [replace(r, index=rank[r.id]) if not r.is_connector else r for r in records]
         roadblocks: list[Roadblock] = []
         gin: dict[int, list[int]] = defaultdict(list)
         gout: dict[int, list[int]] = defaultdict(list)
