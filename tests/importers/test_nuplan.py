@@ -127,7 +127,7 @@ def test_map_lane_graph_as_the_devkit_builds_it(fixture: fx.NuPlanFixture) -> No
 
 def test_bad_map_files(tmp_path: Path) -> None:
     (tmp_path / "junk.gpkg").write_bytes(b"not sqlite at all" * 10)
-    with pytest.raises(ScenarioImportError, match="junk.gpkg"):
+    with pytest.raises(ScenarioImportError, match=r"junk\.gpkg"):
         NuPlanMapSource.load(tmp_path / "junk.gpkg")
     con = sqlite3.connect(tmp_path / "empty.gpkg")
     con.execute("CREATE TABLE gpkg_geometry_columns (table_name, column_name, srs_id)")
