@@ -73,3 +73,9 @@ def make_planner(name: str, **kwargs: Any) -> Planner:
 register_planner("log_replay", LogReplayPlanner)
 register_planner("idm", IDMPlanner)
 register_planner("constant_velocity", ConstantVelocityPlanner)
+
+# LLM-Assist planners (lazy: the LLM backends load only when one is built).
+register_lazy("llm_assist_par", "llm_assist.planners.assist.factory:make_par")
+register_lazy("llm_assist_unc", "llm_assist.planners.assist.factory:make_unc")
+register_lazy("llm_only", "llm_assist.planners.assist.factory:make_llm_only")
+register_lazy("search_assist", "llm_assist.planners.assist.factory:make_search")

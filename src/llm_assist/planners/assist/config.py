@@ -170,7 +170,10 @@ class AssistConfig:
                 bad = sorted(set(value) - sub_names)
                 if bad:
                     raise AssistConfigError(f"unknown {sub_cls.__name__} field(s) {bad}")
-                value = dataclasses.replace(getattr(self, key), **_tuples(value))
+                try:
+                    value = dataclasses.replace(getattr(self, key), **_tuples(value))
+                except (TypeError, ValueError) as exc:
+                    raise AssistConfigError(f"{key}: {exc}") from None
             resolved[key] = value
         try:
             return dataclasses.replace(self, **resolved)

@@ -85,10 +85,10 @@ PAR_SPECS: Mapping[str, ParamSpec] = MappingProxyType({
     for s in (
         ParamSpec("lateral_offsets", ParamKind.LIST, -3.5, 3.5, True, 7, "m",
                   "offset from the lane centreline, + = left"),
-        ParamSpec("speed_limit_fraction", ParamKind.LIST, 0.0, 1.0, False, 10, "",
-                  "fraction of the speed limit desired in free traffic"),
         ParamSpec("fallback_target_velocity", ParamKind.SCALAR, 0.0, 30.0, False, 10, "m/s",
                   "desired speed where the lane has no speed limit"),
+        ParamSpec("speed_limit_fraction", ParamKind.LIST, 0.0, 1.0, False, 10, "",
+                  "fraction of the speed limit desired in free traffic"),
         ParamSpec("min_gap_to_lead_agent", ParamKind.SCALAR, 0.0, 10.0, False, 10, "m",
                   "IDM minimum gap to the lead agent"),
         ParamSpec("headway_time", ParamKind.SCALAR, 0.0, 5.0, True, 10, "s",
@@ -103,7 +103,7 @@ PAR_SPECS: Mapping[str, ParamSpec] = MappingProxyType({
 })
 
 PAR_KEYS: tuple[str, ...] = tuple(PAR_SPECS)
-"""Parameter names in the paper's order of the score table."""
+"""Parameter names in the order of the paper's ``new_args`` dictionary and score table."""
 
 IDM_KEYS: tuple[str, ...] = tuple(k for k, s in PAR_SPECS.items() if s.kind == ParamKind.SCALAR)
 """Keys that may be lists zipped with ``speed_limit_fraction`` (PDM's policy parameters)."""

@@ -147,10 +147,14 @@ _DOCS: Mapping[str, str] = {
 }
 
 
+_DOC_ORDER = ("lateral_offsets", "speed_limit_fraction", "fallback_target_velocity",
+              "min_gap_to_lead_agent", "headway_time", "accel_max", "decel_max", "emergency_brake")
+
+
 def parameter_docs(defaults: Mapping[str, ParValue], keys: Sequence[str] = PAR_KEYS) -> str:
-    """One line per parameter: meaning, unit, default and allowed range."""
+    """One line per parameter (the listing's order): meaning, unit, default and range."""
     lines = []
-    for key in keys:
+    for key in (k for k in _DOC_ORDER if k in keys):
         d = defaults.get(key)
         text = _DOCS[key].format(d="None" if d is None else format_value(d, 2))
         lines.append(text + _range_words(key))
@@ -158,9 +162,7 @@ def parameter_docs(defaults: Mapping[str, ParValue], keys: Sequence[str] = PAR_K
 
 
 def _defaults_block(defaults: Mapping[str, ParValue], keys: Sequence[str]) -> str:
-    order = [k for k in ("lateral_offsets", "fallback_target_velocity", "speed_limit_fraction",
-                         "min_gap_to_lead_agent", "headway_time", "accel_max", "decel_max",
-                         "emergency_brake") if k in keys]
+    order = [k for k in PAR_KEYS if k in keys]
     return "\n".join(f'    "{k}": {format_value(defaults[k], 2)},' for k in order
                      if k in defaults)
 

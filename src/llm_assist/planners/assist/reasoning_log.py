@@ -199,15 +199,14 @@ class ReasoningLog:
         self.scenario = ""
         self._system_prompts: dict[str, str] = {}
         self._written_prompts: set[str] = set()
+        self._fresh = True
 
     def start(self, scenario: str) -> None:
-        """Begin a scenario (clears the records; the file is truncated on first write)."""
+        """Begin a scenario (clears the records; its file is created on the first record)."""
         self.records = []
         self.scenario = scenario
         self._written_prompts = set()
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            self.path.write_text("", encoding="utf-8")
+        self._fresh = True
 
     @property
     def path(self) -> Path:
@@ -231,8 +230,10 @@ class ReasoningLog:
             self._written_prompts.add(h)
         if self.log_dir is not None:
             try:
-                with self.path.open("a", encoding="utf-8") as fh:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                with self.path.open("w" if self._fresh else "a", encoding="utf-8") as fh:
                     fh.write(json.dumps(data, allow_nan=False) + "\n")
+                self._fresh = False
             except OSError:
                 pass  # logging must never stop a simulation
         return data

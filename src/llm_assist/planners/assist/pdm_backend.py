@@ -1,0 +1,184 @@
+"""The adapter from :class:`~llm_assist.planners.pdm.PDMClosedPlanner` to :class:`PDMBackend`.
+
+* :meth:`PDMClosedBackend.plan` is PDM-Closed's own ``compute_planner_trajectory`` (it
+  advances the planner exactly as running PDM-Closed alone would);
+* :meth:`PDMClosedBackend.evaluate` is ``PDMClosedPlanner.evaluate`` (same step, no advance);
+* :meth:`PDMClosedBackend.score_trajectory` scores an external trajectory beside the last
+  step's proposals: the trajectory's first 4 s become reference poses, which PDM's LQR +
+  bicycle simulation tracks as for its own proposals, and the scorer rates all of them
+  together (so progress is normalised jointly). PDM-Closed has no public hook for the step's
+  forecast and drivable map, so this rebuilds them from the planner's committed state; it reads
+  a few private attributes and says so in its error if they change.
+
+Parameter names: PDM's ``lateral_offsets`` are the extra paths besides the centerline; the PAR
+view lists every path including ``0.0`` (as the paper's ``new_args``), sorted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from llm_assist.core.indices import EgoIndex
+from llm_assist.planners.assist.params import ParValue
+from llm_assist.planners.assist.pdm_view import (
+    PDMOutcome,
+    ProposalScores,
+    TrajectoryScore,
+)
+from llm_assist.planners.pdm.params import IDM_PARAM_NAMES, PDMParams
+from llm_assist.planners.pdm.planner import PDMClosedPlanner, PDMStepResult
+from llm_assist.planners.pdm.scorer import Scores
+from llm_assist.sim.planner import PlannerInitialization, PlannerInput, Trajectory
+from llm_assist.world.scenario import Scenario
+
+__all__ = ["PDMClosedBackend", "params_to_args", "scores_view"]
+
+_METRIC_COLUMNS = (
+    ("collision", "no_collision"),
+    ("drivable", "drivable_area"),
+    ("direction", "driving_direction"),
+    ("progress", "progress"),
+    ("ttc", "ttc"),
+    ("comfort", "comfort"),
+)
+
+
+def params_to_args(params: PDMParams) -> dict[str, ParValue]:
+    """PDM's parameter record in the PAR dictionary's names (offsets include the centerline)."""
+    out: dict[str, ParValue] = {
+        "lateral_offsets": tuple(sorted({0.0, *params.lateral_offsets})),
+    }
+    for name in IDM_PARAM_NAMES:
+        v = getattr(params, name)
+        out[name] = tuple(float(x) for x in v) if isinstance(v, tuple) else float(v)
+    if isinstance(out["speed_limit_fraction"], float):
+        out["speed_limit_fraction"] = (out["speed_limit_fraction"],)
+    out["emergency_brake"] = bool(params.emergency_brake)
+    return out
+
+
+def _metrics(scores: Scores) -> dict[str, np.ndarray]:
+    return {name: np.asarray(getattr(scores, col), np.float64) for name, col in _METRIC_COLUMNS}
+
+
+def scores_view(result: PDMStepResult) -> ProposalScores:
+    """The neutral score record of a PDM step."""
+    p = result.proposals
+    brake_flag = bool(result.params.emergency_brake) if result.params is not None else True
+    rows: list[Mapping[str, ParValue]] = [
+        {
+            "lateral_offsets": float(p.lateral_offset_m[i]),
+            **{n: float(getattr(p, n)[i]) for n in IDM_PARAM_NAMES},
+            "emergency_brake": brake_flag,
+        }
+        for i in range(len(p))
+    ]
+    return ProposalScores(
+        total=np.asarray(result.scores.total, np.float64),
+        metrics=_metrics(result.scores),
+        params=tuple(rows),
+        best_index=int(result.best_index),
+        emergency_brake=bool(result.brake.triggered),
+        brake_reason=result.brake.reason if result.brake.triggered else None,
+    )
+
+
+class PDMClosedBackend:
+    """PDM-Closed behind the :class:`PDMBackend` protocol.
+
+    Args:
+        planner: The planner to drive (default: a faithful ``PDMClosedPlanner()``).
+    """
+
+    def __init__(self, planner: PDMClosedPlanner | None = None) -> None:
+        self.planner = planner if planner is not None else PDMClosedPlanner()
+
+    @property
+    def default_args(self) -> Mapping[str, ParValue]:
+        """PDM's configured parameters in PAR names."""
+        return params_to_args(self.planner.params)
+
+    def initialize(self, initialization: PlannerInitialization,
+                   scenario: Scenario | None = None) -> None:
+        """Start a scenario."""
+        self.planner.initialize(initialization, scenario)
+
+    def _outcome(self, result: PDMStepResult) -> PDMOutcome:
+        args = params_to_args(result.params) if result.params is not None else {}
+        return PDMOutcome(result.trajectory, scores_view(result), args, result)
+
+    def plan(self, planner_input: PlannerInput) -> PDMOutcome:
+        """PDM-Closed's own step (advances it)."""
+        self.planner.compute_planner_trajectory(planner_input)
+        result = self.planner.last_result
+        assert result is not None
+        return self._outcome(result)
+
+    def evaluate(self, planner_input: PlannerInput, args: Mapping[str, ParValue]) -> PDMOutcome:
+        """Re-plan the current step with ``args`` (raises ValueError on invalid values)."""
+        params = PDMParams.from_mapping(dict(args), base=self.planner.params)
+        return self._outcome(self.planner.evaluate(planner_input, params))
+
+    def score_trajectory(self, planner_input: PlannerInput,
+                         trajectory: Trajectory) -> TrajectoryScore:
+        """Score ``trajectory`` as one more proposal beside the last step's proposals."""
+        from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
+        from llm_assist.planners.pdm.drivable import build_drivable_area_map
+        from llm_assist.planners.pdm.observation import build_forecast, overlapping_tokens
+        from llm_assist.planners.pdm.scorer import score
+        from llm_assist.planners.pdm.simulation import simulate_proposals
+
+        pl = self.planner
+        last = pl.last_result
+        if last is None:
+            raise RuntimeError("score_trajectory needs a planned step first")
+        try:
+            scene_map = pl._map
+            route = pl._route
+            centerline = pl._centerline
+            collided = pl._collided
+            cache = pl._drivable_cache
+        except AttributeError as exc:  # pragma: no cover - guards an internal API change
+            raise RuntimeError(f"PDMClosedPlanner internals changed: {exc}") from exc
+        if scene_map is None or route is None or centerline is None:
+            raise RuntimeError("PDM-Closed has not planned this scenario yet")
+        cfg = pl.config
+        quirks = cfg.quirks
+        v = cfg.vehicle
+        dt = cfg.sampling.dt_s
+        n_prop = cfg.sampling.proposal_num_poses
+        ego = np.asarray(planner_input.ego_state, np.float64)
+        # The external trajectory sampled on PDM's proposal grid (0.1 s, 4 s).
+        t_rel = (trajectory.time_us - planner_input.now_us) / 1e6
+        grid = dt * np.arange(n_prop + 1)
+        if t_rel[0] > 1e-6 or t_rel[-1] < grid[-1] - 1e-6:
+            raise ValueError("the trajectory must cover the proposal horizon from now")
+        poses = trajectory.states[:, [EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING]]
+        heading = np.unwrap(poses[:, 2])
+        ref = np.stack([np.interp(grid, t_rel, poses[:, 0]), np.interp(grid, t_rel, poses[:, 1]),
+                        np.interp(grid, t_rel, heading)], -1)[None]
+        simulated = simulate_proposals(ref, ego, dt, v.wheel_base_m, cfg.tracker, cfg.bicycle,
+                                       reference_jerk_band=quirks.reference_jerk_band)
+        center, corners = box_corners_from_rear_axle(ego[:3], v.rear_axle_to_center_m,
+                                                     v.half_length_m, v.half_width_m)
+        drivable = build_drivable_area_map(scene_map, float(center[0]), float(center[1]),
+                                           cfg.observation.map_radius_m, cache)
+        prior = set(collided) if quirks.persistent_ignore_lists else set()
+        forecast = build_forecast(planner_input.observation, center, planner_input.traffic_lights,
+                                  route.lane_ids, scene_map, prior, cfg.observation, cfg.sampling)
+        ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
+        states = np.concatenate([last.simulated, simulated], axis=0)
+        joint = score(states, forecast, ignored, drivable, route.lane_id_set, centerline[2],
+                      scene_map, v, cfg.scorer, dt, yaw_default_window=quirks.yaw_default_window,
+                      progress_clip_negative=quirks.progress_clip_negative)
+        total = np.asarray(joint.total, np.float64)
+        metrics = {k: float(a[-1]) for k, a in _metrics(joint).items()}
+        return TrajectoryScore(float(total[-1]), metrics, float(total[:-1].max()), total[:-1])
+
+    def report(self) -> dict[str, Any]:
+        """PDM's report of the last step (without the per-proposal table)."""
+        last = self.planner.last_result
+        return {} if last is None else last.to_dict(include_proposals=False)
