@@ -24,7 +24,7 @@ from llm_assist.llm import (
     unc_waypoints_grammar,
 )
 from llm_assist.llm.grammars import PAR_LIST_KEYS, PAR_SCALAR_KEYS
-from tests.llm.conftest import needs_llama
+from tests.llm.conftest import TEST_THREADS, needs_llama
 
 SYSTEM = ("You are the planning assistant of a self-driving car. Answer in the requested format. "
           "Coordinates are metres in the ego frame, x forward, y left.")
@@ -63,7 +63,7 @@ def test_truncation_and_timeout_are_typed(embedded_client: LlamaCppClient) -> No
     msgs = [ChatMessage.system(SYSTEM), ChatMessage.user("Describe a highway in detail.")]
     (flagged,) = embedded_client.complete(msgs, SamplingParams(max_tokens=3))
     assert flagged.truncated and flagged.completion_tokens == 3
-    strict = LlamaCppClient(n_threads=2, n_ctx=512)  # the default policy raises
+    strict = LlamaCppClient(n_threads=TEST_THREADS, n_ctx=512)  # the default policy raises
     with pytest.raises(LLMTruncatedError) as info:
         strict.complete(msgs, SamplingParams(max_tokens=3))
     strict.close()
@@ -164,3 +164,9 @@ def test_json_schema_constraint(embedded_client: LlamaCppClient) -> None:
     (c,) = embedded_client.complete([SCENE], SamplingParams(max_tokens=24),
                                     OutputConstraint.json_schema(schema))
     assert isinstance(json.loads(c.text)["brake"], bool)
+
+
+def test_stop_sequences_cut_the_reply(embedded_client: LlamaCppClient) -> None:
+    msgs = [ChatMessage.system(SYSTEM), ChatMessage.user("List three road signs, one per line.")]
+    (c,) = embedded_client.complete(msgs, SamplingParams(max_tokens=40, stop=("\n",)))
+    assert "\n" not in c.text and c.finish_reason in ("stop", "length")

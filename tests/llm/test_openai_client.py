@@ -187,8 +187,18 @@ def test_n_falls_back_when_server_returns_one_choice(fake_server: FakeOpenAIServ
 
 def test_n_falls_back_when_server_rejects_n(fake_server: FakeOpenAIServer) -> None:
     fake_server.push(Behaviour("status", status=400))
-    out = make(fake_server).complete(MSGS, n=2)
+    client = make(fake_server)
+    out = client.complete(MSGS, n=2)
     assert len(out) == 2 and len(fake_server.requests) == 3
+    assert not client._native_n_ok  # remembered for later calls
+
+
+def test_unrelated_400_with_n_is_raised(fake_server: FakeOpenAIServer) -> None:
+    fake_server.default = Behaviour("status", status=400)
+    client = make(fake_server)
+    with pytest.raises(LLMBadRequestError):
+        client.complete(MSGS, n=2)
+    assert len(fake_server.requests) == 2 and client._native_n_ok
 
 
 @pytest.mark.parametrize(

@@ -50,7 +50,8 @@ def check(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Send one test prompt and print the reply, latency and token counts."""
-    overrides: dict[str, object] = {}
+    # A check should show a reply cut at --max-tokens, not fail on it.
+    overrides: dict[str, object] = {"on_truncated": "flag"}
     if model is not None:
         overrides["model"] = model
     if base_url is not None:

@@ -217,7 +217,9 @@ class OpenAIClient(BaseLLMClient):
             except LLMBadRequestError:
                 if self.n_mode == "native":
                     raise
-                # Assume the server rejects n > 1; a different cause will recur below.
+                # Blame n > 1 only if a single-choice request succeeds; any other cause of the
+                # 400 raises again right here.
+                out = self._call_with_retries(request, 1, seed)
                 _log.info("server rejected n=%d; falling back to sequential requests", n)
                 self._native_n_ok = False
             else:
