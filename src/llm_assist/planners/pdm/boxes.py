@@ -15,6 +15,8 @@ Corners are ``(..., 4, 2)`` in the order FL, RL, RR, FR (``BoxCorner``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -23,13 +25,124 @@ BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
 
 __all__ = [
+    "OrientedBoxes",
     "box_corners_from_rear_axle",
     "box_distance",
+    "box_distance_scalar",
     "boxes_intersect",
     "close_pairs",
     "point_segment_distance",
     "segment_intersects_box",
 ]
+
+
+class OrientedBoxes:
+    """A batch of rectangles as centre, unit axis and half sizes (``(B,)`` arrays each).
+
+    The centre/axis form makes the separating-axis test and the box distance closed-form
+    elementwise expressions, with no reductions over tiny corner axes.
+    """
+
+    __slots__ = ("cos", "half_length", "half_width", "sin", "x", "y")
+
+    def __init__(self, x: FloatArray, y: FloatArray, heading: FloatArray | None,
+                 half_length: FloatArray | float, half_width: FloatArray | float, *,
+                 cos: FloatArray | None = None, sin: FloatArray | None = None) -> None:
+        self.x, self.y = x, y
+        if cos is None or sin is None:
+            h = np.asarray(heading, np.float64)
+            cos, sin = np.cos(h), np.sin(h)
+        self.cos, self.sin = cos, sin
+        self.half_length = half_length
+        self.half_width = half_width
+
+    @staticmethod
+    def from_rear_axle(poses: FloatArray, rear_axle_to_center_m: float, half_length_m: float,
+                       half_width_m: float) -> OrientedBoxes:
+        """Ego boxes from rear-axle poses ``(B, 3)``."""
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        return OrientedBoxes(poses[:, 0] + rear_axle_to_center_m * c,
+                             poses[:, 1] + rear_axle_to_center_m * s, None, half_length_m,
+                             half_width_m, cos=c, sin=s)
+
+    def intersects(self, other: OrientedBoxes) -> BoolArray:
+        """Separating-axis test, elementwise (touching counts as intersecting)."""
+        a, b = self, other
+        dx, dy = b.x - a.x, b.y - a.y
+        cd = np.abs(a.cos * b.cos + a.sin * b.sin)  # |cos(ha - hb)|
+        sd = np.abs(a.sin * b.cos - a.cos * b.sin)  # |sin(ha - hb)|
+        da1 = np.abs(dx * a.cos + dy * a.sin)
+        da2 = np.abs(dy * a.cos - dx * a.sin)
+        db1 = np.abs(dx * b.cos + dy * b.sin)
+        db2 = np.abs(dy * b.cos - dx * b.sin)
+        sep = da1 > a.half_length + b.half_length * cd + b.half_width * sd
+        sep |= da2 > a.half_width + b.half_length * sd + b.half_width * cd
+        sep |= db1 > b.half_length + a.half_length * cd + a.half_width * sd
+        sep |= db2 > b.half_width + a.half_length * sd + a.half_width * cd
+        return ~sep
+
+    def distance(self, other: OrientedBoxes) -> FloatArray:
+        """Elementwise Euclidean distance (0 where the boxes intersect).
+
+        For separated rectangles the closest pair of points involves a corner, so the distance
+        is the smallest corner-to-box distance, taken both ways.
+        """
+        d = np.minimum(_corners_to_box(self, other), _corners_to_box(other, self))
+        return np.where(self.intersects(other), 0.0, d)
+
+
+def box_distance_scalar(
+    ax: float, ay: float, ac: float, as_: float, al: float, aw: float,
+    bx: float, by: float, bc: float, bs: float, bl: float, bw: float,
+) -> float:
+    """:meth:`OrientedBoxes.distance` of one pair in plain floats (for single-row loops)."""
+    dx, dy = bx - ax, by - ay
+    cos_d = ac * bc + as_ * bs
+    sin_d = as_ * bc - ac * bs
+    cd, sd = abs(cos_d), abs(sin_d)
+    if not (abs(dx * ac + dy * as_) > al + bl * cd + bw * sd
+            or abs(dy * ac - dx * as_) > aw + bl * sd + bw * cd
+            or abs(dx * bc + dy * bs) > bl + al * cd + aw * sd
+            or abs(dy * bc - dx * bs) > bw + al * sd + aw * cd):
+        return 0.0
+    best = math.inf
+    # Corners of a in b's frame, then corners of b in a's frame (relative heading negated).
+    for (px, py, pc, ps, ql, qw, rl, rw, cdn, sdn) in (
+        (-dx, -dy, bc, bs, al, aw, bl, bw, cos_d, sin_d),
+        (dx, dy, ac, as_, bl, bw, al, aw, cos_d, -sin_d),
+    ):
+        du = px * pc + py * ps
+        dw = py * pc - px * ps
+        for sl, sw in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
+            u = du + sl * ql * cdn - sw * qw * sdn
+            w = dw + sl * ql * sdn + sw * qw * cdn
+            eu = max(abs(u) - rl, 0.0)
+            ew = max(abs(w) - rw, 0.0)
+            d = math.sqrt(eu * eu + ew * ew)
+            if d < best:
+                best = d
+    return best
+
+
+_SL = np.array([1.0, -1.0, -1.0, 1.0])  # FL, RL, RR, FR along the heading
+_SW = np.array([1.0, 1.0, -1.0, -1.0])  # ... and to the left
+
+
+def _corners_to_box(a: OrientedBoxes, b: OrientedBoxes) -> FloatArray:
+    """Smallest distance from a corner of ``a`` to box ``b`` (elementwise)."""
+    dx, dy = a.x - b.x, a.y - b.y
+    du = dx * b.cos + dy * b.sin
+    dw = dy * b.cos - dx * b.sin
+    cos_d = a.cos * b.cos + a.sin * b.sin
+    sin_d = a.sin * b.cos - a.cos * b.sin
+    hl = np.asarray(a.half_length)[..., None] * _SL
+    hw = np.asarray(a.half_width)[..., None] * _SW
+    u = du[:, None] + hl * cos_d[:, None] - hw * sin_d[:, None]
+    w = dw[:, None] + hl * sin_d[:, None] + hw * cos_d[:, None]
+    eu = np.maximum(np.abs(u) - np.asarray(b.half_length)[..., None], 0.0)
+    ew = np.maximum(np.abs(w) - np.asarray(b.half_width)[..., None], 0.0)
+    out: FloatArray = np.sqrt(eu * eu + ew * ew).min(axis=1)
+    return out
 
 
 def box_corners_from_rear_axle(

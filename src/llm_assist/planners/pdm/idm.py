@@ -6,6 +6,7 @@ into it with their ``longitudinal_idx``; the step is vectorised over every propo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,7 @@ from llm_assist.planners.pdm.params import IDM_PARAM_NAMES, PDMParams
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["IDMPolicySet", "idm_step"]
+__all__ = ["IDMPolicySet", "idm_step", "idm_step_scalar"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,4 +134,41 @@ def idm_step(
     new_v = v + dt_s * dv
     if clamp_velocity:
         new_v = np.maximum(new_v, 0.0)
+    return progress_m + dt_s * v, new_v
+
+
+def idm_step_scalar(
+    progress_m: float,
+    velocity_mps: float,
+    lead_progress_m: float,
+    lead_velocity_mps: float,
+    lead_rear_length_m: float,
+    target_velocity_mps: float,
+    min_gap_m: float,
+    headway_s: float,
+    accel_max_mps2: float,
+    decel_max_mps2: float,
+    dt_s: float,
+    *,
+    exponent: float = 10.0,
+    clamp_desired_gap: bool = False,
+    clamp_velocity: bool = False,
+) -> tuple[float, float]:
+    """:func:`idm_step` for one proposal in plain floats (the output extension loop)."""
+    v = velocity_mps
+    s_star = min_gap_m + v * headway_s + v * (v - lead_velocity_mps) / (
+        2.0 * math.sqrt(accel_max_mps2 * decel_max_mps2))
+    if clamp_desired_gap:
+        s_star = max(s_star, 0.0)
+    gap = max(lead_progress_m - progress_m - lead_rear_length_m, min_gap_m)
+    if target_velocity_mps > 0:
+        ratio = v / target_velocity_mps
+    else:
+        ratio = 0.0 if v == 0 else math.inf
+    free = ratio**exponent if math.isfinite(ratio) else math.inf
+    dv = accel_max_mps2 * (1.0 - free - (s_star / gap) ** 2)
+    dv = min(max(dv, -decel_max_mps2), accel_max_mps2)
+    new_v = v + dt_s * dv
+    if clamp_velocity:
+        new_v = max(new_v, 0.0)
     return progress_m + dt_s * v, new_v

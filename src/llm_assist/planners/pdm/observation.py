@@ -48,6 +48,10 @@ class Forecast:
         centers: ``(K, 2)`` box centres at t = 0.
         headings: ``(K,)`` box headings [rad].
         radii: ``(K,)`` bounding-circle radii [m].
+        half_lengths: ``(K,)`` half box lengths [m].
+        half_widths: ``(K,)`` half box widths [m].
+        cos_h: ``(K,)`` cosine of the box heading.
+        sin_h: ``(K,)`` sine of the box heading.
         speeds: ``(K,)`` speed magnitudes [m/s] (agents; 0 for static objects).
         dxy: ``(K, 2)`` forecast velocity [m/s] along the travel heading (0 for static objects).
         red_light_tokens: ``(R,)`` tokens of red lights on route connectors.
@@ -63,6 +67,10 @@ class Forecast:
     centers: FloatArray
     headings: FloatArray
     radii: FloatArray
+    half_lengths: FloatArray
+    half_widths: FloatArray
+    cos_h: FloatArray
+    sin_h: FloatArray
     speeds: FloatArray
     dxy: FloatArray
     red_light_tokens: tuple[str, ...]
@@ -174,6 +182,10 @@ def build_forecast(
         centers=st[:, :2].copy(),
         headings=heading.copy(),
         radii=np.hypot(length, width) / 2.0,
+        half_lengths=length / 2.0,
+        half_widths=width / 2.0,
+        cos_h=np.cos(heading),
+        sin_h=np.sin(heading),
         speeds=speed,
         dxy=dxy,
         red_light_tokens=tuple(rl_tokens),

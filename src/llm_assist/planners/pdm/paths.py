@@ -8,6 +8,8 @@ interpolation between the joint copies and offsetting reproduce the reference ex
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 from functools import cached_property
 
 import numpy as np
@@ -18,6 +20,7 @@ from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.indices import SE2Index
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 
 __all__ = ["PDMPath", "parallel_poses"]
 
@@ -102,14 +105,49 @@ class PDMPath:
         out[np.isnan(out)] = 0.0
         return out
 
+    def interpolate_one(self, s: float) -> tuple[float, float, float]:
+        """:meth:`interpolate` of one arc length in plain floats (np.interp's segment choice)."""
+        prog, ux, uy, uh = self._lists
+        q = min(max(s, MIN_PROGRESS_M), prog[-1])
+        if len(prog) == 1:
+            return ux[0], uy[0], math.atan2(math.sin(uh[0]), math.cos(uh[0]))
+        i = bisect_right(prog, q) - 1
+        if i >= len(prog) - 1:
+            x, y, h = ux[-1], uy[-1], uh[-1]
+        else:
+            f = q - prog[i]
+            span = prog[i + 1] - prog[i]
+            x = (ux[i + 1] - ux[i]) / span * f + ux[i]
+            y = (uy[i + 1] - uy[i]) / span * f + uy[i]
+            h = (uh[i + 1] - uh[i]) / span * f + uh[i]
+        return x, y, math.atan2(math.sin(h), math.cos(h))
+
+    @cached_property
+    def _lists(self) -> tuple[list[float], list[float], list[float], list[float]]:
+        u = self.unwrapped
+        return (self.progress.tolist(), u[:, 0].tolist(), u[:, 1].tolist(), u[:, 2].tolist())
+
     def project(self, points: npt.ArrayLike) -> FloatArray:
-        """Arc length ``(...)`` of the nearest path point for each point ``(..., 2)``."""
+        """Arc length ``(...)`` of the nearest path point for each point ``(..., 2)``.
+
+        Same result as shapely's ``line_locate_point`` (the first segment at minimal distance,
+        the clamped projection factor along it), computed in numpy with a segment grid.
+        """
+        return self.project_with_distance(points)[0]
+
+    def project_with_distance(self, points: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Arc length and distance ``(...)`` to the path of each point ``(..., 2)``."""
         p = np.asarray(points, dtype=np.float64)
         flat = p.reshape(-1, 2)
-        if len(flat) == 0:
-            return np.zeros(p.shape[:-1])
-        s = shapely.line_locate_point(self.linestring, shapely.points(flat))
-        return np.asarray(s, dtype=np.float64).reshape(p.shape[:-1])
+        if len(flat) == 0 or len(self.progress) == 1:
+            d = np.hypot(flat[:, 0] - self.poses[0, 0], flat[:, 1] - self.poses[0, 1])
+            return np.zeros(p.shape[:-1]), d.reshape(p.shape[:-1])
+        s, d = self._grid.project(flat)
+        return s.reshape(p.shape[:-1]), d.reshape(p.shape[:-1])
+
+    @cached_property
+    def _grid(self) -> _SegmentGrid:
+        return _SegmentGrid(self.poses[:, :2], self.progress)
 
     def substring(self, start_m: float, end_m: float) -> shapely.LineString:
         """The vertices whose progress lies in ``[start, end]`` (clipped to the path).
@@ -125,3 +163,90 @@ class PDMPath:
         from shapely.ops import substring
 
         return substring(self.linestring, a, b)
+
+
+class _SegmentGrid:
+    """Uniform grid over a polyline's segments for exact nearest-point queries.
+
+    Every segment is registered in each cell its bounding box, grown by ``reach``, overlaps. A
+    query point therefore finds every segment within ``reach`` of it among its cell's entries; a
+    point farther than ``reach`` from all of them (or outside the grid) is answered by brute force.
+    """
+
+    def __init__(self, xy: FloatArray, progress: FloatArray, cell_m: float = 2.5,
+                 reach_m: float = 5.0) -> None:
+        seg_len = np.diff(progress)
+        keep = np.flatnonzero(seg_len > 0)  # zero-length segments never win a strict minimum
+        if len(keep) == 0:
+            keep = np.array([0])
+        a, b = xy[keep], xy[keep + 1]
+        self.ax, self.ay = a[:, 0].copy(), a[:, 1].copy()
+        self.dx, self.dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        self.len2 = np.maximum(self.dx**2 + self.dy**2, 1e-300)
+        self.seg_len = seg_len[keep]
+        self.start = progress[keep]
+        self.cell = cell_m
+        self.reach = reach_m
+        lo = np.minimum(a, b) - reach_m
+        hi = np.maximum(a, b) + reach_m
+        self.origin = lo.min(0)
+        top = hi.max(0)
+        self.shape = np.maximum(np.ceil((top - self.origin) / cell_m).astype(np.intp), 1)
+        c_lo = np.floor((lo - self.origin) / cell_m).astype(np.intp)
+        c_hi = np.minimum(np.floor((hi - self.origin) / cell_m).astype(np.intp), self.shape - 1)
+        nx = c_hi[:, 0] - c_lo[:, 0] + 1
+        ny = c_hi[:, 1] - c_lo[:, 1] + 1
+        count = nx * ny
+        seg = np.repeat(np.arange(len(keep)), count)
+        k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        cx = c_lo[seg, 0] + k // ny[seg]
+        cy = c_lo[seg, 1] + k % ny[seg]
+        cell_id = cx * self.shape[1] + cy
+        order = np.lexsort((seg, cell_id))
+        self.cell_segs = seg[order]
+        n_cells = int(self.shape[0] * self.shape[1])
+        self.cell_start = np.searchsorted(cell_id[order], np.arange(n_cells + 1))
+
+    def _closest(self, pts: FloatArray, seg: IntArray) -> tuple[FloatArray, FloatArray]:
+        """Distance and arc length of the closest point of segment ``seg`` to ``pts``."""
+        dx, dy = self.dx[seg], self.dy[seg]
+        px, py = pts[:, 0] - self.ax[seg], pts[:, 1] - self.ay[seg]
+        frac = np.minimum(np.maximum((px * dx + py * dy) / self.len2[seg], 0.0), 1.0)
+        ex, ey = px - frac * dx, py - frac * dy
+        return np.sqrt(ex * ex + ey * ey), self.start[seg] + frac * self.seg_len[seg]
+
+    def project(self, pts: FloatArray) -> tuple[FloatArray, FloatArray]:
+        n = len(pts)
+        s_out = np.zeros(n)
+        d_out = np.full(n, np.inf)
+        cx = np.floor((pts[:, 0] - self.origin[0]) / self.cell).astype(np.intp)
+        cy = np.floor((pts[:, 1] - self.origin[1]) / self.cell).astype(np.intp)
+        inside = (cx >= 0) & (cx < self.shape[0]) & (cy >= 0) & (cy < self.shape[1])
+        idx = np.flatnonzero(inside)
+        if len(idx):
+            cid = cx[idx] * self.shape[1] + cy[idx]
+            lo, hi = self.cell_start[cid], self.cell_start[cid + 1]
+            cnt = hi - lo
+            tot = int(cnt.sum())
+            if tot:
+                q = np.repeat(np.arange(len(idx)), cnt)
+                pos = lo[q] + (np.arange(tot) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+                seg = self.cell_segs[pos]
+                dist, s = self._closest(pts[idx[q]], seg)
+                # Per point the smallest distance; entries of a cell are sorted by segment, so
+                # the first minimum is the lowest segment index (shapely's choice on ties).
+                starts = np.flatnonzero(cnt)
+                low = np.minimum.reduceat(dist, np.cumsum(cnt)[starts] - cnt[starts])
+                at_min = np.flatnonzero(dist == np.repeat(low, cnt[starts]))
+                first = np.ones(len(at_min), bool)
+                first[1:] = q[at_min][1:] != q[at_min][:-1]
+                best = at_min[first]
+                d_out[idx[q[best]]] = dist[best]
+                s_out[idx[q[best]]] = s[best]
+        far = np.flatnonzero(~(d_out <= self.reach))
+        for i in far:  # rare: points far from the path
+            all_seg = np.arange(len(self.ax))
+            dist, s = self._closest(np.broadcast_to(pts[i], (len(all_seg), 2)), all_seg)
+            j = int(np.argmin(dist))
+            d_out[i], s_out[i] = dist[j], s[j]
+        return s_out, d_out

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import gc
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -113,6 +114,8 @@ class PDMStepResult:
         starting_lane_id: The lane the centerline starts on.
         speed_limit_mps: The starting lane's limit (None if unknown).
         iteration: The planner's own iteration counter at this step.
+        timings_s: Wall time per stage [s] (``route``, ``observation``, ``paths``,
+            ``proposals``, ``simulation``, ``scoring``, ``output``).
     """
 
     trajectory: Trajectory
@@ -129,6 +132,7 @@ class PDMStepResult:
     starting_lane_id: str
     speed_limit_mps: float | None
     iteration: int
+    timings_s: Mapping[str, float]
 
     @property
     def emergency_brake(self) -> bool:
@@ -183,6 +187,19 @@ class PDMStepResult:
         if include_proposals:
             out["proposals"] = self.proposal_records()
         return out
+
+
+class _StageClock:
+    """Wall time per pipeline stage."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self._t
+        self._t = now
 
 
 class PDMClosedPlanner(Planner):
@@ -324,6 +341,7 @@ class PDMClosedPlanner(Planner):
             raise ValueError(f"ego state must be 11 finite numbers, got {ego!r}")
         gc_was_enabled = gc.isenabled()
         gc.disable()  # the reference trick: no collection pauses inside a step
+        clock = _StageClock()
         try:
             # 1. Route correction at the first iteration.
             route = self._route
@@ -339,6 +357,7 @@ class PDMClosedPlanner(Planner):
             drivable = build_drivable_area_map(scene_map, float(center[0]), float(center[1]),
                                                cfg.observation.map_radius_m,
                                                self._drivable_cache)
+            clock.lap("route")
             # 3. Observation: forecast, red lights, collided ids.
             persistent = quirks.persistent_ignore_lists
             prior = self._collided if persistent else set()
@@ -348,6 +367,7 @@ class PDMClosedPlanner(Planner):
             ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
             if commit and persistent:
                 self._collided = set(ignored)
+            clock.lap("observation")
             # 4. Starting lane, centerline and proposal paths.
             lane = find_starting_lane(scene_map, route, drivable, ego, vehicle)
             if lane is None:
@@ -363,19 +383,23 @@ class PDMClosedPlanner(Planner):
             center_path = centerline[2]
             paths = (center_path, *(self._offset_path(center_path, o) for o in offsets))
             proposals = ProposalSet(paths, np.array([0.0, *offsets], np.float64), policies)
+            clock.lap("paths")
             # 5. Proposals, 6. simulation, 7. scores.
             generator = ProposalGenerator(proposals, ego, forecast, ignored, lane.speed_limit_mps,
                                           vehicle, cfg.sampling, cfg.idm, quirks)
             rollout = generator.rollout()
+            clock.lap("proposals")
             n_prop = cfg.sampling.proposal_num_poses
             reference = rollout.poses[:, : n_prop + 1]
             simulated = simulate_proposals(reference, ego, dt, vehicle.wheel_base_m, cfg.tracker,
                                            cfg.bicycle,
                                            reference_jerk_band=quirks.reference_jerk_band)
+            clock.lap("simulation")
             scores = score(simulated, forecast, ignored, drivable, route.lane_id_set, center_path,
                            scene_map, vehicle, cfg.scorer, dt,
                            yaw_default_window=quirks.yaw_default_window,
                            progress_clip_negative=quirks.progress_clip_negative)
+            clock.lap("scoring")
             # 8. Emergency brake, else the best proposal extended to the output horizon.
             best = scores.best_index
             speed = float(np.hypot(ego[EgoIndex.VELOCITY_X], ego[EgoIndex.VELOCITY_Y]))
@@ -389,6 +413,7 @@ class PDMClosedPlanner(Planner):
             else:
                 out_poses, out_speed = generator.extend(best)
             trajectory = self._trajectory(planner_input.now_us, out_poses, out_speed)
+            clock.lap("output")
             result = PDMStepResult(
                 trajectory=trajectory,
                 params=params,
@@ -404,6 +429,7 @@ class PDMClosedPlanner(Planner):
                 starting_lane_id=lane.id,
                 speed_limit_mps=lane.speed_limit_mps,
                 iteration=self._iteration,
+                timings_s=clock.laps,
             )
             if commit:
                 self._iteration += 1

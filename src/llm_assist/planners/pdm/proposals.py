@@ -15,20 +15,27 @@ buffer (quirks 1-3) is reproduced behind :class:`~llm_assist.planners.pdm.config
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.vehicle import VehicleParameters
-from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle, box_distance
+from llm_assist.planners.pdm.boxes import (
+    OrientedBoxes,
+    box_corners_from_rear_axle,
+    box_distance_scalar,
+)
 from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
-from llm_assist.planners.pdm.idm import IDMPolicySet, idm_step
+from llm_assist.planners.pdm.idm import IDMPolicySet, idm_step, idm_step_scalar
 from llm_assist.planners.pdm.observation import Forecast
-from llm_assist.planners.pdm.paths import PDMPath
+from llm_assist.planners.pdm.paths import MIN_PROGRESS_M, PDMPath
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -114,16 +121,28 @@ class Rollout:
 
 @dataclass(eq=False)
 class _PathLeads:
-    """Lead candidates of one path at one step."""
+    """Lead candidates of one path at one step (boxes first, then red lights)."""
 
-    is_red: BoolArray  # (C,)
-    box_idx: IntArray  # (C,) index into the forecast boxes (-1 for red lights)
-    red_idx: IntArray  # (C,) index into the red lights (-1 for boxes)
-    progress: FloatArray  # (C,) projection of the candidate's centroid
+    box_idx: IntArray  # (C,) index into the forecast boxes, -1 for red lights
+    red_idx: IntArray  # (C,) index into the red lights, -1 for boxes (may be empty: no lights)
+    progress: FloatArray  # (C,) projection of the candidate's centroid on the path
+
+
+@dataclass(eq=False)
+class _StepLeads:
+    """Candidates of several paths at one step, padded to a common width ``C``."""
+
+    box_idx: IntArray  # (P, C), -1 for red lights and padding
+    red_idx: IntArray  # (P, C), -1 for boxes and padding
+    progress: FloatArray  # (P, C), -inf for padding (never ahead)
 
 
 class ProposalGenerator:
-    """Rolls out a proposal set for one planning step (spec §4.3-§4.4, §8.1)."""
+    """Rolls out a proposal set for one planning step (spec §4.3-§4.4, §8.1).
+
+    State is kept time-major (``(T + 1, N)`` per quantity) so that every step reads and writes
+    contiguous rows.
+    """
 
     def __init__(
         self,
@@ -158,9 +177,10 @@ class ProposalGenerator:
         self.quirks = quirks
         n = len(proposals)
         horizon = sampling.trajectory_num_poses + 1
-        self.idm = np.zeros((n, horizon, 2))
-        self.poses = np.zeros((n, horizon, 3))
-        self.lead = np.zeros((n, horizon, 3))
+        # Time-major state: IDM progress / speed, lead progress / speed / rear length, poses.
+        self._x, self._v = np.zeros((horizon, n)), np.zeros((horizon, n))
+        self._lx, self._lv, self._lr = (np.zeros((horizon, n)) for _ in range(3))
+        self._pose = np.zeros((horizon, n, 3))
         pol = proposals.policies
         li = proposals.longitudinal_idx
         self.target_velocities = pol.target_velocities(speed_limit_mps)[li]
@@ -169,82 +189,183 @@ class ProposalGenerator:
         self._accel = pol.accel_max[li]
         self._decel = pol.decel_max[li]
         self._max_target = float(np.max(np.abs(self.target_velocities)))
-        self._box_tokens_ok = np.fromiter((t not in ignored for t in forecast.tokens), bool,
-                                          forecast.num_boxes)
+        self._lat = proposals.lateral_idx
+        self._num_policies = len(pol)
+        self._box_ok = np.fromiter((t not in ignored for t in forecast.tokens), bool,
+                                   forecast.num_boxes)
         self._red_ok = np.fromiter((t not in ignored for t in forecast.red_light_tokens), bool,
                                    len(forecast.red_light_tokens))
-        self._corridors: dict[int, shapely.Polygon] = {}
+        self._corridors: dict[int, tuple[shapely.Polygon, float, float]] = {}
         self._candidates: dict[tuple[int, int], _PathLeads] = {}
         self._path_len = np.array([p.length for p in proposals.paths])
-        # t = 0: ego projected onto each path.
+        self._ego_radius = float(np.hypot(vehicle.half_length_m, vehicle.half_width_m))
+        # t = 0: the ego projected onto each path.
         rear = np.asarray(ego_state[:2], np.float64)
-        x0 = np.array([p.project(rear) for p in proposals.paths])
-        self._x0 = x0
-        lat = proposals.lateral_idx
-        self.idm[:, 0, StateIDMIndex.PROGRESS] = x0[lat]
-        self.idm[:, 0, StateIDMIndex.VELOCITY] = float(ego_state[3])
-        self._update_poses(0, np.arange(n))
+        self._x0 = np.array([float(p.project(rear)) for p in proposals.paths])
+        self._x[0] = self._x0[self._lat]
+        self._v[0] = float(ego_state[3])
+        self._pose[0] = np.stack([p.interpolate(x) for p, x in
+                                  zip(proposals.paths, self._x0, strict=True)])[self._lat]
+        self._starts_cache: dict[int, IntArray] = {}
+        self._step_cache: dict[tuple[int, tuple[int, ...]], _StepLeads] = {}
 
     # --------------------------------------------------------------------------- public
     def rollout(self) -> Rollout:
         """Roll every proposal out over the proposal horizon."""
-        everyone = np.arange(len(self.proposals))
+        n_p = len(self.proposals.paths)
+        everyone = slice(None)
+        lat_local = self._lat
         for t in range(1, self.sampling.proposal_num_poses + 1):
-            self._step(t, everyone)
-        self._fill_poses(self.sampling.proposal_num_poses, everyone)
-        return Rollout(self.idm, self.poses, self.lead, self.target_velocities,
-                       self.sampling.proposal_num_poses)
+            self._step(t, everyone, tuple(range(n_p)), lat_local)
+        t_end = self.sampling.proposal_num_poses
+        self._fill_poses(t_end, range(n_p))
+        idm = np.stack([self._x.T, self._v.T], -1)
+        lead = np.stack([self._lx.T, self._lv.T, self._lr.T], -1)
+        return Rollout(idm, self._pose.transpose(1, 0, 2).copy(), lead, self.target_velocities,
+                       t_end)
 
     def extend(self, index: int) -> tuple[FloatArray, FloatArray]:
         """Continue proposal ``index`` to the trajectory horizon (spec §8.1).
 
+        A single proposal is cheaper in plain floats than in numpy, so the loop is scalar; it
+        follows :meth:`_step` and :meth:`_update_leads` exactly (one proposal per group, so the
+        shared lead buffer starts from zeros at every search).
+
         Returns:
             Rear-axle poses ``(T + 1, 3)`` and IDM speeds ``(T + 1,)`` over the output horizon.
         """
-        sel = np.array([index])
-        for t in range(self.sampling.proposal_num_poses + 1,
-                       self.sampling.trajectory_num_poses + 1):
-            self._step(t, sel)
-        self._fill_poses(self.sampling.trajectory_num_poses, sel)
-        return self.poses[index].copy(), self.idm[index, :, StateIDMIndex.VELOCITY].copy()
+        p = int(self._lat[index])
+        path = self.proposals.paths[p]
+        t0 = self.sampling.proposal_num_poses
+        t_end = self.sampling.trajectory_num_poses
+        rate = self.idm_cfg.leading_agent_update_rate
+        x, v = float(self._x[t0, index]), float(self._v[t0, index])
+        lx, lv, lr = (float(a[t0, index]) for a in (self._lx, self._lv, self._lr))
+        consts = (float(self.target_velocities[index]), float(self._s0[index]),
+                  float(self._headway[index]), float(self._accel[index]),
+                  float(self._decel[index]))
+        dt = self.sampling.dt_s
+        delta = self.idm_cfg.acceleration_exponent
+        clamp_gap = not self.quirks.idm_unclamped_desired_gap
+        clamp_v = not self.quirks.idm_allow_reverse
+        for t in range(t0 + 1, t_end + 1):
+            if t % rate == 0:
+                lx, lv, lr = self._lead_one(p, t, x)
+            x_new, v = idm_step_scalar(x, v, lx, lv, lr, *consts, dt, exponent=delta,
+                                       clamp_desired_gap=clamp_gap, clamp_velocity=clamp_v)
+            x = x_new
+            self._x[t, index], self._v[t, index] = x, v
+            self._lx[t, index], self._lv[t, index], self._lr[t, index] = lx, lv, lr
+        poses = path.interpolate(self._x[: t_end + 1, index])
+        return poses, self._v[: t_end + 1, index].copy()
+
+    def _lead_one(self, p: int, t: int, x_e: float) -> tuple[float, float, float]:
+        """Lead (progress, speed, rear length) of one proposal on path ``p`` at step ``t``."""
+        fc = self.forecast
+        veh = self.vehicle
+        cand = self._lead_candidates(p, t)
+        ahead = [i for i, s in enumerate(cand.progress.tolist()) if s > x_e]
+        if not ahead:
+            return float(self._path_len[p]), 0.0, veh.half_length_m
+        ex, ey, eh = self.proposals.paths[p].interpolate_one(x_e)
+        ec, es = math.cos(eh), math.sin(eh)
+        cx, cy = ex + veh.rear_axle_to_center_m * ec, ey + veh.rear_axle_to_center_m * es
+        t_s = float(fc.sample_time_s(t))
+        boxes = cand.box_idx.tolist()
+        # Centre-distance bounds prune boxes that cannot be the nearest.
+        near: list[tuple[int, float, float, float]] = []
+        upper = math.inf
+        for i in ahead:
+            b = boxes[i]
+            if b >= 0:
+                ox = float(fc.centers[b, 0] + t_s * fc.dxy[b, 0])
+                oy = float(fc.centers[b, 1] + t_s * fc.dxy[b, 1])
+                cd = math.hypot(ox - cx, oy - cy)
+                upper = min(upper, cd)
+                near.append((i, cd, ox, oy))
+        dist: dict[int, float] = {}
+        for i, cd, ox, oy in near:
+            b = boxes[i]
+            if cd - self._ego_radius - float(fc.radii[b]) <= upper + 1e-9:
+                dist[i] = box_distance_scalar(
+                    cx, cy, ec, es, veh.half_length_m, veh.half_width_m, ox, oy,
+                    float(fc.cos_h[b]), float(fc.sin_h[b]), float(fc.half_lengths[b]),
+                    float(fc.half_widths[b]))
+        reds = [i for i in ahead if boxes[i] < 0]
+        if reds:
+            _, ego_c = box_corners_from_rear_axle(np.array([ex, ey, eh]),
+                                                  veh.rear_axle_to_center_m, veh.half_length_m,
+                                                  veh.half_width_m)
+            polys = fc.red_light_polygons[cand.red_idx[reds]]
+            for i, d in zip(reds, shapely.distance(shapely.Polygon(ego_c), polys).tolist(),
+                            strict=True):
+                dist[i] = d
+        best = min(sorted(dist), key=dist.__getitem__)  # first minimum in candidate order
+        b = boxes[best]
+        speed = 0.0
+        if b >= 0 and fc.is_agent[b]:
+            speed = float(fc.speeds[b]) * math.cos(float(fc.headings[b]) - eh)
+        return x_e + dist[best], speed, 0.0
 
     # --------------------------------------------------------------------------- stepping
-    def _step(self, t: int, sel: IntArray) -> None:
+    def _step(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray) -> None:
         rate = self.idm_cfg.leading_agent_update_rate
-        search = t % rate == 0 or (t == 1 and not self.quirks.first_step_lead_zero)
-        if search:
-            self._update_leads(t, sel)
+        if t % rate == 0 or (t == 1 and not self.quirks.first_step_lead_zero):
+            self._update_leads(t, rows, paths, lat_local)
         else:
-            self.lead[sel, t] = self.lead[sel, t - 1]
-        prev = self.idm[sel, t - 1]
-        lead = self.lead[sel, t]
+            self._lx[t, rows] = self._lx[t - 1, rows]
+            self._lv[t, rows] = self._lv[t - 1, rows]
+            self._lr[t, rows] = self._lr[t - 1, rows]
         x, v = idm_step(
-            prev[:, 0], prev[:, 1], lead[:, 0], lead[:, 1], lead[:, 2],
-            self.target_velocities[sel], self._s0[sel], self._headway[sel], self._accel[sel],
-            self._decel[sel], self.sampling.dt_s,
+            self._x[t - 1, rows], self._v[t - 1, rows], self._lx[t, rows], self._lv[t, rows],
+            self._lr[t, rows], self.target_velocities[rows], self._s0[rows],
+            self._headway[rows], self._accel[rows], self._decel[rows], self.sampling.dt_s,
             exponent=self.idm_cfg.acceleration_exponent,
             clamp_desired_gap=not self.quirks.idm_unclamped_desired_gap,
             clamp_velocity=not self.quirks.idm_allow_reverse,
         )
-        self.idm[sel, t, 0] = x
-        self.idm[sel, t, 1] = v
+        self._x[t, rows] = x
+        self._v[t, rows] = v
 
-    def _update_poses(self, t: int, sel: IntArray) -> None:
-        lat = self.proposals.lateral_idx[sel]
-        for p in np.unique(lat):
-            rows = sel[lat == p]
-            self.poses[rows, t] = self.proposals.paths[p].interpolate(self.idm[rows, t, 0])
+    def _poses_at(self, t: int, rows: slice, paths: tuple[int, ...]) -> FloatArray:
+        """Reference poses ``(n, 3)`` of ``rows`` at step ``t`` (the path at the IDM progress).
 
-    def _fill_poses(self, t_end: int, sel: IntArray) -> None:
-        """Poses of all steps up to ``t_end`` in one interpolation per path."""
-        lat = self.proposals.lateral_idx[sel]
-        for p in np.unique(lat):
-            rows = sel[lat == p]
-            path = self.proposals.paths[p]
-            self.poses[rows, : t_end + 1] = path.interpolate(self.idm[rows, : t_end + 1, 0])
+        With several paths, one interpolation over all paths laid end to end (each shifted by
+        an integer offset) replaces one per path; the result differs from the per-path one by
+        rounding only (~1e-13 m) and is used for the lead search, not for the output.
+        """
+        x = self._x[t, rows]
+        if len(paths) == 1:
+            return self.proposals.paths[paths[0]].interpolate(x)
+        prog, ux, uy, uh, lo, hi, off = self._bundle
+        q = np.minimum(np.maximum(x, lo), hi) + off
+        out = np.empty((len(x), 3))
+        out[:, 0] = np.interp(q, prog, ux)
+        out[:, 1] = np.interp(q, prog, uy)
+        out[:, 2] = wrap_angle(np.interp(q, prog, uh))
+        return out
+
+    @cached_property
+    def _bundle(self) -> tuple[FloatArray, ...]:
+        paths = self.proposals.paths
+        lengths = np.array([p.length for p in paths])
+        offsets = np.concatenate([[0.0], np.cumsum(np.ceil(lengths) + 16.0)[:-1]])
+        prog = np.concatenate([p.progress + o for p, o in zip(paths, offsets, strict=True)])
+        cols = [np.concatenate([p.unwrapped[:, i] for p in paths]) for i in range(3)]
+        lat = self._lat
+        return (prog, *cols, np.full(len(lat), MIN_PROGRESS_M), lengths[lat], offsets[lat])
+
+    def _fill_poses(self, t_end: int, paths: range) -> None:
+        """Poses of every proposal up to ``t_end`` in one interpolation per path."""
+        n_l = self._num_policies
+        for p in paths:
+            sl = slice(p * n_l, (p + 1) * n_l)
+            self._pose[: t_end + 1, sl] = self.proposals.paths[p].interpolate(
+                self._x[: t_end + 1, sl])
 
     # --------------------------------------------------------------------------- leads
-    def _corridor(self, p: int) -> shapely.Polygon:
+    def _corridor(self, p: int) -> tuple[shapely.Polygon, float, float]:
+        """Path ``p``'s driving corridor and the progress range of its line's vertices."""
         if p not in self._corridors:
             path = self.proposals.paths[p]
             x0 = float(self._x0[p])
@@ -252,7 +373,10 @@ class ProposalGenerator:
             line = path.substring(x0, x0 + reach)
             corridor = line.buffer(self.vehicle.half_width_m, cap_style="square")
             shapely.prepare(corridor)
-            self._corridors[p] = corridor
+            a, b = np.clip([x0, x0 + reach], 0.0, path.length)
+            inside = path.progress[(path.progress >= a) & (path.progress <= b)]
+            s_lo, s_hi = (float(inside[0]), float(inside[-1])) if len(inside) > 1 else (0.0, -1.0)
+            self._corridors[p] = (corridor, s_lo, s_hi)
         return self._corridors[p]
 
     def _lead_candidates(self, p: int, t: int) -> _PathLeads:
@@ -273,111 +397,191 @@ class ProposalGenerator:
             self._compute_candidates(p, [s for s in times if (p, s) not in self._candidates])
         return self._candidates[key]
 
+    def _step_leads(self, t: int, paths: tuple[int, ...]) -> _StepLeads:
+        key = (t, paths)
+        if key in self._step_cache:
+            return self._step_cache[key]
+        per = [self._lead_candidates(p, t) for p in paths]
+        width = max((len(c.progress) for c in per), default=0)
+        box = np.full((len(per), width), -1, np.intp)
+        red = np.full((len(per), width), -1, np.intp)
+        prog = np.full((len(per), width), -np.inf)
+        for i, c in enumerate(per):
+            k = len(c.progress)
+            box[i, :k], prog[i, :k] = c.box_idx, c.progress
+            if len(c.red_idx):
+                red[i, :k] = c.red_idx
+        out = _StepLeads(box, red, prog)
+        self._step_cache[key] = out
+        return out
     def _compute_candidates(self, p: int, times: Sequence[int]) -> None:
+        """Corridor hits of path ``p`` at the given steps.
+
+        A box certainly intersects the corridor when its centre lies well inside it and
+        certainly misses it when its bounding circle is farther than the corridor's reach; only
+        the boxes in between are tested with shapely against the corridor polygon.
+        """
         fc = self.forecast
         path = self.proposals.paths[p]
-        corridor = self._corridor(p)
+        corridor, s_lo, s_hi = self._corridor(p)
         cminx, cminy, cmaxx, cmaxy = corridor.bounds
+        half_w = self.vehicle.half_width_m
         # Red lights are static: one test for all steps.
         red = np.flatnonzero(self._red_ok)
         if len(red):
             red = red[shapely.intersects(corridor, fc.red_light_polygons[red])]
         red_prog = (path.project(shapely.get_coordinates(
             shapely.centroid(fc.red_light_polygons[red]))) if len(red) else np.zeros(0))
-        # Boxes: prefilter by the box's swept bounding box over the horizon.
-        boxes = np.flatnonzero(self._box_tokens_ok)
+        boxes = np.flatnonzero(self._box_ok)
         tt = np.asarray(times, np.intp)
+        t_s = fc.sample_time_s(tt)
         if len(boxes) and len(tt):
-            t_s = fc.sample_time_s(tt)
+            # Prefilter by the bounding box swept over the horizon.
             lo = fc.corners[boxes].min(1)
             hi = fc.corners[boxes].max(1)
-            d_lo = np.minimum(0.0, fc.dxy[boxes] * t_s.max())
-            d_hi = np.maximum(0.0, fc.dxy[boxes] * t_s.max())
-            swept = ((lo[:, 0] + d_lo[:, 0] <= cmaxx) & (hi[:, 0] + d_hi[:, 0] >= cminx)
-                     & (lo[:, 1] + d_lo[:, 1] <= cmaxy) & (hi[:, 1] + d_hi[:, 1] >= cminy))
+            sweep = fc.dxy[boxes] * t_s.max()
+            lo += np.minimum(sweep, 0.0)
+            hi += np.maximum(sweep, 0.0)
+            swept = ((lo[:, 0] <= cmaxx) & (hi[:, 0] >= cminx)
+                     & (lo[:, 1] <= cmaxy) & (hi[:, 1] >= cminy))
             boxes = boxes[swept]
         hits = np.zeros((len(tt), len(boxes)), bool)
         prog = np.zeros((len(tt), len(boxes)))
         if len(boxes) and len(tt):
-            t_s = fc.sample_time_s(tt)
-            corners = fc.corners[boxes][None] + t_s[:, None, None, None] * fc.dxy[boxes][None, :,
-                                                                                       None]
-            polys = shapely.polygons(corners)
-            hits = shapely.intersects(corridor, polys)
-            if hits.any():
-                centers = fc.centers[boxes][None] + t_s[:, None, None] * fc.dxy[boxes][None]
-                prog[hits] = path.project(centers[hits])
-        for row, s in enumerate(tt):
-            b = boxes[hits[row]]
-            self._candidates[(p, int(s))] = _PathLeads(
-                is_red=np.concatenate([np.zeros(len(b), bool), np.ones(len(red), bool)]),
-                box_idx=np.concatenate([b, np.full(len(red), -1)]).astype(np.intp),
-                red_idx=np.concatenate([np.full(len(b), -1), red]).astype(np.intp),
-                progress=np.concatenate([prog[row, hits[row]], red_prog]),
-            )
+            centers = fc.centers[boxes][None] + t_s[:, None, None] * fc.dxy[boxes][None]
+            prog, dist = path.project_with_distance(centers)
+            radius = fc.radii[boxes][None, :]
+            # The corridor polygon contains every point within cos(pi/64) * half width of its
+            # line (GEOS approximates round joins by 16 chords a quadrant) and lies within
+            # sqrt(2) * half width of it (square caps).
+            sure_in = (dist < 0.998 * half_w) & (prog > s_lo) & (prog < s_hi)
+            sure_out = dist > np.sqrt(2.0) * half_w + radius + 1e-6
+            hits = sure_in
+            unsure = np.nonzero(~sure_in & ~sure_out)
+            if len(unsure[0]):
+                ti, bi = unsure
+                corners = fc.corners[boxes[bi]] + t_s[ti][:, None, None] * fc.dxy[boxes[bi]][
+                    :, None, :]
+                hits = hits.copy()
+                hits[ti, bi] = shapely.intersects(corridor, shapely.polygons(corners))
+        tt_hit, bb_hit = np.nonzero(hits)
+        bounds = np.searchsorted(tt_hit, np.arange(len(tt) + 1))
+        box_ids, box_prog = boxes[bb_hit], prog[tt_hit, bb_hit]
+        red_box = np.full(len(red), -1, np.intp)
+        no_box = np.zeros(0, np.intp)
+        for row, step in enumerate(tt.tolist()):
+            lo, hi = bounds[row], bounds[row + 1]
+            if len(red):
+                leads = _PathLeads(np.concatenate([box_ids[lo:hi], red_box]),
+                                   np.concatenate([np.full(hi - lo, -1, np.intp), red]),
+                                   np.concatenate([box_prog[lo:hi], red_prog]))
+            else:
+                leads = _PathLeads(box_ids[lo:hi], no_box, box_prog[lo:hi])
+            self._candidates[(p, step)] = leads
 
-    def _update_leads(self, t: int, sel: IntArray) -> None:
-        """Lead states at step ``t`` for proposals ``sel`` (grouped by path, in index order)."""
-        lat = self.proposals.lateral_idx[sel]
-        for p in np.unique(lat):
-            rows = sel[lat == p]
-            self.lead[rows, t] = self._path_leads(p, t, rows)
-
-    def _path_leads(self, p: int, t: int, rows: IntArray) -> FloatArray:
+    def _update_leads(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray
+                      ) -> None:
+        """Lead states at step ``t`` for ``rows`` (spec §4.4)."""
         fc = self.forecast
-        n = len(rows)
-        x_e = self.idm[rows, t - 1, StateIDMIndex.PROGRESS]
-        cand = self._lead_candidates(p, t)
-        ahead = cand.progress[None, :] > x_e[:, None]  # (n, C)
-        has_lead = ahead.any(1)
-        write_v = np.zeros(n, bool)
-        lead_x = np.full(n, self._path_len[p])
+        veh = self.vehicle
+        x_e = self._x[t - 1, rows]
+        n = len(x_e)
+        cand = self._step_leads(t, paths)
+        lead_x = self._path_len[self._lat[rows]]
         lead_v = np.zeros(n)
+        write_v = np.zeros(n, bool)
+        ahead = cand.progress[lat_local] > x_e[:, None]  # (n, C)
+        has_lead = ahead.any(axis=1)
         if has_lead.any():
-            self._update_poses(t - 1, rows)
-            ego_pose = self.poses[rows, t - 1]
-            _, ego_corners = box_corners_from_rear_axle(
-                ego_pose, self.vehicle.rear_axle_to_center_m, self.vehicle.half_length_m,
-                self.vehicle.half_width_m)
+            pose = self._poses_at(t - 1, rows, paths)
+            self._pose[t - 1, rows] = pose
+            box = cand.box_idx[lat_local]
             dist = np.full(ahead.shape, np.inf)
-            jj, cc = np.nonzero(ahead)
-            is_box = ~cand.is_red[cc]
+            is_box = ahead & (box >= 0)
             if is_box.any():
-                b = cand.box_idx[cc[is_box]]
-                obj = fc.corners_at(t)[b]
-                dist[jj[is_box], cc[is_box]] = box_distance(ego_corners[jj[is_box]], obj)
-            if (~is_box).any():
-                ego_polys = shapely.polygons(ego_corners[jj[~is_box]])
-                red_polys = fc.red_light_polygons[cand.red_idx[cc[~is_box]]]
-                dist[jj[~is_box], cc[~is_box]] = shapely.distance(ego_polys, red_polys)
-            nearest = np.argmin(dist, axis=1)  # first minimum, as the reference list order
+                dist = self._box_lead_distances(t, pose, box, is_box)
+            is_red = ahead & (box < 0)
+            if is_red.any():
+                jj, cc = np.nonzero(is_red)
+                _, ego_c = box_corners_from_rear_axle(pose[jj], veh.rear_axle_to_center_m,
+                                                      veh.half_length_m, veh.half_width_m)
+                red = cand.red_idx[lat_local][jj, cc]
+                dist[jj, cc] = shapely.distance(shapely.polygons(ego_c),
+                                                fc.red_light_polygons[red])
+            # Nearest per row; ties keep the candidate order (the reference's list order).
+            k = np.argmin(dist, axis=1)
             lead_rows = np.flatnonzero(has_lead)
-            k = nearest[lead_rows]
-            lead_x[lead_rows] = x_e[lead_rows] + dist[lead_rows, k]
-            box_lead = ~cand.is_red[k]
-            write_v[lead_rows[box_lead]] = True
-            b = cand.box_idx[k[box_lead]]
-            rel = fc.headings[b] - ego_pose[lead_rows[box_lead], 2]
-            lead_v[lead_rows[box_lead]] = np.where(fc.is_agent[b], fc.speeds[b] * np.cos(rel),
-                                                   0.0)
-        free = ~has_lead
-        write_lr = free
-        out = np.zeros((n, 3))
-        out[:, LeadIndex.PROGRESS] = lead_x
+            kk = k[lead_rows]
+            lead_x[lead_rows] = x_e[lead_rows] + dist[lead_rows, kk]
+            bb = box[lead_rows, kk]
+            box_lead = bb >= 0
+            b = bb[box_lead]
+            r = lead_rows[box_lead]
+            rel = fc.headings[b] - pose[r, 2]
+            lead_v[r] = np.where(fc.is_agent[b], fc.speeds[b] * np.cos(rel), 0.0)
+            write_v[r] = True
+        self._lx[t, rows] = lead_x
+        free: BoolArray = ~has_lead
         if self.quirks.lead_buffer_leak:
             # One shared 3-vector per path and step: unwritten fields keep the previous
-            # proposal's value (forward fill in proposal order, starting from zeros).
-            out[:, LeadIndex.VELOCITY] = _forward_fill(lead_v, write_v)
-            out[:, LeadIndex.LENGTH_REAR] = _forward_fill(
-                np.full(n, self.vehicle.half_length_m), write_lr)
+            # proposal's value (forward fill within each path group, starting from zeros).
+            group_start = self._group_starts(lat_local)
+            self._lv[t, rows] = _forward_fill(lead_v, write_v, group_start)
+            self._lr[t, rows] = np.where(
+                _forward_fill(np.ones(n), free, group_start) > 0, veh.half_length_m, 0.0)
         else:
-            out[:, LeadIndex.VELOCITY] = np.where(write_v, lead_v, 0.0)
-            out[:, LeadIndex.LENGTH_REAR] = np.where(write_lr, self.vehicle.half_length_m, 0.0)
+            self._lv[t, rows] = lead_v
+            self._lr[t, rows] = np.where(free, veh.half_length_m, 0.0)
+
+    def _group_starts(self, lat_local: IntArray) -> IntArray:
+        """For every row, the first row of its path group (rows are sorted by path)."""
+        key = len(lat_local)
+        cached = self._starts_cache.get(key)
+        if cached is None:
+            n = len(lat_local)
+            first = np.ones(n, bool)
+            first[1:] = lat_local[1:] != lat_local[:-1]
+            cached = np.maximum.accumulate(np.where(first, np.arange(n), 0))
+            self._starts_cache[key] = cached
+        return cached
+
+    def _box_lead_distances(self, t: int, pose: FloatArray, box: IntArray, is_box: BoolArray
+                            ) -> FloatArray:
+        """Ego-footprint to object-box distances ``(n, C)`` (inf where not a box ahead).
+
+        Pairs that cannot be a row's nearest box are skipped with centre-distance bounds
+        (box distance <= centre distance; >= centre distance - both bounding radii).
+        """
+        fc = self.forecast
+        veh = self.vehicle
+        t_s = float(fc.sample_time_s(t))
+        ego = OrientedBoxes.from_rear_axle(pose, veh.rear_axle_to_center_m, veh.half_length_m,
+                                           veh.half_width_m)
+        b = np.where(is_box, box, 0)
+        ox = (fc.centers[:, 0] + t_s * fc.dxy[:, 0])[b]
+        oy = (fc.centers[:, 1] + t_s * fc.dxy[:, 1])[b]
+        cd = np.where(is_box, np.hypot(ox - ego.x[:, None], oy - ego.y[:, None]), np.inf)
+        upper = cd.min(axis=1, keepdims=True)
+        keep = is_box & (cd - self._ego_radius - fc.radii[b] <= upper + 1e-9)
+        jj, cc = np.nonzero(keep)
+        k = b[jj, cc]
+        obj = OrientedBoxes(ox[jj, cc], oy[jj, cc], None, fc.half_lengths[k], fc.half_widths[k],
+                            cos=fc.cos_h[k], sin=fc.sin_h[k])
+        sub = OrientedBoxes(ego.x[jj], ego.y[jj], None, veh.half_length_m, veh.half_width_m,
+                            cos=ego.cos[jj], sin=ego.sin[jj])
+        out = np.full(box.shape, np.inf)
+        out[jj, cc] = sub.distance(obj)
         return out
 
 
-def _forward_fill(values: FloatArray, written: BoolArray) -> FloatArray:
-    """``out[i]`` = ``values`` at the last written index <= i, 0 before the first write."""
-    idx = np.where(written, np.arange(len(values)), -1)
-    last = np.maximum.accumulate(idx) if len(idx) else idx
-    return np.where(last >= 0, values[np.maximum(last, 0)], 0.0)
+def _forward_fill(values: FloatArray, written: BoolArray, group_start: IntArray) -> FloatArray:
+    """``out[i]`` = ``values`` at the last written index <= i within i's group, else 0.
+
+    Args:
+        values: ``(n,)`` candidate values.
+        written: ``(n,)`` where a value was written.
+        group_start: ``(n,)`` first index of each row's group.
+    """
+    n = len(values)
+    last = np.maximum.accumulate(np.where(written, np.arange(n), -1))
+    return np.where(last >= group_start, values[np.maximum(last, 0)], 0.0)

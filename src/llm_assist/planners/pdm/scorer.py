@@ -29,8 +29,8 @@ import numpy.typing as npt
 from llm_assist.core.indices import EgoIndex
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.planners.pdm.boxes import (
+    OrientedBoxes,
     box_corners_from_rear_axle,
-    boxes_intersect,
     close_pairs,
     segment_intersects_box,
 )
@@ -292,14 +292,12 @@ def _first_hits(prop: IntArray, obj: IntArray, order_key: IntArray) -> IntArray:
 
 
 def _box_hits(
-    ego_centers: FloatArray,
-    ego_corners: FloatArray,
+    ego: OrientedBoxes,
     layer: IntArray,
     forecast: Forecast,
     valid_objects: BoolArray,
-    ego_radius: float,
 ) -> tuple[IntArray, IntArray]:
-    """(ego index, object index) of overlapping boxes; ego boxes ``(E, 4, 2)`` on forecast map
+    """(ego index, object index) of overlapping boxes; ego boxes ``(E,)`` against forecast map
     ``layer (E,)``."""
     n_maps = int(layer.max()) + 1 if len(layer) else 0
     objs = np.flatnonzero(valid_objects)
@@ -312,14 +310,16 @@ def _box_hits(
     xy_b = centers_b.reshape(-1, 2)
     layer_b = np.repeat(maps, len(objs))
     radius_b = np.tile(forecast.radii[objs], n_maps)
-    ia, ib = close_pairs(ego_centers, ego_radius, layer, xy_b, radius_b, layer_b)
+    ego_r = float(np.hypot(ego.half_length, ego.half_width))
+    ia, ib = close_pairs(np.column_stack([ego.x, ego.y]), ego_r, layer, xy_b, radius_b, layer_b)
     if len(ia) == 0:
         return ia, ia
     k = objs[ib % len(objs)]
-    m = layer_b[ib]
-    obj_corners = forecast.corners[k] + (m * forecast.stride * forecast.dt_s)[:, None, None] * (
-        forecast.dxy[k][:, None, :])
-    hit = boxes_intersect(ego_corners[ia], obj_corners)
+    a = OrientedBoxes(ego.x[ia], ego.y[ia], None, ego.half_length, ego.half_width,
+                      cos=ego.cos[ia], sin=ego.sin[ia])
+    b = OrientedBoxes(xy_b[ib, 0], xy_b[ib, 1], None, forecast.half_lengths[k],
+                      forecast.half_widths[k], cos=forecast.cos_h[k], sin=forecast.sin_h[k])
+    hit = a.intersects(b)
     return ia[hit], k[hit]
 
 
@@ -363,7 +363,6 @@ def score(
     speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
     valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
                         forecast.num_boxes)
-    ego_radius = float(np.hypot(vehicle.half_length_m, vehicle.half_width_m))
     stride = forecast.stride
     time_idx = np.tile(np.arange(t1), n)
     prop_idx = np.repeat(np.arange(n), t1)
@@ -371,8 +370,11 @@ def score(
     # --- no at-fault collision ---------------------------------------------------------
     no_collision = np.ones(n)
     collision_idx = np.full(n, np.inf)
-    ia, k = _box_hits(centers.reshape(-1, 2), corners.reshape(-1, 4, 2), time_idx // stride,
-                      forecast, valid, ego_radius)
+    cos_h, sin_h = np.cos(states[..., EgoIndex.HEADING]), np.sin(states[..., EgoIndex.HEADING])
+    ego_boxes = OrientedBoxes(centers[..., 0].ravel(), centers[..., 1].ravel(), None,
+                              vehicle.half_length_m, vehicle.half_width_m, cos=cos_h.ravel(),
+                              sin=sin_h.ravel())
+    ia, k = _box_hits(ego_boxes, time_idx // stride, forecast, valid)
     if len(ia):
         first = _first_hits(prop_idx[ia], k, time_idx[ia])
         ia, k = ia[first], k[first]
@@ -413,14 +415,16 @@ def score(
     dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], -1)  # (N, T, 2)
     shift = dxy[:, :, None, :] * (offsets * dt)[None, None, :, None]  # (N, T, F, 2)
     proj_centers = centers[:, :, None, :] + shift
-    proj_corners = corners[:, :, None, :, :] + shift[..., None, :]
     f_idx = np.tile(np.arange(n_f), n * t1)
     tt = np.repeat(time_idx, n_f)
     pp = np.repeat(prop_idx, n_f)
     moving = speed[pp, tt] >= cfg.ttc_stopped_speed_mps
     sel = np.flatnonzero(moving)
-    ia, k = _box_hits(proj_centers.reshape(-1, 2)[sel], proj_corners.reshape(-1, 4, 2)[sel],
-                      (tt[sel] + offsets[f_idx[sel]]) // stride, forecast, valid, ego_radius)
+    pc = proj_centers.reshape(-1, 2)[sel]
+    proj_boxes = OrientedBoxes(pc[:, 0], pc[:, 1], None, vehicle.half_length_m,
+                               vehicle.half_width_m, cos=np.repeat(cos_h.ravel(), n_f)[sel],
+                               sin=np.repeat(sin_h.ravel(), n_f)[sel])
+    ia, k = _box_hits(proj_boxes, (tt[sel] + offsets[f_idx[sel]]) // stride, forecast, valid)
     if len(ia):
         ia = sel[ia]
         first = _first_hits(pp[ia], k, tt[ia] * n_f + f_idx[ia])

@@ -206,6 +206,26 @@ def propagate_bicycle(
     return out
 
 
+@lru_cache(maxsize=16)
+def _lateral_constants(horizon: int) -> tuple[tuple[float, ...], FloatArray]:
+    """Sums over the horizon for the closed-form lateral LQR (see :func:`simulate_proposals`).
+
+    Returns:
+        ``(S1, S2, P0, P1, P2, Q0, Q1, Q2)`` and the ``(H, 5)`` curvature weights.
+    """
+    i = np.arange(horizon, dtype=np.float64)
+    ii, jj = np.meshgrid(i, i, indexing="ij")
+    low = jj < ii  # pairs j < i
+    s1, s2 = i.sum(), (i * i).sum()
+    p0, p1, p2 = low.sum(), ((ii + jj) * low).sum(), (ii * jj * low).sum()
+    q0, q1, q2 = (jj * low).sum(), (jj * (ii + jj) * low).sum(), (ii * jj * jj * low).sum()
+    tail = np.array([i[m + 1:].sum() for m in range(horizon)])  # sum_{i > m} i
+    rest = horizon - 1 - i  # count of i > m
+    weights = np.stack([np.ones(horizon), i, rest, tail + i * rest, i * tail], axis=1)
+    weights.setflags(write=False)
+    return (s1, s2, p0, p1, p2, q0, q1, q2), weights
+
+
 def simulate_proposals(
     reference_poses: FloatArray,
     initial_state: FloatArray,
@@ -217,6 +237,11 @@ def simulate_proposals(
     reference_jerk_band: bool = True,
 ) -> FloatArray:
     """Track every proposal's reference poses from the ego state (spec §5.1).
+
+    The lateral LQR of :func:`lateral_lqr` is evaluated in closed form: with the horizon speeds
+    ``v_i = v + i dt u`` every entry of the rolled-up ``A``, ``B`` and ``g`` is a quadratic in
+    ``(v, dt u)`` whose coefficients are sums over the horizon (and, for ``g``, curvature sums
+    that are computed for all steps at once).
 
     Args:
         reference_poses: ``(B, M + 1, 3)`` rear-axle reference poses, index 0 = now.
@@ -231,38 +256,97 @@ def simulate_proposals(
     Returns:
         Simulated states ``(B, M + 1, 11)``; row 0 is the ego state for every proposal.
     """
+    e = EgoIndex
     ref = np.asarray(reference_poses, np.float64)
     bsz, k1, _ = ref.shape
     m = k1 - 1
+    horizon = tracker.tracking_horizon
     v_prof = fit_velocity_profile(ref, dt, tracker.jerk_penalty,
                                   reference_band=reference_jerk_band)
     dtheta = wrap_angle(np.diff(ref[..., 2], axis=-1))
     k_prof = fit_curvature_profile(dtheta, v_prof, dt, tracker.curvature_rate_penalty,
                                    tracker.initial_curvature_penalty)
-    horizon = tracker.tracking_horizon
-    out = np.empty((bsz, k1, len(EgoIndex)))
-    out[:, 0] = np.asarray(initial_state, np.float64)
-    steps = np.arange(horizon, dtype=np.float64) * dt
+    # Per step (time-major): reference pose, reference speed at k + H, curvature sums.
+    steps = np.arange(m)
+    k_ref = np.minimum(steps + horizon, m - 1)
+    v_ref = v_prof[:, k_ref].T.copy()
+    horizon_idx = np.minimum(steps[:, None] + np.arange(horizon)[None, :], m - 1)
+    (s1, s2, p0, p1, p2, q0, q1, q2), weights = _lateral_constants(horizon)
+    ksum = np.einsum("bkh,hc->ckb", k_prof[:, horizon_idx], weights)  # (5, M, B)
+    rx, ry, rh = (ref[:, :m, i].T.copy() for i in range(3))
+    r_sin, r_cos = np.sin(rh), np.cos(rh)
+    stop_ref = v_ref <= tracker.stopping_velocity_mps
+    any_stop_ref = stop_ref.any(axis=1)
+    # Constants.
+    lon_gain = -(horizon * dt * tracker.q_longitudinal) / (
+        (horizon * dt) ** 2 * tracker.q_longitudinal + tracker.r_longitudinal)
+    inv_l = 1.0 / wheel_base_m
+    c_alpha = (dt * horizon, dt * s1)
+    c_c = (dt * dt * inv_l * p0, dt * dt * inv_l * p1, dt * dt * inv_l * p2)
+    c_b1 = (dt * dt * inv_l * s1, dt * dt * inv_l * s2)
+    c_b0 = (dt**3 * inv_l * q0, dt**3 * inv_l * q1, dt**3 * inv_l * q2)
+    b2 = horizon * dt
+    ql0, ql1, ql2 = tracker.q_lateral
+    f_acc = dt / (dt + bicycle.accel_time_constant_s)
+    f_steer = dt / (dt + bicycle.steering_angle_time_constant_s)
+    max_steer = bicycle.max_steering_angle_rad
+    # Simulated state, time-major per component.
+    x0 = np.asarray(initial_state, np.float64)
+    xs, ys, hs, vs, accs, deltas, rates, omegas, alphas = (np.empty((k1, bsz)) for _ in range(9))
+    xs[0], ys[0], hs[0], vs[0] = x0[e.X], x0[e.Y], x0[e.HEADING], x0[e.VELOCITY_X]
+    accs[0], deltas[0], rates[0] = x0[e.ACCELERATION_X], x0[e.STEERING_ANGLE], x0[e.STEERING_RATE]
+    omegas[0], alphas[0] = x0[e.ANGULAR_VELOCITY], x0[e.ANGULAR_ACCELERATION]
+    two_pi = 2.0 * np.pi
     for k in range(m):
-        cur = out[:, k]
-        r = ref[:, k]
-        ex, ey = cur[:, 0] - r[:, 0], cur[:, 1] - r[:, 1]
-        sin_r, cos_r = np.sin(r[:, 2]), np.cos(r[:, 2])
-        lat = np.column_stack([-ex * sin_r + ey * cos_r, wrap_angle(cur[:, 2] - r[:, 2]),
-                               cur[:, EgoIndex.STEERING_ANGLE]])
-        v = cur[:, EgoIndex.VELOCITY_X]
-        k_ref = min(k + horizon, m - 1)
-        v_ref = v_prof[:, k_ref]
-        curv = np.empty((bsz, horizon))
-        avail = k_ref - k
-        curv[:, :avail] = k_prof[:, k:k_ref]
-        curv[:, avail:] = k_prof[:, k_ref, None]
-        stop = (v_ref <= tracker.stopping_velocity_mps) & (v <= tracker.stopping_velocity_mps)
-        accel = longitudinal_lqr(v, v_ref, tracker, dt)
-        vel = v[:, None] + steps[None, :] * accel[:, None]
-        steer = lateral_lqr(lat, vel, curv, tracker, dt, wheel_base_m)
-        if stop.any():
-            accel = np.where(stop, -tracker.stopping_proportional_gain * (v - v_ref), accel)
-            steer = np.where(stop, 0.0, steer)
-        out[:, k + 1] = propagate_bicycle(cur, accel, steer, dt, wheel_base_m, bicycle)
+        x, y, h, v, delta = xs[k], ys[k], hs[k], vs[k], deltas[k]
+        ex, ey = x - rx[k], y - ry[k]
+        e_lat = ey * r_cos[k] - ex * r_sin[k]
+        dh = h - rh[k]
+        e_h = np.arctan2(np.sin(dh), np.cos(dh))
+        u = lon_gain * (v - v_ref[k])
+        vu = dt * u
+        vv, vvu, uu = v * v, v * vu, vu * vu
+        alpha = c_alpha[0] * v + c_alpha[1] * vu
+        cc = c_c[0] * vv + c_c[1] * vvu + c_c[2] * uu
+        bb1 = c_b1[0] * v + c_b1[1] * vu
+        bb0 = c_b0[0] * vv + c_b0[1] * vvu + c_b0[2] * uu
+        g1 = -dt * (v * ksum[0, k] + vu * ksum[1, k])
+        g0 = -(dt * dt) * (vv * ksum[2, k] + vvu * ksum[3, k] + uu * ksum[4, k])
+        err0 = e_lat + alpha * e_h + cc * delta + g0
+        err1 = e_h + alpha * inv_l * delta + g1
+        err1 = np.arctan2(np.sin(err1), np.cos(err1))
+        num = ql0 * bb0 * err0 + ql1 * bb1 * err1
+        den = ql0 * bb0 * bb0 + ql1 * bb1 * bb1 + (ql2 * b2 * b2 + tracker.r_lateral)
+        if ql2:
+            num = num + ql2 * b2 * np.arctan2(np.sin(delta), np.cos(delta))
+        steer = -num / den
+        if any_stop_ref[k]:
+            stop = stop_ref[k] & (v <= tracker.stopping_velocity_mps)
+            if stop.any():
+                u = np.where(stop, -tracker.stopping_proportional_gain * (v - v_ref[k]), u)
+                steer = np.where(stop, 0.0, steer)
+        # Kinematic bicycle (spec §5.4).
+        acc = accs[k] + f_acc * (u - accs[k])
+        lagged = delta + f_steer * (dt * steer)
+        rate = (lagged - delta) / dt
+        xs[k + 1] = x + v * np.cos(h) * dt
+        ys[k + 1] = y + v * np.sin(h) * dt
+        hh = h + v * np.tan(delta) * inv_l * dt
+        hs[k + 1] = np.mod(hh + np.pi, two_pi) - np.pi
+        v_new = v + acc * dt
+        vs[k + 1] = v_new
+        d_new = np.minimum(np.maximum(delta + rate * dt, -max_steer), max_steer)
+        deltas[k + 1] = d_new
+        omega = v_new * np.tan(d_new) * inv_l
+        alphas[k + 1] = (omega - omegas[k]) / dt
+        omegas[k + 1] = omega
+        accs[k + 1] = acc
+        rates[k + 1] = rate
+    out = np.zeros((bsz, k1, len(EgoIndex)))
+    for col, arr in ((e.X, xs), (e.Y, ys), (e.HEADING, hs), (e.VELOCITY_X, vs),
+                     (e.ACCELERATION_X, accs), (e.STEERING_ANGLE, deltas),
+                     (e.STEERING_RATE, rates), (e.ANGULAR_VELOCITY, omegas),
+                     (e.ANGULAR_ACCELERATION, alphas)):
+        out[:, :, col] = arr.T
+    out[:, 0] = x0
     return out
