@@ -14,6 +14,7 @@ import pytest
 from llm_assist.core.geometry import box_corners, wrap_angle
 from llm_assist.core.indices import EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.scenarios.importers.errors import ScenarioImportError
+from llm_assist.scenarios.importers.pickle_safe import safe_load_file
 from llm_assist.scenarios.importers.scenarionet import (
     ScenarioNetConfig,
     import_scenarionet_file,
@@ -104,8 +105,7 @@ def test_waymo_lights_reflect_logged_states(waymo: list[Scenario]) -> None:
 
 def test_ego_is_rear_axle_and_kinematically_consistent(waymo: list[Scenario]) -> None:
     path = shared_data_dir("scenarionet") / "waymo_2a1e44d405a6833f.pkl.gz"
-    with gzip.open(path) as fh:
-        raw = pickle.load(fh)  # our own reference data: plain pickle is fine in the test
+    raw = safe_load_file(path)
     sdc = raw["tracks"][raw["metadata"]["sdc_id"]]["state"]
     s = waymo[0]
     e = s.ego_states
