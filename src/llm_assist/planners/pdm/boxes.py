@@ -31,6 +31,7 @@ __all__ = [
     "box_distance_scalar",
     "boxes_intersect",
     "close_pairs",
+    "overlapping_aabb_pairs",
     "point_segment_distance",
     "segment_intersects_box",
 ]
@@ -276,4 +277,74 @@ def close_pairs(
     keep = layer_a[i] == layer_b[j]
     d2 = np.sum((xy_a[i] - xy_b[j]) ** 2, -1)
     keep &= d2 <= (ra[i] + rb[j]) ** 2 + 1e-9
+    return i[keep], j[keep]
+
+
+def overlapping_aabb_pairs(
+    a: OrientedBoxes,
+    layer_a: npt.NDArray[np.integer],
+    b: OrientedBoxes,
+    layer_b: npt.NDArray[np.integer],
+    cell_m: float = 2.0,
+) -> tuple[IntArray, IntArray]:
+    """Index pairs ``(i, j)`` of boxes on the same layer whose axis-aligned bounds overlap.
+
+    Broad phase for many ``a`` boxes against few ``b`` boxes: every ``b`` box is registered in
+    the cells of a uniform grid (per layer) that its bounds, grown by the largest ``a`` half
+    extents, cover; each ``a`` box then looks up the one cell holding its centre. The candidate
+    pairs are finally filtered by the exact bounds overlap, so the result is exact (touching
+    bounds count) and costs ``O(A + registrations + pairs)``.
+
+    Returns:
+        ``(i, j)`` index arrays ordered by ``i``.
+    """
+    empty = np.zeros(0, np.intp)
+    if len(a.x) == 0 or len(b.x) == 0:
+        return empty, empty
+    ahx = a.half_length * np.abs(a.cos) + a.half_width * np.abs(a.sin)
+    ahy = a.half_length * np.abs(a.sin) + a.half_width * np.abs(a.cos)
+    bhx = b.half_length * np.abs(b.cos) + b.half_width * np.abs(b.sin)
+    bhy = b.half_length * np.abs(b.sin) + b.half_width * np.abs(b.cos)
+    gx = float(np.max(ahx)) + 1e-9
+    gy = float(np.max(ahy)) + 1e-9
+    lo_x, hi_x = b.x - bhx - gx, b.x + bhx + gx
+    lo_y, hi_y = b.y - bhy - gy, b.y + bhy + gy
+    ox, oy = float(lo_x.min()), float(lo_y.min())
+    nx = int(np.floor((hi_x.max() - ox) / cell_m)) + 1
+    ny = int(np.floor((hi_y.max() - oy) / cell_m)) + 1
+    n_layers = int(max(layer_a.max(), layer_b.max())) + 1
+    c0x = np.floor((lo_x - ox) / cell_m).astype(np.intp)
+    c1x = np.floor((hi_x - ox) / cell_m).astype(np.intp)
+    c0y = np.floor((lo_y - oy) / cell_m).astype(np.intp)
+    c1y = np.floor((hi_y - oy) / cell_m).astype(np.intp)
+    wx, wy = c1x - c0x + 1, c1y - c0y + 1
+    count = wx * wy
+    jb = np.repeat(np.arange(len(b.x)), count)
+    k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    cx = c0x[jb] + k // wy[jb]
+    cy = c0y[jb] + k % wy[jb]
+    cell = (layer_b[jb].astype(np.intp) * nx + cx) * ny + cy
+    n_cells = n_layers * nx * ny
+    order = np.argsort(cell, kind="stable")
+    reg_b = jb[order]
+    table = np.zeros(n_cells + 1, np.intp)  # CSR: registrations of cell c at [table[c], table[c+1])
+    np.cumsum(np.bincount(cell, minlength=n_cells), out=table[1:])
+    # Look up the cell of every a centre.
+    ax_c = np.floor((a.x - ox) / cell_m).astype(np.intp)
+    ay_c = np.floor((a.y - oy) / cell_m).astype(np.intp)
+    inside = (ax_c >= 0) & (ax_c < nx) & (ay_c >= 0) & (ay_c < ny) & (layer_a < n_layers)
+    ia = np.flatnonzero(inside)
+    if len(ia) == 0:
+        return empty, empty
+    key = (layer_a[ia].astype(np.intp) * nx + ax_c[ia]) * ny + ay_c[ia]
+    lo = table[key]
+    cnt = table[key + 1] - lo
+    total = int(cnt.sum())
+    if total == 0:
+        return empty, empty
+    i = np.repeat(ia, cnt)
+    pos = np.repeat(lo, cnt) + (np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+    j = reg_b[pos]
+    keep = (np.abs(a.x[i] - b.x[j]) <= ahx[i] + bhx[j]) & (
+        np.abs(a.y[i] - b.y[j]) <= ahy[i] + bhy[j])
     return i[keep], j[keep]

@@ -21,6 +21,73 @@ BoolArray = npt.NDArray[np.bool_]
 
 __all__ = ["DrivableAreaMap", "build_drivable_area_map"]
 
+RASTER_MIN_POINTS = 20_000
+"""From this many points per polygon, containment goes through the polygon's cell raster."""
+
+
+class _PolygonRaster:
+    """A cell grid over one polygon: cells fully inside, fully outside, or on the boundary.
+
+    A cell that no boundary segment touches lies entirely on one side, so its centre decides
+    every point in it; only points in boundary cells are tested exactly. Boundary cells are
+    marked conservatively (the bounds of boundary pieces no longer than a cell, grown by one
+    cell), so the result equals the exact strict-interior test.
+    """
+
+    def __init__(self, polygon: shapely.Polygon, cell_m: float = 0.25,
+                 max_cells: int = 4_000_000) -> None:
+        minx, miny, maxx, maxy = polygon.bounds
+        cell = cell_m
+        while ((maxx - minx) / cell + 2) * ((maxy - miny) / cell + 2) > max_cells:
+            cell *= 2.0
+        self.cell = cell
+        self.ox, self.oy = minx - cell, miny - cell
+        self.nx = int(np.ceil((maxx - self.ox) / cell)) + 2
+        self.ny = int(np.ceil((maxy - self.oy) / cell)) + 2
+        cx = self.ox + (np.arange(self.nx) + 0.5) * cell
+        cy = self.oy + (np.arange(self.ny) + 0.5) * cell
+        gx, gy = np.meshgrid(cx, cy, indexing="ij")
+        state = shapely.contains_xy(polygon, gx.ravel(), gy.ravel()).astype(np.uint8)
+        rings = [polygon.exterior, *polygon.interiors]
+        a_list, b_list = [], []
+        for ring in rings:
+            xy = np.asarray(ring.coords, np.float64)
+            a_list.append(xy[:-1])
+            b_list.append(xy[1:])
+        a, b = np.concatenate(a_list), np.concatenate(b_list)
+        pieces = np.maximum(np.ceil(np.hypot(*(b - a).T) / cell).astype(np.intp), 1)
+        seg = np.repeat(np.arange(len(a)), pieces)
+        k = np.arange(int(pieces.sum())) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+        f0 = (k / pieces[seg])[:, None]
+        f1 = ((k + 1) / pieces[seg])[:, None]
+        p0 = a[seg] + f0 * (b[seg] - a[seg])
+        p1 = a[seg] + f1 * (b[seg] - a[seg])
+        lo = np.floor((np.minimum(p0, p1) - [self.ox, self.oy]) / cell).astype(np.intp) - 1
+        hi = np.floor((np.maximum(p0, p1) - [self.ox, self.oy]) / cell).astype(np.intp) + 1
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, [self.nx - 1, self.ny - 1])
+        wx, wy = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
+        cnt = wx * wy
+        piece = np.repeat(np.arange(len(lo)), cnt)
+        j = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        ix = lo[piece, 0] + j // wy[piece]
+        iy = lo[piece, 1] + j % wy[piece]
+        state[ix * self.ny + iy] = 2
+        self.state = state
+
+    def contains(self, x: FloatArray, y: FloatArray, prepared: shapely.Polygon) -> BoolArray:
+        """Strict containment of points (exact)."""
+        ix = np.floor((x - self.ox) / self.cell).astype(np.intp)
+        iy = np.floor((y - self.oy) / self.cell).astype(np.intp)
+        ok = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
+        st = np.zeros(len(x), np.uint8)
+        st[ok] = self.state[ix[ok] * self.ny + iy[ok]]
+        out = st == 1
+        edge = np.flatnonzero(st == 2)
+        if len(edge):
+            out[edge] = shapely.contains_xy(prepared, x[edge], y[edge])
+        return out
+
 
 @dataclass(frozen=True, eq=False)
 class DrivableAreaMap:
@@ -44,6 +111,12 @@ class DrivableAreaMap:
         shapely.prepare(self.polygons)
         return self.polygons
 
+    def _raster(self, p: int) -> _PolygonRaster:
+        rasters: dict[int, _PolygonRaster] = self.__dict__.setdefault("_rasters", {})
+        if p not in rasters:
+            rasters[p] = _PolygonRaster(self._prepared[p])
+        return rasters[p]
+
     def on_route_mask(self, route_lane_ids: frozenset[str] | set[str]) -> BoolArray:
         """``(P,)``: polygons whose id is an on-route lane (car parks never are)."""
         return np.fromiter((i in route_lane_ids for i in self.ids), bool, len(self.ids))
@@ -59,50 +132,51 @@ class DrivableAreaMap:
         hit = shapely.intersects_xy(self._prepared[cand], x, y)
         return [self.ids[i] for i in cand[hit]]
 
-    def containment(self, points: FloatArray) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-        """Pairs ``(point_index, polygon_index)`` with the point strictly inside the polygon.
+    def containment(self, points: FloatArray) -> list[tuple[int, npt.NDArray[np.intp]]]:
+        """For each polygon holding any point strictly inside: ``(polygon index, point indices)``.
 
         Args:
             points: ``(M, 2)`` query points.
 
         Returns:
-            Two index arrays of equal length, sorted by polygon then point.
+            One entry per polygon with hits, in polygon order; point indices ascending.
         """
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        out: list[tuple[int, npt.NDArray[np.intp]]] = []
         if not self.ids or len(pts) == 0:
-            empty = np.zeros(0, np.intp)
-            return empty, empty
+            return out
         x, y = pts[:, 0], pts[:, 1]
-        # A bounding box prefilter per polygon keeps the exact (prepared) tests few.
-        lo_x, hi_x = x.min(), x.max()
-        lo_y, hi_y = y.min(), y.max()
+        lo_x, hi_x = float(x.min()), float(x.max())
+        lo_y, hi_y = float(y.min()), float(y.max())
         b = self.bounds
         active = np.flatnonzero((b[:, 0] <= hi_x) & (b[:, 2] >= lo_x)
                                 & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
-        order = np.argsort(x, kind="stable")
-        xs = x[order]
-        point_idx: list[npt.NDArray[np.intp]] = []
-        poly_idx: list[npt.NDArray[np.intp]] = []
+        if len(active) == 0:
+            return out
+        # Bucket the points along x (a linear-time stable radix sort on small integers), so a
+        # polygon only looks at the points in the buckets its bounds span.
+        width = max((hi_x - lo_x) / 4096.0, 1.0)
+        bucket = np.minimum(((x - lo_x) / width).astype(np.intp), 4095).astype(np.uint16)
+        order = np.argsort(bucket, kind="stable")
+        starts = np.searchsorted(bucket[order], np.arange(4097), side="left")
         prepared = self._prepared
-        for p in active:
-            i0 = int(np.searchsorted(xs, b[p, 0], side="left"))
-            i1 = int(np.searchsorted(xs, b[p, 2], side="right"))
-            if i1 <= i0:
-                continue
-            cand = order[i0:i1]
-            yc = y[cand]
-            cand = cand[(yc >= b[p, 1]) & (yc <= b[p, 3])]
+        for p in active.tolist():
+            k0 = int(np.clip((b[p, 0] - lo_x) // width, 0, 4095))
+            k1 = int(np.clip((b[p, 2] - lo_x) // width, 0, 4095))
+            cand = order[starts[k0]:starts[k1 + 1]]
+            xc, yc = x[cand], y[cand]
+            sel = (xc >= b[p, 0]) & (xc <= b[p, 2]) & (yc >= b[p, 1]) & (yc <= b[p, 3])
+            cand = cand[sel]
             if len(cand) == 0:
                 continue
-            inside = shapely.contains_xy(prepared[p], x[cand], y[cand])
-            hit = cand[inside]
+            if len(cand) >= RASTER_MIN_POINTS:
+                inside = self._raster(p).contains(x[cand], y[cand], prepared[p])
+            else:
+                inside = shapely.contains_xy(prepared[p], x[cand], y[cand])
+            hit = np.sort(cand[inside])
             if len(hit):
-                point_idx.append(hit)
-                poly_idx.append(np.full(len(hit), p, np.intp))
-        if not point_idx:
-            empty = np.zeros(0, np.intp)
-            return empty, empty
-        return np.concatenate(point_idx), np.concatenate(poly_idx)
+                out.append((p, hit))
+        return out
 
 
 def build_drivable_area_map(

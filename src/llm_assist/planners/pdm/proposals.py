@@ -491,7 +491,7 @@ class ProposalGenerator:
         lead_v = np.zeros(n)
         write_v = np.zeros(n, bool)
         ahead = cand.progress[lat_local] > x_e[:, None]  # (n, C)
-        has_lead = ahead.any(axis=1)
+        has_lead: BoolArray = np.asarray(ahead.any(axis=1))
         if has_lead.any():
             pose = self._poses_at(t - 1, rows, paths)
             self._pose[t - 1, rows] = pose
@@ -521,7 +521,7 @@ class ProposalGenerator:
             lead_v[r] = np.where(fc.is_agent[b], fc.speeds[b] * np.cos(rel), 0.0)
             write_v[r] = True
         self._lx[t, rows] = lead_x
-        free: BoolArray = ~has_lead
+        free = np.logical_not(has_lead)
         if self.quirks.lead_buffer_leak:
             # One shared 3-vector per path and step: unwritten fields keep the previous
             # proposal's value (forward fill within each path group, starting from zeros).

@@ -31,7 +31,7 @@ from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
     box_corners_from_rear_axle,
-    close_pairs,
+    overlapping_aabb_pairs,
     segment_intersects_box,
 )
 from llm_assist.planners.pdm.config import ComfortBounds, ScorerConfig
@@ -174,25 +174,24 @@ def ego_areas(
     Containment is strict (a corner on a lane edge is in neither lane).
     """
     n, t = centers.shape[:2]
+    poses = n * t
     pts = np.concatenate([corners, centers[:, :, None, :]], axis=2).reshape(-1, 2)
-    point_idx, poly_idx = drivable.containment(pts)
-    nt, slot = np.divmod(point_idx, 5)
-    out = np.zeros((n * t, 3), bool)
-    corner = slot < 4
-    covered = np.zeros((n * t, 4), bool)
-    covered[nt[corner], slot[corner]] = True
-    # Corners per (pose, polygon): how many polygons hold a corner, and whether one holds all 4.
-    key = nt[corner] * max(len(drivable), 1) + poly_idx[corner]
-    uniq, counts = np.unique(key, return_counts=True)
-    pose_of_key = uniq // max(len(drivable), 1)
-    polys_with_corner = np.bincount(pose_of_key, minlength=n * t)
-    all_four = np.zeros(n * t, bool)
-    all_four[pose_of_key[counts == 4]] = True
+    polys_with_corner = np.zeros(poses, np.intp)
+    all_four = np.zeros(poses, bool)
+    covered = np.zeros(poses * 5, bool)  # point (corner or centre) inside some polygon
+    center_on_route = np.zeros(poses, bool)
+    for p, hit in drivable.containment(pts):
+        covered[hit] = True
+        pose, slot = np.divmod(hit, 5)
+        corner = slot < 4
+        per_pose = np.bincount(pose[corner], minlength=poses)  # corners of each pose in p
+        polys_with_corner += per_pose > 0
+        all_four |= per_pose == 4
+        if on_route[p]:
+            center_on_route[pose[~corner]] = True
+    out = np.zeros((poses, 3), bool)
     out[:, EgoAreaIndex.MULTIPLE_LANES] = (polys_with_corner > 1) & ~all_four
-    out[:, EgoAreaIndex.NON_DRIVABLE_AREA] = ~covered.all(axis=1)
-    center_hit = (~corner) & on_route[poly_idx] if len(poly_idx) else np.zeros(0, bool)
-    center_on_route = np.zeros(n * t, bool)
-    center_on_route[nt[center_hit]] = True
+    out[:, EgoAreaIndex.NON_DRIVABLE_AREA] = ~covered.reshape(poses, 5)[:, :4].all(axis=1)
     out[:, EgoAreaIndex.ONCOMING_TRAFFIC] = ~center_on_route
     return out.reshape(n, t, 3)
 
@@ -304,23 +303,24 @@ def _box_hits(
     if n_maps == 0 or len(objs) == 0:
         empty = np.zeros(0, np.intp)
         return empty, empty
-    maps = np.arange(n_maps)
-    t_s = maps * forecast.stride * forecast.dt_s
-    centers_b = forecast.centers[objs][None] + t_s[:, None, None] * forecast.dxy[objs][None]
-    xy_b = centers_b.reshape(-1, 2)
-    layer_b = np.repeat(maps, len(objs))
-    radius_b = np.tile(forecast.radii[objs], n_maps)
-    ego_r = float(np.hypot(ego.half_length, ego.half_width))
-    ia, ib = close_pairs(np.column_stack([ego.x, ego.y]), ego_r, layer, xy_b, radius_b, layer_b)
+    t_s = np.arange(n_maps) * forecast.stride * forecast.dt_s
+    k = np.tile(objs, n_maps)
+    t_b = np.repeat(t_s, len(objs))
+    b = OrientedBoxes(forecast.centers[k, 0] + t_b * forecast.dxy[k, 0],
+                      forecast.centers[k, 1] + t_b * forecast.dxy[k, 1], None,
+                      forecast.half_lengths[k], forecast.half_widths[k],
+                      cos=forecast.cos_h[k], sin=forecast.sin_h[k])
+    layer_b = np.repeat(np.arange(n_maps), len(objs))
+    ia, ib = overlapping_aabb_pairs(ego, layer, b, layer_b)
     if len(ia) == 0:
         return ia, ia
-    k = objs[ib % len(objs)]
-    a = OrientedBoxes(ego.x[ia], ego.y[ia], None, ego.half_length, ego.half_width,
-                      cos=ego.cos[ia], sin=ego.sin[ia])
-    b = OrientedBoxes(xy_b[ib, 0], xy_b[ib, 1], None, forecast.half_lengths[k],
-                      forecast.half_widths[k], cos=forecast.cos_h[k], sin=forecast.sin_h[k])
-    hit = a.intersects(b)
-    return ia[hit], k[hit]
+    sub_a = OrientedBoxes(ego.x[ia], ego.y[ia], None, ego.half_length, ego.half_width,
+                          cos=ego.cos[ia], sin=ego.sin[ia])
+    kb = k[ib]
+    sub_b = OrientedBoxes(b.x[ib], b.y[ib], None, forecast.half_lengths[kb],
+                          forecast.half_widths[kb], cos=b.cos[ib], sin=b.sin[ib])
+    hit = sub_a.intersects(sub_b)
+    return ia[hit], kb[hit]
 
 
 def score(

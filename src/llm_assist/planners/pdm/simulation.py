@@ -24,6 +24,7 @@ from llm_assist.core.indices import EgoIndex
 from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 __all__ = [
     "fit_curvature_profile",
@@ -276,7 +277,7 @@ def simulate_proposals(
     rx, ry, rh = (ref[:, :m, i].T.copy() for i in range(3))
     r_sin, r_cos = np.sin(rh), np.cos(rh)
     stop_ref = v_ref <= tracker.stopping_velocity_mps
-    any_stop_ref = stop_ref.any(axis=1)
+    any_stop_ref: BoolArray = np.asarray(stop_ref.any(axis=1))
     # Constants.
     lon_gain = -(horizon * dt * tracker.q_longitudinal) / (
         (horizon * dt) ** 2 * tracker.q_longitudinal + tracker.r_longitudinal)
