@@ -1,0 +1,223 @@
+"""The built-in procedural scenario suite: public API.
+
+``generate_scenario(type, index, seed)`` is a pure function: its numpy Generator is seeded from
+``(seed, crc32(type), index, attempt)`` (never the global RNG), and a plan the checks reject
+(collision, off-road, situation missing) is redrawn with the next ``attempt``. The same seed
+therefore gives the same scenarios, and byte-identical files, on every run and with any number
+of worker processes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import zlib
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from llm_assist.scenarios.builtin import types as _types
+from llm_assist.scenarios.builtin.compose import PlanRejected, realise
+from llm_assist.world.files import SUFFIX, save_scenario, scenario_files
+from llm_assist.world.scenario import Scenario
+
+GENERATOR_VERSION = "builtin-1"
+"""Bumped whenever generated scenarios change for the same seed."""
+
+SCENARIO_TYPES: tuple[str, ...] = (
+    "starting_left_turn",
+    "starting_right_turn",
+    "starting_straight_traffic_light_intersection_traversal",
+    "stopping_with_lead",
+    "high_lateral_acceleration",
+    "high_magnitude_speed",
+    "low_magnitude_speed",
+    "traversing_pickup_dropoff",
+    "waiting_for_pedestrian_to_cross",
+    "behind_long_vehicle",
+    "stationary_in_traffic",
+    "near_multiple_vehicles",
+    "changing_lane",
+    "following_lane_with_lead",
+)
+"""The 14 scenario types of nuPlan's Val14 split, under their nuPlan names."""
+
+HARD_TYPES: tuple[str, ...] = (
+    "hard_cones_intruding_lane",
+    "hard_cross_traffic_running_red",
+    "hard_lane_end_early_merge",
+    "hard_sharp_turn_too_fast",
+    "hard_stopped_vehicle_blocking_lane",
+    "hard_pedestrian_stepping_out",
+)
+"""The long-tail set modelled on the LLM-Assist paper's qualitative cases."""
+
+ALL_TYPES: tuple[str, ...] = SCENARIO_TYPES + HARD_TYPES
+
+MAX_ATTEMPTS = 12
+"""Plans drawn per scenario before giving up."""
+
+
+class GenerationError(RuntimeError):
+    """No valid scenario could be drawn (a bug in a generator, not bad luck)."""
+
+
+def scenario_token(scenario_type: str, seed: int, index: int) -> str:
+    """Stable unique token ``f"{type}-{seed}-{index:03d}"``."""
+    return f"{scenario_type}-{seed}-{index:03d}"
+
+
+def _rng(scenario_type: str, index: int, seed: int, attempt: int) -> np.random.Generator:
+    key = zlib.crc32(scenario_type.encode())
+    return np.random.default_rng(np.random.SeedSequence([seed, key, index, attempt]))
+
+
+def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0) -> Scenario:
+    """Generate one built-in scenario (deterministic in ``(scenario_type, index, seed)``).
+
+    Args:
+        scenario_type: One of ``ALL_TYPES``.
+        index: Index within the type (any non-negative integer).
+        seed: Suite seed.
+
+    Raises:
+        ValueError: Unknown type or negative index / seed.
+        GenerationError: Every attempt was rejected.
+    """
+    if scenario_type not in _types.GENERATORS:
+        raise ValueError(f"unknown built-in scenario type {scenario_type!r}; "
+                         f"choose from {', '.join(ALL_TYPES)}")
+    if index < 0 or seed < 0:
+        raise ValueError("index and seed must be non-negative")
+    gen = _types.GENERATORS[scenario_type]
+    reasons: list[str] = []
+    for attempt in range(MAX_ATTEMPTS):
+        spec = gen(_rng(scenario_type, index, seed, attempt))
+        metadata = {
+            "seed": seed,
+            "index": index,
+            "attempt": attempt,
+            "generator": GENERATOR_VERSION,
+            "hard": scenario_type in HARD_TYPES,
+        }
+        try:
+            return realise(spec, token=scenario_token(scenario_type, seed, index),
+                           scenario_type=scenario_type, metadata=metadata).scenario
+        except PlanRejected as exc:
+            reasons.append(str(exc))
+    raise GenerationError(
+        f"{scenario_type} #{index} (seed {seed}): no valid plan in {MAX_ATTEMPTS} attempts: "
+        + "; ".join(sorted(set(reasons)))
+    )
+
+
+def suite_plan(
+    per_type: int = 20, types: Iterable[str] | None = None, hard: bool = True,
+    hard_per_type: int | None = None,
+) -> list[tuple[str, int]]:
+    """The ``(type, index)`` pairs a suite holds, in a fixed order."""
+    if per_type < 0:
+        raise ValueError("per_type must be >= 0")
+    if types is None:
+        chosen = list(SCENARIO_TYPES) + (list(HARD_TYPES) if hard else [])
+    else:
+        chosen = list(dict.fromkeys(types))
+        unknown = [t for t in chosen if t not in ALL_TYPES]
+        if unknown:
+            raise ValueError(f"unknown scenario type(s) {', '.join(unknown)}; "
+                             f"choose from {', '.join(ALL_TYPES)}")
+    n_hard = per_type if hard_per_type is None else hard_per_type
+    return [(t, i) for t in chosen for i in range(n_hard if t in HARD_TYPES else per_type)]
+
+
+def _generate_one(job: tuple[str, int, int]) -> Scenario:
+    return generate_scenario(job[0], job[1], job[2])
+
+
+def _save_one(job: tuple[str, int, int, str]) -> str:
+    scenario = generate_scenario(job[0], job[1], job[2])
+    return str(save_scenario(scenario, FsPath(job[3]) / f"{scenario.token}{SUFFIX}"))
+
+
+def generate_suite(
+    per_type: int = 20,
+    seed: int = 0,
+    types: Iterable[str] | None = None,
+    hard: bool = True,
+    hard_per_type: int | None = None,
+    workers: int = 1,
+) -> list[Scenario]:
+    """Generate a suite in memory (ordered by type, then index).
+
+    Args:
+        per_type: Scenarios per Val14 type (and per hard type unless ``hard_per_type``).
+        seed: Suite seed.
+        types: Restrict to these types (default: the 14 Val14 types, plus the hard set if
+            ``hard``).
+        hard: Include the hard set when ``types`` is None.
+        hard_per_type: Scenarios per hard type (default ``per_type``).
+        workers: Worker processes (1: in this process).
+    """
+    jobs = [(t, i, seed) for t, i in suite_plan(per_type, types, hard, hard_per_type)]
+    if workers <= 1 or len(jobs) < 2:
+        return [_generate_one(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_generate_one, jobs, chunksize=max(1, len(jobs) // (8 * workers))))
+
+
+def write_suite(
+    out_dir: str | os.PathLike[str],
+    per_type: int = 20,
+    seed: int = 0,
+    types: Iterable[str] | None = None,
+    hard: bool = True,
+    hard_per_type: int | None = None,
+    workers: int = 1,
+) -> list[FsPath]:
+    """Generate a suite straight into ``out_dir`` as ``<token>.scn.npz`` files."""
+    out = FsPath(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(t, i, seed, str(out)) for t, i in suite_plan(per_type, types, hard, hard_per_type)]
+    if workers <= 1 or len(jobs) < 2:
+        return [FsPath(_save_one(j)) for j in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        chunk = max(1, len(jobs) // (8 * workers))
+        return [FsPath(p) for p in pool.map(_save_one, jobs, chunksize=chunk)]
+
+
+def default_cache_root() -> FsPath:
+    """Where ``builtin_suite_dir`` caches suites: ``$LLM_ASSIST_CACHE`` or
+    ``~/.cache/llm-assist``."""
+    env = os.environ.get("LLM_ASSIST_CACHE")
+    return FsPath(env) if env else FsPath.home() / ".cache" / "llm-assist"
+
+
+def builtin_suite_dir(
+    per_type: int = 20,
+    seed: int = 0,
+    types: Sequence[str] | None = None,
+    hard: bool = True,
+    hard_per_type: int | None = None,
+    workers: int = 1,
+    cache_root: str | os.PathLike[str] | None = None,
+) -> FsPath:
+    """A folder holding the requested suite, generated on first use and reused afterwards.
+
+    The folder name encodes the generator version and the arguments; a complete folder is
+    marked by a ``COMPLETE`` file listing the tokens, so an interrupted generation is redone.
+    """
+    plan = suite_plan(per_type, types, hard, hard_per_type)
+    key = hashlib.sha1(repr((GENERATOR_VERSION, seed, plan)).encode()).hexdigest()[:12]
+    root = FsPath(cache_root) if cache_root is not None else default_cache_root()
+    folder = root / "builtin" / f"{GENERATOR_VERSION}-seed{seed}-n{len(plan)}-{key}"
+    marker = folder / "COMPLETE"
+    expected = sorted(f"{scenario_token(t, seed, i)}{SUFFIX}" for t, i in plan)
+    if marker.exists():
+        present = sorted(p.name for p in scenario_files(folder))
+        if present == expected:
+            return folder
+    write_suite(folder, per_type, seed, types, hard, hard_per_type, workers)
+    marker.write_text("\n".join(expected) + "\n")
+    return folder
