@@ -38,6 +38,7 @@ from llm_assist.planners.pdm.route import Route, RouteError, correct_route, disc
 from llm_assist.planners.pdm.route import starting_lane as find_starting_lane
 from llm_assist.planners.pdm.scorer import Scores, score
 from llm_assist.planners.pdm.simulation import simulate_proposals
+from llm_assist.planners.pdm.sweep import SweepSpec
 from llm_assist.sim.planner import Planner, PlannerInitialization, PlannerInput, Trajectory
 from llm_assist.world.map import Map
 from llm_assist.world.scenario import Scenario
@@ -208,16 +209,22 @@ class PDMClosedPlanner(Planner):
     Args:
         config: Constants, quirk flags and default parameters (default: ``FAITHFUL``).
         params: Initial parameters (default: ``config.params``).
+        sweep: Plan every step with this Cartesian proposal set instead of ``params`` (the
+            paper's 8505-proposal ablation); ``params.emergency_brake`` still applies.
     """
 
     name = "pdm_closed"
 
-    def __init__(self, config: PDMClosedConfig = FAITHFUL, params: PDMParams | None = None
-                 ) -> None:
+    def __init__(self, config: PDMClosedConfig = FAITHFUL, params: PDMParams | None = None,
+                 *, sweep: SweepSpec | None = None) -> None:
         super().__init__()
         if not isinstance(config, PDMClosedConfig):
             raise TypeError(f"config must be a PDMClosedConfig, got {type(config).__name__}")
+        if sweep is not None and not isinstance(sweep, SweepSpec):
+            raise TypeError(f"sweep must be a SweepSpec, got {type(sweep).__name__}")
         self.config = config
+        self.sweep = sweep
+        self._sweep_policies = None if sweep is None else sweep.policies()
         self._params = self._coerce(params if params is not None else config.params)
         self._map: Map | None = None
         self._route_given: Route | None = None
@@ -273,16 +280,22 @@ class PDMClosedPlanner(Planner):
         return self._iteration
 
     def report(self) -> dict[str, Any]:
-        """JSON-safe details of the last step."""
-        return {} if self._last is None else self._last.to_dict()
+        """JSON-safe details of the last step (the per-proposal table up to 64 proposals)."""
+        if self._last is None:
+            return {}
+        return self._last.to_dict(include_proposals=len(self._last.proposals) <= 64)
 
     # ----------------------------------------------------------------------------- planning
     def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
-        """Plan one step with the current parameters and advance the planner."""
+        """Plan one step with the current parameters (or the sweep) and advance the planner."""
         params = self._params
-        result = self._run(planner_input, params.path_offsets[1:],
-                           IDMPolicySet.from_params(params), params.emergency_brake, params,
-                           commit=True)
+        if self.sweep is not None and self._sweep_policies is not None:
+            result = self._run(planner_input, self.sweep.lateral_offsets, self._sweep_policies,
+                               params.emergency_brake, None, commit=True)
+        else:
+            result = self._run(planner_input, params.path_offsets[1:],
+                               IDMPolicySet.from_params(params), params.emergency_brake, params,
+                               commit=True)
         self._last = result
         return result.trajectory
 

@@ -13,18 +13,20 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from llm_assist.planners.pdm.idm import IDMPolicySet
 from llm_assist.planners.pdm.params import IDM_PARAM_NAMES, PARAM_BOUNDS
-from llm_assist.planners.pdm.planner import PDMClosedPlanner, PDMStepResult
-from llm_assist.sim.planner import PlannerInput
 
-__all__ = ["PAPER_SWEEP", "SweepSpec", "evaluate_sweep"]
+if TYPE_CHECKING:
+    from llm_assist.planners.pdm.planner import PDMClosedPlanner, PDMStepResult
+    from llm_assist.sim.planner import PlannerInput
+
+__all__ = ["PAPER_SWEEP", "SWEEPS", "SweepSpec", "evaluate_sweep", "resolve_sweep"]
 
 MAX_SWEEP_PROPOSALS = 100_000
 """Refuse sweeps larger than this (memory grows linearly: ~3 kB per proposal)."""
@@ -107,6 +109,31 @@ PAPER_SWEEP = SweepSpec(
     decel_max=(2.0, 3.0, 4.0),
 )
 """The paper's 8505-proposal ablation (7 paths x 1215 policies); values are our choice."""
+
+
+SWEEPS: Mapping[str, SweepSpec] = {"paper_8505": PAPER_SWEEP, "default_15": SweepSpec()}
+"""Named sweeps."""
+
+
+def resolve_sweep(sweep: SweepSpec | str | Mapping[str, Any]) -> SweepSpec:
+    """A sweep from a spec, a name in :data:`SWEEPS` or a mapping of :class:`SweepSpec` fields.
+
+    Raises:
+        ValueError: on an unknown name or key, or an invalid value.
+    """
+    if isinstance(sweep, SweepSpec):
+        return sweep
+    if isinstance(sweep, str):
+        if sweep not in SWEEPS:
+            raise ValueError(f"unknown sweep {sweep!r}; known: {sorted(SWEEPS)}")
+        return SWEEPS[sweep]
+    if isinstance(sweep, Mapping):
+        names = {f.name for f in fields(SweepSpec)}
+        unknown = sorted(set(sweep) - names)
+        if unknown:
+            raise ValueError(f"unknown sweep key(s) {unknown}; known: {sorted(names)}")
+        return SweepSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in sweep.items()})
+    raise ValueError(f"a sweep must be a SweepSpec, a name or a mapping, got {type(sweep).__name__}")
 
 
 def evaluate_sweep(
