@@ -74,6 +74,9 @@ register_planner("log_replay", LogReplayPlanner)
 register_planner("idm", IDMPlanner)
 register_planner("constant_velocity", ConstantVelocityPlanner)
 
+# PDM-Closed (lazy: keeps the registry import light).
+register_lazy("pdm_closed", "llm_assist.planners.pdm.factory:make_pdm_closed")
+
 # LLM-Assist planners (lazy: the LLM backends load only when one is built).
 register_lazy("llm_assist_par", "llm_assist.planners.assist.factory:make_par")
 register_lazy("llm_assist_unc", "llm_assist.planners.assist.factory:make_unc")
