@@ -127,8 +127,9 @@ def idm_step(
     gap = np.maximum(lead_progress_m - progress_m - lead_rear_length_m, min_gap_m)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ratio = v / target_velocity_mps
-        # v0 = 0: standing still is free-road equilibrium, any motion brakes fully.
-        ratio = np.where(target_velocity_mps > 0, ratio, np.where(v == 0, 0.0, np.inf))
+        # v0 = 0 (the reference divides by zero): standing still is the free-road equilibrium
+        # (ratio 1), any motion brakes fully.
+        ratio = np.where(target_velocity_mps > 0, ratio, np.where(v == 0, 1.0, np.inf))
         dv = accel_max_mps2 * (1.0 - ratio**exponent - (s_star / gap) ** 2)
     dv = np.clip(dv, -decel_max_mps2, accel_max_mps2)
     new_v = v + dt_s * dv
@@ -164,7 +165,7 @@ def idm_step_scalar(
     if target_velocity_mps > 0:
         ratio = v / target_velocity_mps
     else:
-        ratio = 0.0 if v == 0 else math.inf
+        ratio = 1.0 if v == 0 else math.inf
     free = ratio**exponent if math.isfinite(ratio) else math.inf
     dv = accel_max_mps2 * (1.0 - free - (s_star / gap) ** 2)
     dv = min(max(dv, -decel_max_mps2), accel_max_mps2)
