@@ -32,7 +32,8 @@ def tiny_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def fake_config(folder: Path, *, name: str = "fake", planners: tuple[PlannerSpec, ...] | None = None,
                 seeds: tuple[int, ...] = (0,), timeout_s: float = 60.0,
-                modes: tuple[str, ...] = ("nonreactive",)) -> ExperimentConfig:
+                modes: tuple[str, ...] = ("nonreactive",), limit: int | None = None
+                ) -> ExperimentConfig:
     """A config over the tiny folder, for the fake task functions."""
     planners = planners or (
         PlannerSpec("fake_base", label="Base", params={"quality": 0.7}, seeded=False),
@@ -40,6 +41,6 @@ def fake_config(folder: Path, *, name: str = "fake", planners: tuple[PlannerSpec
     )
     return ExperimentConfig(
         name=name, planners=planners, modes=modes,  # type: ignore[arg-type]
-        scenarios=(ScenarioSetSpec(kind="folder", path=str(folder)),), seeds=seeds,
+        scenarios=(ScenarioSetSpec(kind="folder", path=str(folder), limit=limit),), seeds=seeds,
         timeout_s=timeout_s, llm=LLMSpec(preset="scripted", cache_mode="off"),
     )

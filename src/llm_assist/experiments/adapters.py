@@ -166,8 +166,8 @@ def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
         params = inspect.signature(factory).parameters
     except (TypeError, ValueError):
         params = {}  # type: ignore[assignment]
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    if seed is not None and ("seed" in params or takes_any) and "seed" not in kwargs:
+    # Only factories that name ``seed`` get one: ``**kwargs`` often forwards to a config.
+    if seed is not None and "seed" in params and "seed" not in kwargs:
         kwargs["seed"] = seed
     if llm is not None:
         for key in ("llm", "llm_config"):
@@ -185,15 +185,12 @@ def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
 
 
 # ------------------------------------------------------------------------------------ simulate
-def simulate(scenario: Scenario, planner: Planner, mode: str) -> SimulationHistory:
-    """Run one scenario closed loop; the history carries the error if the run stopped early."""
-    sim = importlib.import_module("llm_assist.sim.simulator")
-    run = getattr(sim, "simulate", None) or sim.run_simulation
-    result = run(scenario, planner, **_accepted(run, {"mode": mode, "reactive": mode == "reactive"}))
-    history = getattr(result, "history", result)
-    if not isinstance(history, SimulationHistory):
-        raise TypeError(f"simulator returned {type(result).__name__}, not a history")
-    return history
+def simulate(scenario: Scenario, planner: Planner, mode: str) -> tuple[SimulationHistory, str | None]:
+    """Run one scenario closed loop: ``(history, error)``; the error says why it stopped early."""
+    from llm_assist.sim.simulator import run_simulation
+
+    result = run_simulation(scenario, planner, mode=mode)
+    return result.history, result.error
 
 
 # ------------------------------------------------------------------------------------ evaluate
@@ -239,24 +236,19 @@ def _json_value(v: Any) -> Any:
 
 
 # ------------------------------------------------------------------------------------ histories
-def save_history(history: SimulationHistory, path: str | Path) -> Path | None:
-    """Save a history where the simulator provides a writer; ``None`` if it does not."""
-    try:
-        hist = importlib.import_module("llm_assist.sim.history")
-    except ModuleNotFoundError:
-        return None
-    save = getattr(hist, "save_history", None)
-    if save is None:
-        return None
-    out = save(history, path)
-    return Path(out) if out is not None else Path(path)
+def save_history(history: SimulationHistory, path: str | Path, scenario: Scenario | None = None
+                 ) -> Path:
+    """Save a history (with its scenario, so it can be rendered on its own)."""
+    from llm_assist.sim.history import save_history as _save
+
+    return Path(_save(history, path, scenario=scenario))
 
 
 def load_history(path: str | Path) -> SimulationHistory:
     """Load a saved history."""
-    hist = importlib.import_module("llm_assist.sim.history")
-    loaded: SimulationHistory = hist.load_history(path)
-    return loaded
+    from llm_assist.sim.history import load_history as _load
+
+    return _load(path)
 
 
 def animate_history(history: SimulationHistory, scenario: Scenario, path: str | Path) -> bool:

@@ -152,7 +152,10 @@ def print_results(results: Path | str, *, console: object = None) -> None:
                            order=cfg.table.rows or [p.label for p in cfg.planners],
                            baseline=cfg.table.baseline, n_boot=1000)
     con = console if isinstance(console, Console) else Console()
-    con.print(t.to_rich())
+    if con.is_terminal:
+        con.print(t.to_rich())
+    else:  # logs and pipes get Markdown, which stays readable at any width
+        con.print(t.to_markdown(ci=True), markup=False, highlight=False, soft_wrap=True)
 
 
 def report(

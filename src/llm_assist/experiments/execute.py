@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from llm_assist.experiments import accounting, adapters
+from llm_assist.experiments.config import ConfigError
 from llm_assist.experiments.rows import RuntimeStats, ScenarioRow, Status
 from llm_assist.experiments.tasks import Task
 
@@ -53,21 +54,22 @@ def run_scenario_task(task: Task) -> ScenarioRow:
         planner = adapters.build_planner(task.planner, llm=task.llm, seed=task.seed)
         stage = "simulating"
         t_sim = time.perf_counter()
-        history = adapters.simulate(scenario, planner, task.mode)
+        history, sim_error = adapters.simulate(scenario, planner, task.mode)
         sim_time = time.perf_counter() - t_sim
         reports = list(history.planner_reports)
         if task.log_path is not None:
-            _write_log(task, history.time_us, reports, history.error)
+            _write_log(task, history.time_us, reports, sim_error)
         if task.history_path is not None:
-            adapters.save_history(history, task.history_path)
+            stage = "saving the history"
+            adapters.save_history(history, task.history_path, scenario)
         runtime = accounting.runtime_stats(history.planner_runtime_s, reports,
                                            sim_time_s=sim_time)
         common: dict[str, Any] = {
             "predicted_scores": tuple(accounting.predicted_scores(reports)),
             "llm_triggers": accounting.triggers(reports),
         }
-        if history.error is not None:
-            return _row(task, "error", f"simulation stopped: {history.error}", runtime, started,
+        if sim_error is not None:
+            return _row(task, "error", f"simulation stopped: {sim_error}", runtime, started,
                         t0, host, pid, **common)
         stage = "evaluating"
         t_ev = time.perf_counter()
@@ -77,8 +79,9 @@ def run_scenario_task(task: Task) -> ScenarioRow:
         return _row(task, "ok", None, runtime, started, t0, host, pid, score=ev.score,
                     metrics=ev.metric_scores, details=dict(ev.details), **common)
     except Exception as exc:
-        tb = traceback.format_exc(limit=8)
-        return error_row(task, "error", f"{stage}: {type(exc).__name__}: {exc}\n{tb}",
+        # Configuration mistakes speak for themselves; anything else keeps its traceback.
+        tb = "" if isinstance(exc, ConfigError) else "\n" + traceback.format_exc(limit=8)
+        return error_row(task, "error", f"{stage}: {type(exc).__name__}: {exc}{tb}",
                          started_unix=started, wall_time_s=time.perf_counter() - t0,
                          host=host, pid=pid)
 

@@ -290,7 +290,7 @@ def _animate_pair(config: ExperimentConfig, store: ResultsStore, rows: Sequence[
                 if task is None:
                     continue
                 planner = adapters.build_planner(task.planner, llm=task.llm, seed=task.seed)
-                history = adapters.simulate(scenario, planner, task.mode)
+                history, _ = adapters.simulate(scenario, planner, task.mode)
             if adapters.animate_history(history, scenario, gif):
                 gifs.append(gif)
         except Exception:  # an animation is a nicety; the report must still be written

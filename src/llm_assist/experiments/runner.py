@@ -144,10 +144,25 @@ def _watch_parent(parent_pid: int) -> None:
             os._exit(3)
 
 
+_WARM_MODULES = ("llm_assist.sim.simulator", "llm_assist.metrics", "llm_assist.planners")
+"""Imported by each worker before it reports ready, so no task's timeout pays for them."""
+
+_READY = "ready"
+
+
 def _worker_main(conn: mpc.Connection, task_fn: TaskFn, parent_pid: int) -> None:
-    """A pool worker: receive a task, send its row, until told to stop."""
+    """A pool worker: say ready, then receive a task and send its row, until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    import importlib
+
+    for name in _WARM_MODULES:
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
+    try:
+        conn.send(_READY)
+    except (BrokenPipeError, OSError):
+        return
     while True:
         try:
             task = conn.recv()
@@ -193,6 +208,8 @@ def _exit_reason(exitcode: int | None) -> str:
 class _Worker:
     proc: Any
     conn: mpc.Connection
+    ready: bool = False
+    spawned: float = field(default_factory=time.monotonic)
     task: Task | None = None
     started: float = 0.0
     started_unix: float = 0.0
@@ -203,15 +220,18 @@ class _Worker:
 class LocalPool:
     """Worker processes on this machine.
 
+    A worker takes tasks only once it has started up and said so, so a task's timeout counts
+    its own run time only (not the seconds a fresh interpreter needs to import numpy).
+
     Attributes:
         workers: Number of worker processes.
         task_fn: The function a worker runs per task (module level, so it pickles).
-        grace_s: Extra time before a task's timeout is enforced [s].
+        startup_timeout_s: How long a new worker may take to become ready [s].
     """
 
     workers: int
     task_fn: TaskFn = run_scenario_task
-    grace_s: float = 0.0
+    startup_timeout_s: float = 300.0
     _ctx: Any = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -244,24 +264,46 @@ class LocalPool:
             w.conn.close()
 
     def run(self, tasks: Iterable[Task]) -> Iterator[ScenarioRow]:
-        """Run tasks, yielding each row as it finishes (in completion order)."""
+        """Run tasks, yielding each row as it finishes (in completion order).
+
+        Raises:
+            RuntimeError: Workers die before they ever become ready (a broken installation).
+        """
         queue = deque(tasks)
         pool = [self._spawn() for _ in range(min(self.workers, len(queue)))]
+        failed_starts = 0
         try:
             while queue or any(w.task is not None for w in pool):
                 for w in pool:
-                    if w.task is None and queue:
+                    if w.ready and w.task is None and queue:
                         task = queue.popleft()
                         w.task, w.started, w.started_unix = task, time.monotonic(), time.time()
-                        w.deadline = w.started + task.timeout_s + self.grace_s
+                        w.deadline = w.started + task.timeout_s
                         with contextlib.suppress(BrokenPipeError, OSError):
                             w.conn.send(task)  # a dead idle worker shows up as a crash below
-                busy = [w for w in pool if w.task is not None]
+                live = [w for w in pool if w.task is not None or not w.ready]
+                if not live:
+                    continue
                 now = time.monotonic()
-                wait_s = max(0.0, min(w.deadline for w in busy) - now) if busy else 0.0
-                handles: list[Any] = [w.conn for w in busy] + [w.proc.sentinel for w in busy]
-                ready = set(mpc.wait(handles, timeout=min(wait_s, 1.0)))
+                next_deadline = min(w.deadline if w.ready else w.spawned + self.startup_timeout_s
+                                    for w in live)
+                handles: list[Any] = [w.conn for w in live] + [w.proc.sentinel for w in live]
+                ready = set(mpc.wait(handles, timeout=max(0.0, min(next_deadline - now, 1.0))))
                 for i, w in enumerate(pool):
+                    if not w.ready:
+                        if w.conn in ready or w.proc.sentinel in ready:
+                            w.ready = self._read_ready(w)
+                        if w.ready:
+                            failed_starts = 0
+                        elif not w.proc.is_alive() or (
+                                time.monotonic() - w.spawned > self.startup_timeout_s):
+                            failed_starts += 1
+                            if failed_starts > 3:
+                                raise RuntimeError("worker processes die during start-up "
+                                                   f"({_exit_reason(w.proc.exitcode)})")
+                            self._stop(w, kill=True)
+                            pool[i] = self._spawn()
+                        continue
                     if w.task is None:
                         continue
                     row = None
@@ -277,13 +319,20 @@ class LocalPool:
                     if row is None:
                         continue
                     if row.status in ("timeout", "crashed"):
-                        pool[i] = self._spawn() if queue else _Worker(w.proc, w.conn)
+                        pool[i] = self._spawn()  # the old process is gone
                     else:
                         w.task = None
                     yield row
         finally:
             for w in pool:
-                self._stop(w, kill=w.task is not None)
+                self._stop(w, kill=w.task is not None or not w.ready)
+
+    @staticmethod
+    def _read_ready(w: _Worker) -> bool:
+        try:
+            return bool(w.conn.poll() and w.conn.recv() == _READY)
+        except (EOFError, OSError, pickle.UnpicklingError):
+            return False
 
     def _collect(self, w: _Worker) -> ScenarioRow | None:
         """The row of a worker that signalled; a crash row if it died."""
@@ -311,32 +360,50 @@ class LocalPool:
 
 
 # ------------------------------------------------------------------------------------ ray
-def _ray_entry(payload: bytes, sys_path: list[str]) -> bytes:
-    """The Ray task: make the driver's import path visible, then run one task."""
+def _ray_entry(payload: bytes, sys_path: list[str]) -> Iterator[Any]:
+    """The Ray task (a streaming generator): say started, then run one task and yield its row.
+
+    Making the driver's import path visible first lets tests and user planners given by import
+    path run on a local cluster.
+    """
     for p in reversed(sys_path):
         if p and p not in sys.path and os.path.isdir(p):
             sys.path.insert(0, p)
     task_fn, task = pickle.loads(payload)
+    yield _READY
     try:
         row = task_fn(task)
     except Exception as exc:
         row = error_row(task, "error", f"task raised {type(exc).__name__}: {exc}")
-    return pickle.dumps(row)
+    yield pickle.dumps(row)
+
+
+@dataclass
+class _RayFlight:
+    task: Task
+    submitted: float
+    started: float | None = None
+    started_unix: float = 0.0
 
 
 @dataclass
 class RayExecutor:
     """One Ray task per scenario.
 
+    Each Ray task first reports that it started, so its timeout counts its own run time only
+    (not a worker process starting up after another was killed).
+
     Attributes:
         workers: Tasks in flight at once (``None``: the cluster's CPU count).
         address: Existing cluster (``None``: reuse an initialised Ray, else start a local one).
         task_fn: The function run per task.
+        startup_timeout_s: How long a task may wait to start [s].
     """
 
     workers: int | None = None
     address: str | None = None
     task_fn: TaskFn = run_scenario_task
+    startup_timeout_s: float = 600.0
 
     def run(self, tasks: Iterable[Task]) -> Iterator[ScenarioRow]:
         """Run tasks on Ray, yielding rows as they finish."""
@@ -362,53 +429,72 @@ class RayExecutor:
 
     def _run(self, ray: Any, queue: deque[Task]) -> Iterator[ScenarioRow]:
         capacity = self.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_entry)
+        remote = ray.remote(num_cpus=1, max_retries=0, num_returns="streaming")(_ray_entry)
         sys_path = [p for p in sys.path if p]
-        flight: dict[Any, tuple[Task, float, float]] = {}
+        flight: dict[Any, _RayFlight] = {}
         try:
             while queue or flight:
                 while queue and len(flight) < capacity:
                     task = queue.popleft()
-                    ref = remote.remote(pickle.dumps((self.task_fn, task)), sys_path)
-                    flight[ref] = (task, time.monotonic(), time.time())
+                    gen = remote.remote(pickle.dumps((self.task_fn, task)), sys_path)
+                    flight[gen] = _RayFlight(task, time.monotonic())
                 now = time.monotonic()
-                next_deadline = min(s + t.timeout_s for t, s, _ in flight.values())
+                next_deadline = min(f.started + f.task.timeout_s if f.started is not None
+                                    else f.submitted + self.startup_timeout_s
+                                    for f in flight.values())
                 ready, _ = ray.wait(list(flight), num_returns=1,
                                     timeout=max(0.0, min(next_deadline - now, 1.0)))
-                for ref in ready:
-                    task, start, start_unix = flight.pop(ref)
-                    yield self._result(ray, ref, task, start, start_unix)
+                for gen in ready:
+                    row = self._advance(ray, gen, flight[gen])
+                    if row is not None:
+                        del flight[gen]
+                        yield row
                 now = time.monotonic()
-                for ref, (task, start, start_unix) in list(flight.items()):
-                    if now - start >= task.timeout_s:
-                        ray.cancel(ref, force=True)
-                        del flight[ref]
-                        yield error_row(task, "timeout", f"timed out after {task.timeout_s:g} s "
-                                        "(Ray task cancelled)", started_unix=start_unix,
-                                        wall_time_s=now - start)
+                for gen, f in list(flight.items()):
+                    if f.started is not None and now - f.started >= f.task.timeout_s:
+                        row = error_row(f.task, "timeout", f"timed out after "
+                                        f"{f.task.timeout_s:g} s (Ray task cancelled)",
+                                        started_unix=f.started_unix, wall_time_s=now - f.started)
+                    elif f.started is None and now - f.submitted >= self.startup_timeout_s:
+                        row = error_row(f.task, "error", "the Ray task did not start within "
+                                        f"{self.startup_timeout_s:g} s")
+                    else:
+                        continue
+                    ray.cancel(gen, force=True)
+                    del flight[gen]
+                    yield row
         finally:
-            for ref in flight:
+            for gen in flight:
                 with contextlib.suppress(Exception):
-                    ray.cancel(ref, force=True)
+                    ray.cancel(gen, force=True)
 
     @staticmethod
-    def _result(ray: Any, ref: Any, task: Task, start: float, start_unix: float) -> ScenarioRow:
-        wall = time.monotonic() - start
+    def _advance(ray: Any, gen: Any, f: _RayFlight) -> ScenarioRow | None:
+        """Consume the generator's next item: the start signal (``None``) or the final row."""
+        wall = time.monotonic() - (f.started if f.started is not None else f.submitted)
         try:
-            row = pickle.loads(ray.get(ref))
+            ref = next(gen)
+            item = ray.get(ref)
+        except StopIteration:
+            return error_row(f.task, "error", "the Ray task ended without a row",
+                             started_unix=f.started_unix, wall_time_s=wall)
         except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
                 ray.exceptions.LocalRayletDiedError) as exc:
-            return error_row(task, "crashed", f"Ray worker died while running "
-                             f"{task.describe()}: {type(exc).__name__}", started_unix=start_unix,
-                             wall_time_s=wall)
+            return error_row(f.task, "crashed", f"Ray worker died while running "
+                             f"{f.task.describe()}: {type(exc).__name__}",
+                             started_unix=f.started_unix, wall_time_s=wall)
         except ray.exceptions.RayError as exc:
             text = str(exc)
             status: Status = "crashed" if "died" in text or "crash" in text.lower() else "error"
-            return error_row(task, status, f"Ray task failed: {text}", started_unix=start_unix,
-                             wall_time_s=wall)
+            return error_row(f.task, status, f"Ray task failed: {text}",
+                             started_unix=f.started_unix, wall_time_s=wall)
+        if item == _READY:
+            f.started, f.started_unix = time.monotonic(), time.time()
+            return None
+        row = pickle.loads(item)
         if not isinstance(row, ScenarioRow):
-            return error_row(task, "error", f"Ray task returned {type(row).__name__}",
-                             started_unix=start_unix, wall_time_s=wall)
+            return error_row(f.task, "error", f"Ray task returned {type(row).__name__}",
+                             started_unix=f.started_unix, wall_time_s=wall)
         return row
 
 

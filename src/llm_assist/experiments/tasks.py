@@ -219,7 +219,7 @@ def expand_tasks(config: ExperimentConfig, scenarios: Iterable[ScenarioRef], *,
                 for seed in seeds:
                     t = Task(config.name, planner, mode, ref, seed, llm, config.timeout_s)
                     tid = t.task_id
-                    hist = (str(Path(history_dir) / f"{tid}.npz")
+                    hist = (str(Path(history_dir) / f"{tid}.hist.npz")
                             if history_dir is not None and config.save_histories else None)
                     log = str(Path(log_dir) / f"{tid}.jsonl") if log_dir is not None else None
                     tasks.append(Task(config.name, planner, mode, ref, seed, llm,
