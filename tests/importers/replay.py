@@ -14,7 +14,7 @@ _CACHE: dict[Path, tuple[list[Scenario], float]] = {}
 
 
 def imported(path: Path) -> tuple[list[Scenario], float]:
-    """Scenarios of a ScenarioNet file and the CPU time of the import (cached per session).
+    """Scenarios of a ScenarioNet / CommonRoad file and the import CPU time (cached per session).
 
     CPU time, not wall time: the test machine is shared, and the import is single-threaded.
     """
@@ -22,7 +22,12 @@ def imported(path: Path) -> tuple[list[Scenario], float]:
 
     if path not in _CACHE:
         t0 = time.process_time()
-        scenarios = import_scenarionet_file(path)
+        if path.name.endswith((".xml", ".xml.gz")):
+            from llm_assist.scenarios.importers.commonroad import import_commonroad_file
+
+            scenarios = import_commonroad_file(path)
+        else:
+            scenarios = import_scenarionet_file(path)
         _CACHE[path] = (scenarios, time.process_time() - t0)
     return _CACHE[path]
 

@@ -13,7 +13,7 @@ from llm_assist.scenarios.importers import commonroad as cr
 from llm_assist.scenarios.importers.errors import ScenarioImportError
 from llm_assist.world.map import Layer
 from llm_assist.world.scenario import Scenario
-from tests.importers.replay import log_replay_history
+from tests.importers.replay import imported, log_replay_history
 from tests.support.paths import shared_data_dir
 
 pytest.importorskip("commonroad", reason="commonroad-io (the 'commonroad' extra) not installed")
@@ -21,13 +21,10 @@ pytest.importorskip("commonroad", reason="commonroad-io (the 'commonroad' extra)
 NAMES = ["ARG_Carcarana-4_5_T-1", "DEU_A9-3_1_T-1", "DEU_Starnberg-1_1_T-1",
          "FRA_Anglet-1_1_T-1", "USA_Lanker-1_1_T-1", "USA_Peach-4_8_T-1", "USA_US101-3_3_T-1",
          "ZAM_Loading_Bay-1_1_T", "ZAM_Tutorial-1_1_T-1", "ZAM_Tutorial-1_2_T-1"]
-_CACHE: dict[str, list[Scenario]] = {}
 
 
 def _load(name: str) -> list[Scenario]:
-    if name not in _CACHE:
-        _CACHE[name] = cr.import_commonroad_file(shared_data_dir("commonroad") / f"{name}.xml.gz")
-    return _CACHE[name]
+    return imported(shared_data_dir("commonroad") / f"{name}.xml.gz")[0]
 
 
 @pytest.mark.parametrize("name", NAMES)
