@@ -13,6 +13,7 @@ import pytest
 
 from llm_assist.core.geometry import box_corners, wrap_angle
 from llm_assist.core.indices import EgoIndex, ObjectType, TrafficLightStatus
+from llm_assist.metrics.evaluate import evaluate_history
 from llm_assist.scenarios.importers.errors import ScenarioImportError
 from llm_assist.scenarios.importers.pickle_safe import safe_load_file
 from llm_assist.scenarios.importers.scenarionet import (
@@ -24,7 +25,7 @@ from llm_assist.scenarios.importers.windows import WindowConfig
 from llm_assist.world.files import load_scenario, save_scenario, scenario_equal
 from llm_assist.world.map import Layer
 from llm_assist.world.scenario import Scenario
-from tests.importers.replay import imported
+from tests.importers.replay import imported, log_replay_history
 from tests.support.paths import shared_data_dir
 
 MAX_IMPORT_S = 2.0
@@ -144,6 +145,10 @@ def test_logged_ego_stays_on_the_drivable_area_in_the_driving_direction(pattern:
             agree.append(bool(errors) and min(errors) < np.pi / 4)
         assert drivable >= 0.9, f"{path.name}: drivable-area fraction {drivable:.2f}"
         assert np.mean(agree) >= 0.9, f"{path.name}: driving-direction fraction {np.mean(agree)}"
+        # And with the nuPlan metrics on a log-replay history.
+        ev = evaluate_history(log_replay_history(s), s)
+        assert ev.metric_score("drivable_area_compliance") >= 0.9
+        assert ev.metric_score("driving_direction_compliance") >= 0.9
 
 
 def test_windows_of_requested_length() -> None:
