@@ -655,8 +655,8 @@ def _group_connectors(connectors: Sequence[_Connector], rb_of_lane: Mapping[str,
     out: dict[str, tuple[tuple[str, ...], tuple[str, ...], list[_Connector]]] = {}
     by_key: dict[tuple[tuple[str, ...], tuple[str, ...]], str] = {}
     for c in connectors:
-        ins = tuple(sorted({rb_of_lane[x] for x in c.incoming}))
-        outs = tuple(sorted({rb_of_lane[x] for x in c.outgoing}))
+        ins = tuple(sorted({rb_of_lane[x] for x in c.incoming if x in rb_of_lane}))
+        outs = tuple(sorted({rb_of_lane[x] for x in c.outgoing if x in rb_of_lane}))
         key = (ins, outs) if (ins or outs) else (("",), (c.id,))
         if key not in by_key:
             by_key[key] = f"rbc-{c.id}"
