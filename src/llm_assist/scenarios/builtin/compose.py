@@ -370,6 +370,7 @@ def realise(
     else:
         raise PlanRejected("collisions remain after dropping vehicles")
     ego = ego_states(spec.ego, res.s[:, 0], res.v[:, 0], res.a[:, 0])
+    _check_comfort(ego)
     _check_drivable(m, ego)
     tracks = _tracks(res, vehicles, fixed)
     end = res.s[-1, 0]
@@ -426,6 +427,18 @@ def _collisions_to_drop(
             raise PlanRejected("two essential objects collide")
         drop.add(j if not essential[j] else i)
     return drop
+
+
+COMFORT_LIMITS = {"max_accel_mps2": 2.3, "max_decel_mps2": 4.0, "max_lat_accel_mps2": 4.5}
+"""A careful driver stays inside nuPlan's comfort bounds (2.40, -4.05, 4.89) with a margin."""
+
+
+def _check_comfort(ego: FloatArray) -> None:
+    ax = ego[:, EgoIndex.ACCELERATION_X]
+    ay = np.abs(ego[:, EgoIndex.ACCELERATION_Y])
+    if (ax.max() > COMFORT_LIMITS["max_accel_mps2"] or -ax.min() > COMFORT_LIMITS["max_decel_mps2"]
+            or ay.max() > COMFORT_LIMITS["max_lat_accel_mps2"]):
+        raise PlanRejected("the expert would brake, accelerate or corner uncomfortably hard")
 
 
 def _check_drivable(m: Map, ego: FloatArray) -> None:

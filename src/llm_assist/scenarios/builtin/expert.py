@@ -25,7 +25,7 @@ from llm_assist.core.units import DT_S
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters
 from llm_assist.scenarios.builtin import shapes
 from llm_assist.scenarios.builtin.maps import blend_paths, lane_sequence_path
-from llm_assist.world.map import Layer, Map
+from llm_assist.world.map import Map
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -97,7 +97,7 @@ def build_ego_path(
         target = lane_sequence_path(m, change.lanes)
         xy = blend_paths(base, target, change.s0_m, change.s1_m, STEP_M).xy
         s = shapes.arc_length(xy)
-        lane_seq = _merge_lane_lists(m, lane_seq, list(change.lanes), xy)
+        lane_seq = _merge_lane_lists(m, lane_seq, change)
     if offsets:
         knots_s = np.array([k[0] for k in offsets])
         knots_d = np.array([k[1] for k in offsets])
@@ -133,23 +133,21 @@ def _smooth(xy: FloatArray, sigma: float) -> FloatArray:
     return out[pad:-pad]
 
 
-def _merge_lane_lists(m: Map, base: list[str], target: list[str], xy: FloatArray) -> list[str]:
-    """Lanes of the blended path: base lanes before the change, target lanes after it."""
-    seen: list[str] = []
-    lane_hits = m.objects_at_points(Layer.LANE, xy[:: max(len(xy) // 200, 1)])
-    pool = set(base) | set(target)
-    for hits in lane_hits:
-        for h in hits:
-            if h in pool and h not in seen:
-                seen.append(h)
-    # Keep graph order: base lanes up to the last one used, then target lanes.
-    out = [lane for lane in base if lane in seen]
-    last = out[-1] if out else None
-    if last is not None and last in base:
-        idx_t = [i for i, lane in enumerate(target) if lane in seen]
-        start = idx_t[0] if idx_t else 0
-        out += [lane for lane in target[start:] if lane not in out]
-    return out or base
+def _merge_lane_lists(m: Map, base: list[str], change: LaneChange) -> list[str]:
+    """Lanes of a blended path: the base lanes up to the middle of the change, then the
+    target lanes from the one beside it."""
+    mid = 0.5 * (change.s0_m + change.s1_m)
+    base_path = lane_sequence_path(m, base)
+    i_mid = _index_at(m, base, mid)
+    target = list(change.lanes)
+    q = float(lane_sequence_path(m, target).project(base_path.interpolate(mid)[:2]))
+    j_mid = _index_at(m, target, q)
+    return base[: i_mid + 1] + [lane for lane in target[j_mid:] if lane not in base[: i_mid + 1]]
+
+
+def _index_at(m: Map, lanes: Sequence[str], s: float) -> int:
+    starts = np.concatenate([[0.0], np.cumsum([m.lanes[i].baseline.length for i in lanes])])
+    return int(np.clip(np.searchsorted(starts, s, side="right") - 1, 0, len(lanes) - 1))
 
 
 def _lane_starts(m: Map, lanes: Sequence[str], path: Path) -> FloatArray:

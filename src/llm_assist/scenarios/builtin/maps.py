@@ -246,7 +246,14 @@ def _dedupe(xy: FloatArray) -> FloatArray:
     return xy[keep]
 
 
+SIMPLIFY_M = 1e-3
+"""Polygons drop vertices that are within 1 mm of the line through their neighbours (straight
+edges keep only their corners; curves keep their shape); baselines and boundaries keep every
+vertex."""
+
+
 def _single_polygon(geom: shapely.Geometry) -> shapely.Polygon:
+    geom = shapely.simplify(geom, SIMPLIFY_M, preserve_topology=True)
     if not shapely.is_valid(geom):
         geom = shapely.make_valid(geom)
     if isinstance(geom, shapely.Polygon):

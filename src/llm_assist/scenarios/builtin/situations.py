@@ -56,12 +56,20 @@ def objects_in_path_frame(s: Scenario, max_lateral_m: float = 1.8) -> tuple[Floa
     it is in the ego lane corridor (``|lateral| < max_lateral_m``, ahead, valid)."""
     path = ego_path(s)
     t_n, n = s.tracks.valid.shape
+    ahead = np.full((t_n, n), np.inf)
+    inlane = np.zeros((t_n, n), bool)
     if n == 0:
-        return np.zeros((t_n, 0)), np.zeros((t_n, 0), bool)
-    fr = path.frenet(s.tracks.states[..., :2].reshape(-1, 2)).reshape(t_n, n, 2)
-    ego_s = path.project(ego_centre(s)[:, :2])
-    ahead = fr[..., 0] - ego_s[:, None]
-    inlane = s.tracks.valid & (np.abs(fr[..., 1]) < max_lateral_m) & (ahead > 0)
+        return ahead, inlane
+    c = ego_centre(s)
+    xy = s.tracks.states[..., :2]
+    near = s.tracks.valid & (np.hypot(xy[..., 0] - c[:, None, 0], xy[..., 1] - c[:, None, 1]) < 80.0)
+    tt, kk = np.nonzero(near)
+    if len(tt):
+        fr = path.frenet(xy[tt, kk])
+        ego_s = path.project(c[:, :2])
+        a = fr[:, 0] - ego_s[tt]
+        ahead[tt, kk] = a
+        inlane[tt, kk] = (np.abs(fr[:, 1]) < max_lateral_m) & (a > 0)
     return ahead, inlane
 
 

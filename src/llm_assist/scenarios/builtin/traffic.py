@@ -200,7 +200,7 @@ class _Packed:
 
     def pose(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         d = np.arange(len(s))
-        k = np.clip(s / PATH_STEP_M, 0.0, self.xy.shape[1] - 1.001)
+        k = np.minimum(np.maximum(s * (1.0 / PATH_STEP_M), 0.0), self.xy.shape[1] - 1.001)
         k0 = k.astype(np.int64)
         f = k - k0
         xy = self.xy[d, k0] * (1 - f)[:, None] + self.xy[d, k0 + 1] * f[:, None]
@@ -209,8 +209,8 @@ class _Packed:
 
     def at(self, arr: FloatArray, s: FloatArray) -> FloatArray:
         d = np.arange(len(s))
-        k = np.clip(np.rint(s / PATH_STEP_M).astype(np.int64), 0, arr.shape[1] - 1)
-        return arr[d, k]
+        k = np.minimum(np.maximum(s * (1.0 / PATH_STEP_M) + 0.5, 0.0), arr.shape[1] - 1)
+        return arr[d, k.astype(np.int64)]
 
 
 def _pack(vehicles: Sequence[Vehicle]) -> _Packed:
@@ -223,10 +223,10 @@ def _pack(vehicles: Sequence[Vehicle]) -> _Packed:
     for i, veh in enumerate(vehicles):
         p = veh.path
         inside = np.minimum(q, p.length)
-        pose = p.interpolate(inside)
         h_unwrapped = np.interp(inside, p.s, p.heading)
         beyond = q - inside  # extend straight past the end
-        xy[i] = pose[:, :2] + beyond[:, None] * np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
+        xy[i, :, 0] = np.interp(inside, p.s, p.xy[:, 0]) + beyond * np.cos(h_unwrapped)
+        xy[i, :, 1] = np.interp(inside, p.s, p.xy[:, 1]) + beyond * np.sin(h_unwrapped)
         heading[i] = h_unwrapped
         kappa = np.abs(np.gradient(_smooth(h_unwrapped, 8), PATH_STEP_M))
         limit = np.interp(inside, p.s, veh.speed_limit_mps) * veh.driver.speed_factor
@@ -655,14 +655,14 @@ def simulate(
         # ------------------------------------------------------------ IDM and integration
         v_des = np.maximum(packed.at(packed.vdes, s_c), 0.1)
         free = 1.0 - (np.maximum(v, 0.0) / v_des) ** delta
-        a_cmd = np.clip(acc_max * (free - interaction), -brake, acc_max)
+        a_cmd = np.minimum(np.maximum(acc_max * (free - interaction), -brake), acc_max)
         # IDM over-brakes when an obstacle first appears far ahead; never brake much harder
         # than what stops (or matches the leader's speed) in the gap (the ACC model's idea).
-        a_cmd = np.maximum(a_cmd, -np.clip(1.5 * need, 1.0, brake))
+        a_cmd = np.maximum(a_cmd, -np.minimum(np.maximum(1.5 * need, 1.0), brake))
         # Jerk-limited drivers ease into acceleration; braking may ramp fast when it must.
         up = jerk * dt_s
         down = np.where(interaction > 0.9, 15.0, np.maximum(jerk, 4.0)) * dt_s
-        a = np.clip(a_cmd, a_prev - down, a_prev + up)
+        a = np.minimum(np.maximum(a_cmd, a_prev - down), a_prev + up)
         v_new = v + a * dt_s
         stopped = v_new < 0.0
         a = np.where(stopped, -v / dt_s, a)
@@ -936,7 +936,7 @@ def pedestrian(token: str, walk: Walk, num_samples: int, dt_s: float = DT_S,
             pauses = pauses[1:]
         if tk < pause_until:
             target = 0.0
-        speed = max(speed + float(np.clip(target - speed, -3.0 * dt_s, 1.5 * dt_s)), 0.0)
+        speed = max(speed + min(max(target - speed, -3.0 * dt_s), 1.5 * dt_s), 0.0)
         pos = min(pos + speed * dt_s, walk.path.length)
         arc[k] = pos
         speed_t[k] = speed if pos < walk.path.length else 0.0

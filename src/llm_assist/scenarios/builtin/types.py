@@ -792,7 +792,8 @@ def waiting_for_pedestrian_to_cross(rng: np.random.Generator) -> Spec:
     road, walk = _crosswalk_road(ctx, limit, n_fwd, s_cw)
     lanes = _fwd_lane(ctx, road, int(rng.integers(0, n_fwd)))
     ego = build_ego_path(ctx.m, lanes)
-    v0 = float(rng.uniform(0.55, 0.8)) * limit
+    drv = replace(CAREFUL, speed_factor=float(rng.uniform(0.6, 0.9)))
+    v0 = drv.speed_factor * limit  # cruising: the arrival time below holds
     t_ped = float(rng.uniform(T0_S - 1.0, T0_S + 2.0))
     base = walk if rng.uniform() < 0.5 else walk[::-1]
     d = base[-1] - base[0]
@@ -814,7 +815,7 @@ def waiting_for_pedestrian_to_cross(rng: np.random.Generator) -> Spec:
         if lanes[0] != road.fwd[0][j]:
             vehicles += ctx.stream(_fwd_lane(ctx, road, j), 0.0, s0 - 15.0, spacing=(20.0, 40.0))
     return Spec(ctx.m, ego, s0, v0, "pedestrians cross at a zebra crossing; the ego stops and waits",
-                vehicles=vehicles, fixed=fixed)
+                ego_driver=drv, vehicles=vehicles, fixed=fixed)
 
 
 # ==================================================================================== hard set
@@ -987,7 +988,8 @@ def hard_pedestrian_stepping_out(rng: np.random.Generator) -> Spec:
     road = _road(ctx, maps.straight_ref(360.0), n_fwd, 1, limit, shoulder_m=2.6)
     w = road.lane_width_m
     lanes = _fwd_lane(ctx, road, n_fwd - 1)
-    v0 = float(rng.uniform(0.75, 0.9)) * limit
+    drv = replace(CAREFUL, speed_factor=float(rng.uniform(0.8, 0.92)))
+    v0 = drv.speed_factor * limit
     s0 = 25.0
     s_x = s0 + float(rng.uniform(110.0, 140.0))
     kerb = -(n_fwd * w + 2.6)
@@ -1017,7 +1019,7 @@ def hard_pedestrian_stepping_out(rng: np.random.Generator) -> Spec:
                                max_count=2)
     return Spec(ctx.m, build_ego_path(ctx.m, lanes), s0, v0,
                 "a pedestrian steps out between parked cars in front of the ego",
-                ego_driver=replace(CAREFUL, speed_factor=0.9), vehicles=vehicles, fixed=fixed,
+                ego_driver=drv, vehicles=vehicles, fixed=fixed,
                 details={"pedestrian_speed_mps": round(speed, 2)})
 
 
@@ -1037,7 +1039,8 @@ def hard_cross_traffic_running_red(rng: np.random.Generator) -> Spec:
     greens = [float(rng.uniform(18.0, 22.0)) for _ in range(4)]
     ids, status = signal_plan(ix, phases_4way(greens), phase_of(arm, out_arm),
                               float(rng.uniform(-6.0, -2.0)))
-    v0 = float(rng.uniform(0.65, 0.85)) * limit
+    drv = replace(CAREFUL, speed_factor=float(rng.uniform(0.7, 0.92)))
+    v0 = drv.speed_factor * limit
     lane_len = _lane_len(ctx, lanes[0])
     d_line = float(rng.uniform(50.0, 70.0)) + v0 * T0_S  # ego front to its stop line at t=0
     s0 = lane_len - FRONT_M - d_line
@@ -1072,5 +1075,5 @@ def hard_cross_traffic_running_red(rng: np.random.Generator) -> Spec:
     stop_front = lane_len - 0.5
     hold = Hold(stop_front, t_go + t_run + float(rng.uniform(1.5, 2.5)), t_go - 1.0)
     return Spec(m, ego, s0, v0, "a car runs the red light across the ego's path on green",
-                ego_holds=(hold,), vehicles=vehicles, light_ids=ids, light_status=status,
+                ego_driver=drv, ego_holds=(hold,), vehicles=vehicles, light_ids=ids, light_status=status,
                 details={"runner": runner.token})
