@@ -40,7 +40,7 @@ class Road:
 
 
 def _strip(x0: float, x1: float, yc: float, *, east: bool) -> tuple[np.ndarray, ...]:
-    n = max(int(round(abs(x1 - x0))), 1)
+    n = max(round(abs(x1 - x0)), 1)
     xs = np.linspace(x0, x1, n + 1) if east else np.linspace(x1, x0, n + 1)
     base = np.column_stack([xs, np.full_like(xs, yc)])
     side = LANE_WIDTH_M / 2 * (1.0 if east else -1.0)

@@ -61,7 +61,7 @@ def test_box_predicates_equal_shapely() -> None:
 
 def test_broad_phases_find_every_overlap() -> None:
     rng = np.random.default_rng(4)
-    pa, la, wa = _random_boxes(1500, 5)
+    pa, _, _ = _random_boxes(1500, 5)
     pb, lb, wb = _random_boxes(80, 6)
     layer_a, layer_b = rng.integers(0, 4, 1500), rng.integers(0, 4, 80)
     a = OrientedBoxes(pa[:, 0], pa[:, 1], pa[:, 2], 2.588, 1.1485)
@@ -96,7 +96,7 @@ def test_projection_equals_shapely() -> None:
                      rng.uniform(-200, 300, (40, 2)), path.poses[:20, :2]])
     want = shapely.line_locate_point(path.linestring, shapely.points(pts))
     np.testing.assert_allclose(path.project(pts), want, atol=1e-9)
-    s, d = path.project_with_distance(pts)
+    _, d = path.project_with_distance(pts)
     np.testing.assert_allclose(d, shapely.distance(path.linestring, shapely.points(pts)),
                                atol=1e-9)
 
