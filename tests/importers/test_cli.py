@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import pytest
 import typer
 from typer.testing import CliRunner
 
@@ -23,6 +24,7 @@ def _app() -> typer.Typer:
 
 
 def test_import_commonroad_folder_with_a_bad_file(tmp_path: Path) -> None:
+    pytest.importorskip("commonroad", reason="commonroad-io (the 'commonroad' extra) not installed")
     src = tmp_path / "in"
     src.mkdir()
     for name in ("ZAM_Tutorial-1_1_T-1.xml.gz", "FRA_Anglet-1_1_T-1.xml.gz"):
