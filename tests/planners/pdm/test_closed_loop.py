@@ -23,7 +23,7 @@ DT_US = 100_000
 def _scenario(road: Road, ego_x: float, speed: float, duration_s: float,
               objects: Sequence[tuple[str, ObjectType, Sequence[float]]] = (),
               red: Sequence[str] = ()) -> Scenario:
-    n = int(round(duration_s * 10)) + 1
+    n = round(duration_s * 10) + 1
     t = np.arange(n) * 0.1
     ego = np.stack([ego_state(ego_x + speed * ti, speed=speed) for ti in t])
     states = np.zeros((n, len(objects), len(AgentIndex)))
