@@ -263,11 +263,11 @@ def _source_lanes(data: Mapping[str, Any], cfg: ScenarioNetConfig) -> list[Sourc
         raise _Bad("map_features: expected a dict")
     meta = data.get("metadata", {})
     dataset = str(meta.get("dataset", "")).lower() if isinstance(meta, Mapping) else ""
-    lights: dict[str, Any] = {}
-    for key, st in (data.get("dynamic_map_states") or {}).items():
+    lights: dict[str, Any] = {}  # controlled lane id -> stop point (or None)
+    for st in (data.get("dynamic_map_states") or {}).values():
         if isinstance(st, Mapping) and str(st.get("type", "TRAFFIC_LIGHT")) == "TRAFFIC_LIGHT":
             for lane_id in _ids(st.get("lane")):
-                lights[lane_id] = st.get("stop_point", key)
+                lights[lane_id] = st.get("stop_point")
 
     raw: list[tuple[str, Mapping[str, Any], str]] = []
     for fid, feat in features.items():
@@ -295,11 +295,13 @@ def _source_lanes(data: Mapping[str, Any], cfg: ScenarioNetConfig) -> list[Sourc
                 half = w
         stop_s = None
         if fid in lights and len(xy) >= 2:
-            sp = np.asarray(lights[fid], dtype=np.float64).reshape(-1)
+            stop_s = 0.0  # without a usable stop point the light controls the whole lane
+            try:
+                sp = np.asarray(lights[fid], dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                sp = np.zeros(0)
             if len(sp) >= 2 and np.all(np.isfinite(sp[:2])):
                 stop_s = float(Path(xy).project(sp[:2]))
-            else:
-                stop_s = 0.0
         lanes.append(SourceLane(
             id=fid, centerline=xy,
             successors=_ids(feat.get("exit_lanes")), predecessors=_ids(feat.get("entry_lanes")),
