@@ -11,11 +11,13 @@ from llm_assist.planners.pdm.config import FAITHFUL, FIXED, PRESETS, PDMClosedCo
 from llm_assist.planners.pdm.params import PAPER_PROMPT_DEFAULTS, PDMParams
 from llm_assist.planners.pdm.planner import PDMClosedPlanner, PDMStepResult, ProposalTable
 from llm_assist.planners.pdm.scorer import Scores
+from llm_assist.planners.pdm.sweep import PAPER_SWEEP, SweepSpec, evaluate_sweep
 
 __all__ = [
     "FAITHFUL",
     "FIXED",
     "PAPER_PROMPT_DEFAULTS",
+    "PAPER_SWEEP",
     "PRESETS",
     "PDMClosedConfig",
     "PDMClosedPlanner",
@@ -24,4 +26,6 @@ __all__ = [
     "PDMStepResult",
     "ProposalTable",
     "Scores",
+    "SweepSpec",
+    "evaluate_sweep",
 ]

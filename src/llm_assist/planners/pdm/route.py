@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -80,10 +81,16 @@ class Route:
         return Route(ids, tuple(lanes), frozenset(lanes))
 
 
+@lru_cache(maxsize=16384)
 def lane_discrete_path(lane: Lane) -> FloatArray:
-    """A lane's discrete baseline ``(K, 3)``: raw vertices, each heading to the next vertex."""
+    """A lane's discrete baseline ``(K, 3)``: raw vertices, each heading to the next vertex.
+
+    Cached per lane record (read-only result).
+    """
     xy = lane.baseline.xy
-    return np.column_stack([xy, polyline_headings(xy)])
+    out = np.column_stack([xy, polyline_headings(xy)])
+    out.setflags(write=False)
+    return out
 
 
 def _nearest_vertex(poses: FloatArray, x: float, y: float) -> tuple[int, float]:
