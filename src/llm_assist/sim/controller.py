@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg import lapack
 
 from llm_assist.core.indices import EgoIndex
 
@@ -198,42 +200,46 @@ def fit_velocity_curvature(poses: FloatArray, dt: float, config: LQRConfig) -> t
     return velocity, curvature
 
 
+@lru_cache(maxsize=32)
+def _velocity_factor(num: int, dt: float, jerk_penalty: float) -> FloatArray:
+    """Cholesky factor (LAPACK band storage) of the velocity fit's normal matrix
+    ``dt² I + (lambda / dt²) DᵀD`` (D: second differences); it does not depend on the poses."""
+    w = jerk_penalty / (dt * dt)
+    ab = np.zeros((3, num))
+    ab[2] = 6.0 * w + dt * dt
+    ab[1, 1:] = -4.0 * w
+    ab[0, 2:] = w
+    if num == 3:
+        ab[2, :] = (w + dt * dt, 4.0 * w + dt * dt, w + dt * dt)
+        ab[1, 1:] = -2.0 * w
+    else:
+        ab[2, [0, -1]] = w + dt * dt
+        ab[2, [1, -2]] = 5.0 * w + dt * dt
+        ab[1, [1, -1]] = -2.0 * w
+    factor, info = lapack.dpbtrf(ab)
+    if info != 0:
+        raise ControllerError(f"velocity fit matrix is not positive definite (dpbtrf info {info})")
+    factor.setflags(write=False)
+    return np.asarray(factor, dtype=np.float64)
+
+
 def _solve_velocity(proj: FloatArray, dt: float, jerk_penalty: float) -> FloatArray:
     """Velocity profile minimising the data term plus the jerk penalty (banded solve)."""
-    from scipy.linalg import solveh_banded
-
     num = len(proj)
-    rhs = dt * proj
-    diag = np.full(num, dt * dt)
     if num < 3:  # no second differences: plain per-step speeds
-        return rhs / diag
-    w = jerk_penalty / (dt * dt)
-    # Second-difference operator Dᵀ D (rows [1, -2, 1]) in upper banded storage.
-    d0 = np.full(num, 6.0)
-    d0[[0, -1]] = 1.0
-    d0[[1, -2]] = 5.0
-    d1 = np.full(num - 1, -4.0)
-    d1[[0, -1]] = -2.0
-    d2 = np.ones(num - 2)
-    if num == 3:
-        d0[:] = (1.0, 4.0, 1.0)
-        d1[:] = (-2.0, -2.0)
-    ab = np.zeros((3, num))
-    ab[2] = diag + w * d0
-    ab[1, 1:] = w * d1
-    ab[0, 2:] = w * d2
-    return np.asarray(solveh_banded(ab, rhs, check_finite=False), dtype=np.float64)
+        return proj / dt
+    x, info = lapack.dpbtrs(_velocity_factor(num, dt, jerk_penalty), (dt * proj)[:, None])
+    if info != 0:
+        raise ControllerError(f"velocity fit failed (dpbtrs info {info})")
+    return np.asarray(x[:, 0], dtype=np.float64)
 
 
 def _solve_tridiagonal(diag: FloatArray, off: FloatArray, rhs: FloatArray) -> FloatArray:
     """Solve a symmetric positive definite tridiagonal system (LAPACK ``dptsv``)."""
-    from scipy.linalg import lapack
-
     *_, x, info = lapack.dptsv(diag, off, rhs)
     if info != 0:  # not positive definite: fall back to a dense least-squares solve
-        n = len(diag)
         full = np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)
-        return np.asarray(np.linalg.lstsq(full, rhs, rcond=None)[0], dtype=np.float64).reshape(n)
+        return np.asarray(np.linalg.lstsq(full, rhs, rcond=None)[0], dtype=np.float64)
     return np.asarray(x, dtype=np.float64)
 
 
@@ -282,21 +288,43 @@ class LQRTracker:
         """
         cfg = self.config
         dt = cfg.discretization_time_s
-        ref_now = interpolate_poses(traj_time_us, traj_states, [now_us])[0]
-        dx = float(ego_state[EgoIndex.X] - ref_now[0])
-        dy = float(ego_state[EgoIndex.Y] - ref_now[1])
-        h_ref = float(ref_now[2])
+        t = traj_time_us
+        start_us, end_us = int(t[0]), int(t[-1])
+        if not start_us <= now_us <= end_us:
+            raise ControllerError(f"trajectory covers [{start_us}, {end_us}] us, queried {now_us} us")
+        x, y = traj_states[:, 0], traj_states[:, 1]
+        h = traj_states[:, 2]
+        if (np.abs(np.diff(h)) > math.pi).any():  # np.unwrap is the identity otherwise
+            h = np.unwrap(h)
+        # Reference at now (an exact node gives the node itself, as interpolation does).
+        k = int(np.searchsorted(t, now_us))
+        if t[k] == now_us:
+            ref_x, ref_y, h_ref = float(x[k]), float(y[k]), principal_value(float(h[k]))
+        else:
+            tf = t.astype(np.float64)
+            ref_x = float(np.interp(now_us, tf, x))
+            ref_y = float(np.interp(now_us, tf, y))
+            h_ref = principal_value(float(np.interp(now_us, tf, h)))
+        dx = float(ego_state[EgoIndex.X]) - ref_x
+        dy = float(ego_state[EgoIndex.Y]) - ref_y
         lateral_error = -dx * math.sin(h_ref) + dy * math.cos(h_ref)
         heading_error = principal_value(float(ego_state[EgoIndex.HEADING]) - h_ref)
         v0 = float(ego_state[EgoIndex.VELOCITY_X])
         steering = float(ego_state[EgoIndex.STEERING_ANGLE])
 
         # Reference resampled every dt from the trajectory start (integer microseconds).
-        start_us, end_us = int(traj_time_us[0]), int(traj_time_us[-1])
         grid_us = np.arange(start_us, end_us, self._dt_us, dtype=np.int64)
         if grid_us[-1] + self._dt_us <= end_us:
             grid_us = np.append(grid_us, grid_us[-1] + self._dt_us)
-        poses = interpolate_poses(traj_time_us, traj_states, grid_us)
+        poses = np.empty((len(grid_us), 3))
+        if len(grid_us) == len(t) and np.array_equal(grid_us, t):  # already on the grid
+            poses[:, 0], poses[:, 1], poses[:, 2] = x, y, h
+        else:
+            tf, gf = t.astype(np.float64), grid_us.astype(np.float64)
+            poses[:, 0] = np.interp(gf, tf, x)
+            poses[:, 1] = np.interp(gf, tf, y)
+            poses[:, 2] = np.interp(gf, tf, h)
+        poses[:, 2] = np.mod(poses[:, 2] + math.pi, _TWO_PI) - math.pi
         velocity, curvature = fit_velocity_curvature(poses, dt, cfg)
         grid_s = grid_us[:-1] / 1e6
         now_s = now_us * 1e-6

@@ -7,19 +7,26 @@ agents, pedestrians and static objects, stop lines of red connectors on its rout
 its path. Pedestrians and static objects are replayed from the log; bicycles and vehicles that
 appear later are not observed at all.
 
-Faithfulness: agents are updated one after the other in creation order, and each sees the
-already-updated footprints of the earlier ones, exactly as the reference. The distance to the lead
-is the polygon distance between the agent's own occupancy entry (its box at the first update, then
-its projected footprint: box ∪ path from its rear to 1.5 s of travel ahead) and the nearest entry
-intersecting its corridor, so agents brake for vehicles behind them whose footprint reaches into
-their corridor, as in nuPlan. The quirks of nuPlan's paths are in ``idm_path``.
+Faithfulness: agents are updated in creation order and each sees the already-updated footprints of
+the earlier ones, exactly as the reference. The distance to the lead is the polygon distance
+between the agent's own occupancy entry (its box at the first update, then its projected footprint:
+box ∪ path from its rear to 1.5 s of travel ahead) and the nearest entry intersecting its corridor,
+so agents brake for vehicles behind them whose footprint reaches into their corridor, as in
+nuPlan. The quirks of nuPlan's paths are in ``idm_path``. Ties between equally near entries go to
+the first in occupancy order (agents in creation order, the ego, open-loop objects, stop lines);
+the reference leaves them to its STR-tree.
 
-Speed: geometry is built only where it can matter. A vectorised broad phase bounds every
-occupancy entry by a disc (covering both its old and its new shape) and every corridor by a
-box; agents with nothing near their corridor take the free-road IDM step in one vectorised
-update, and only the others run the exact shapely checks. Ties between equally near entries are
-broken by occupancy order (agents in creation order, then the ego, open-loop objects, stop lines);
-the reference leaves this to its STR-tree.
+Speed: everything is vectorised over agents.
+
+* A broad phase bounds every corridor and every occupancy entry by an axis-aligned box (an agent's
+  box covers its shape both before and after this update); agents with nothing near their corridor
+  take the free-road IDM step together.
+* The others are processed in waves: an agent joins the first wave after every earlier agent near
+  it, so one wave sees exactly what the sequential reference would, and its geometry is done in a
+  few array calls. The lead search evaluates candidates in order of a box-distance lower bound and
+  stops once no remaining candidate can be nearer.
+* Corridors and footprints on straight path pieces are rectangles built in numpy; only curved
+  pieces are buffered by GEOS.
 """
 
 from __future__ import annotations
@@ -42,15 +49,30 @@ from llm_assist.world.map import Lane, Layer, Map
 from llm_assist.world.scenario import Observation, Scenario, Tracks
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+ObjArray = npt.NDArray[np.object_]
 
 _HEADING_LOOKAHEAD_M = 0.5
 """Distance along a baseline used for the heading of a snapped pose (nuPlan's map objects)."""
 
+_SMALL_BATCH = 6
+"""Below this many footprints, polygons are set up one by one instead of with arrays."""
+
+_BUFFER_SLACK = 1.05
+"""GEOS may simplify a buffered line by up to 1 % of the distance; bounds allow 5 %."""
+
 _TWO_PI = 2.0 * math.pi
+_EMPTY = shapely.Polygon()
 
 
-def _principal(angle: float) -> float:
-    return (angle + math.pi) % _TWO_PI - math.pi
+def _clip(x: Any, lo: Any, hi: Any) -> Any:
+    """``np.clip`` without its Python-level wrapper (this runs hundreds of times per step)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _principal(angle: FloatArray) -> FloatArray:
+    return np.mod(angle + math.pi, _TWO_PI) - math.pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,49 +103,197 @@ class AgentUpdate:
     route: tuple[str, ...]
 
 
-def _box(x: float, y: float, h: float, length: float, width: float) -> Any:
-    """Polygon of one oriented box (corners FL, RL, RR, FR), without array overhead."""
-    c, sn = math.cos(h), math.sin(h)
-    lx, ly = length / 2.0 * c, length / 2.0 * sn
-    wx, wy = -width / 2.0 * sn, width / 2.0 * c
-    return shapely.polygons(np.array([[x + lx + wx, y + ly + wy], [x - lx + wx, y - ly + wy],
-                                      [x - lx - wx, y - ly - wy], [x + lx - wx, y + ly - wy]]))
+# ------------------------------------------------------------------------------ box helpers
+def _corners(pose: FloatArray, length: FloatArray, width: FloatArray) -> FloatArray:
+    """Corners ``(n, 4, 2)`` of oriented boxes ``(n, 3)`` (FL, RL, RR, FR)."""
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    lx, ly = length / 2.0 * c, length / 2.0 * s
+    wx, wy = -width / 2.0 * s, width / 2.0 * c
+    x, y = pose[:, 0], pose[:, 1]
+    out = np.empty((len(pose), 4, 2))
+    out[:, 0, 0], out[:, 0, 1] = x + lx + wx, y + ly + wy
+    out[:, 1, 0], out[:, 1, 1] = x - lx + wx, y - ly + wy
+    out[:, 2, 0], out[:, 2, 1] = x - lx - wx, y - ly - wy
+    out[:, 3, 0], out[:, 3, 1] = x + lx - wx, y + ly - wy
+    return out
 
 
-class _Footprint:
-    """An agent's projected footprint, built lazily: (path piece buffer, box) polygons."""
-
-    __slots__ = ("_parts", "end", "length", "path", "pose", "start", "width")
-
-    def __init__(self, path: AgentPath, start: float, end: float, pose: tuple[float, float, float],
-                 length: float, width: float) -> None:
-        self.path, self.start, self.end, self.pose = path, start, end, pose
-        self.length, self.width = length, width
-        self._parts: tuple[Any, ...] | None = None
-
-    def parts(self) -> tuple[Any, ...]:
-        if self._parts is None:
-            piece = self.path.trim_buffer(self.start, self.end, self.width / 2.0)
-            self._parts = (piece, _box(*self.pose, self.length, self.width))
-        return self._parts
+def _box_bounds(pose: FloatArray, length: FloatArray, width: FloatArray) -> FloatArray:
+    """Bounding boxes ``(n, 4)`` (xmin, ymin, xmax, ymax) of oriented boxes ``(n, 3)``."""
+    c, s = np.abs(np.cos(pose[:, 2])), np.abs(np.sin(pose[:, 2]))
+    ex = length / 2.0 * c + width / 2.0 * s
+    ey = length / 2.0 * s + width / 2.0 * c
+    return _cols(pose[:, 0] - ex, pose[:, 1] - ey, pose[:, 0] + ex, pose[:, 1] + ey)
 
 
-class _Box:
-    """A fixed polygon entry (an agent's initial box, the ego, an object, a stop line)."""
-
-    __slots__ = ("_parts",)
-
-    def __init__(self, polygon: Any) -> None:
-        self._parts = (polygon,)
-
-    def parts(self) -> tuple[Any, ...]:
-        return self._parts
-
-
-_Geometry = _Footprint | _Box
-_Entry = tuple[str, _Geometry, bool, float, float]
+def _max_abs_cos_sin(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """max |cos h| and max |sin h| over each heading interval ``[lo, hi]``."""
+    wide = hi - lo >= math.pi
+    has_cos_peak = np.floor(hi / math.pi) > np.floor(lo / math.pi) - (np.mod(lo, math.pi) == 0)
+    slo, shi = lo - math.pi / 2, hi - math.pi / 2
+    has_sin_peak = np.floor(shi / math.pi) > np.floor(slo / math.pi) - (np.mod(slo, math.pi) == 0)
+    cmax = np.where(wide | has_cos_peak, 1.0, np.maximum(np.abs(np.cos(lo)), np.abs(np.cos(hi))))
+    smax = np.where(wide | has_sin_peak, 1.0, np.maximum(np.abs(np.sin(lo)), np.abs(np.sin(hi))))
+    return cmax, smax
 
 
+def _cols(*columns: Any) -> FloatArray:
+    """Columns ``(n,)`` (or scalars) side by side as ``(n, k)`` (cheaper than column_stack)."""
+    n = max(np.shape(c)[0] if np.ndim(c) else 1 for c in columns)
+    out = np.empty((n, len(columns)))
+    for i, c in enumerate(columns):
+        out[:, i] = c
+    return out
+
+
+def _lines(pieces: list[FloatArray]) -> ObjArray:
+    """Shapely line strings from vertex arrays, in one call."""
+    lengths = [len(p) for p in pieces]
+    return np.asarray(shapely.linestrings(np.vstack(pieces),
+                                          indices=np.repeat(np.arange(len(pieces)), lengths)))
+
+
+def _rectangles(a: FloatArray, b: FloatArray, radius: FloatArray) -> FloatArray:
+    """Corners ``(n, 4, 2)`` of the flat-capped buffers of segments ``a -> b`` ``(n, 2)``."""
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    safe = np.where(length > 0, length, 1.0)
+    nx, ny = -d[:, 1] / safe * radius, d[:, 0] / safe * radius
+    out = np.empty((len(a), 4, 2))
+    out[:, 0, 0], out[:, 0, 1] = a[:, 0] + nx, a[:, 1] + ny
+    out[:, 1, 0], out[:, 1, 1] = a[:, 0] - nx, a[:, 1] - ny
+    out[:, 2, 0], out[:, 2, 1] = b[:, 0] - nx, b[:, 1] - ny
+    out[:, 3, 0], out[:, 3, 1] = b[:, 0] + nx, b[:, 1] + ny
+    return out
+
+
+# ------------------------------------------------------------------------------ path store
+class _PathStore:
+    """Every agent's path concatenated into flat arrays, for vectorised poses, bounds and
+    straight pieces: arc lengths, coordinates, unwrapped headings and the straight-run id of each
+    vertex's outgoing segment. A row's vertices are found by ``searchsorted`` on a global key
+    (arc length + a per-row base), so queries cost O(agents · log vertices). The store is rebuilt
+    whenever a path changes (route extensions, rare)."""
+
+    def __init__(self, paths: list[AgentPath]) -> None:
+        self.paths = list(paths)
+        self.version = np.zeros(len(paths), dtype=np.int64)
+        self._rebuild()
+
+    def set(self, k: int, path: AgentPath) -> None:
+        self.paths[k] = path
+        self.version[k] += 1
+        self._dirty = True
+
+    def _rebuild(self) -> None:
+        paths = self.paths
+        n = np.array([len(p.s) for p in paths], dtype=np.int64)
+        self.n_vertices = n
+        self.offset = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
+        span = max((p.end - p.start for p in paths), default=0.0) + 1.0
+        self.base = span * np.arange(len(paths), dtype=np.float64)
+        # One padding element at the end keeps every reduceat index in range.
+        def cat(values: list[np.ndarray], pad: float) -> np.ndarray:
+            return np.concatenate([*values, [pad]]) if values else np.array([pad])
+        self.s = cat([p.s for p in paths], np.inf)
+        self.key = cat([p.s + self.base[k] for k, p in enumerate(paths)], np.inf)
+        self.x = cat([p.x for p in paths], 0.0)
+        self.y = cat([p.y for p in paths], 0.0)
+        self.h = cat([p.heading_unwrapped for p in paths], 0.0)
+        self.run = cat([np.append(p.runs, -1) for p in paths], -1).astype(np.int64)
+        self._dirty = False
+
+    def _fresh(self) -> None:
+        if self._dirty:
+            self._rebuild()
+
+    def count(self, rows: IntArray, p: FloatArray, *, strict: bool = False) -> IntArray:
+        """Vertices of each row with ``s <= p`` (``strict``: ``s < p``): bisect right / left."""
+        self._fresh()
+        found = np.searchsorted(self.key, p + self.base[rows], side="left" if strict else "right")
+        return _clip(found - self.offset[rows], 0, self.n_vertices[rows])
+
+    def _ranges(self, rows: IntArray, lo: FloatArray, hi: FloatArray) -> tuple[IntArray, IntArray]:
+        """Flat index ranges ``[a, b)`` of the vertices of ``[lo, hi]`` and the ones bracketing it."""
+        self._fresh()
+        n = self.n_vertices[rows]
+        first = np.maximum(self.count(rows, lo, strict=True) - 1, 0)
+        last = np.minimum(self.count(rows, hi), n - 1)
+        return self.offset[rows] + first, self.offset[rows] + np.maximum(last, first) + 1
+
+    def _reduce(self, arr: np.ndarray, a: IntArray, b: IntArray, ufunc: np.ufunc) -> FloatArray:
+        idx = np.empty(2 * len(a), dtype=np.int64)
+        idx[0::2], idx[1::2] = a, b
+        return np.asarray(ufunc.reduceat(arr, idx)[0::2], dtype=np.float64)
+
+    def bounds(self, rows: IntArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
+        """Bounding boxes ``(n, 4)`` of the path pieces ``[lo, hi]`` (with bracketing vertices)."""
+        a, b = self._ranges(rows, lo, hi)
+        return _cols(self._reduce(self.x, a, b, np.minimum),
+                                self._reduce(self.y, a, b, np.minimum),
+                                self._reduce(self.x, a, b, np.maximum),
+                                self._reduce(self.y, a, b, np.maximum))
+
+    def heading_range(self, rows: IntArray, lo: FloatArray, hi: FloatArray
+                      ) -> tuple[FloatArray, FloatArray]:
+        """Smallest and largest unwrapped heading over the path pieces ``[lo, hi]``."""
+        a, b = self._ranges(rows, lo, hi)
+        return self._reduce(self.h, a, b, np.minimum), self._reduce(self.h, a, b, np.maximum)
+
+    def poses(self, rows: IntArray, p: FloatArray) -> FloatArray:
+        """Poses ``(n, 3)`` at arc lengths inside the paths (``AgentPath.state`` arithmetic)."""
+        self._fresh()
+        n = self.n_vertices[rows]
+        i = self.offset[rows] + _clip(self.count(rows, p) - 1, 0, n - 2)
+        last = self.offset[rows] + n - 1
+        s0 = self.s[i]
+        dp, ds = p - s0, self.s[i + 1] - s0
+        at_end = p >= self.s[last]
+        out = np.empty((len(rows), 3))
+        for col, arr in enumerate((self.x, self.y, self.h)):
+            v0 = arr[i]
+            out[:, col] = np.where(at_end, arr[last], (arr[i + 1] - v0) / ds * dp + v0)
+        out[:, 2] = _principal(out[:, 2])
+        return out
+
+    def vertex(self, rows: IntArray, idx: IntArray) -> FloatArray:
+        """Vertices ``(n, 2)`` by index within their row."""
+        self._fresh()
+        f = self.offset[rows] + idx
+        return _cols(self.x[f], self.y[f])
+
+    def runs(self, rows: IntArray, idx: IntArray) -> IntArray:
+        """Straight-run ids of segments by index within their row."""
+        self._fresh()
+        return self.run[self.offset[rows] + idx]
+
+
+# ------------------------------------------------------------------------------- occupancy
+class _Occupancy:
+    """Every agent's occupancy entry: its snapped box (before its first update) or its projected
+    footprint, as parameters with lazily built polygons (``part0`` the footprint's path piece or
+    the box, ``part1`` the footprint's box or empty) and a bounding box."""
+
+    def __init__(self, n: int) -> None:
+        self.is_footprint = np.zeros(n, dtype=bool)
+        self.start = np.zeros(n)
+        self.end = np.zeros(n)
+        self.pose = np.zeros((n, 3))
+        self.version = np.zeros(n, dtype=np.int64)  # path version the footprint was made on
+        self.paths: list[AgentPath | None] = [None] * n
+        self.part0: ObjArray = np.full(n, None, dtype=object)
+        self.part1: ObjArray = np.full(n, None, dtype=object)
+        self.bbox = np.zeros((n, 4))
+
+    def copy(self) -> _Occupancy:
+        out = _Occupancy.__new__(_Occupancy)
+        for name in ("is_footprint", "start", "end", "pose", "version", "part0", "part1", "bbox"):
+            setattr(out, name, getattr(self, name).copy())
+        out.paths = list(self.paths)
+        return out
+
+
+# --------------------------------------------------------------------------------- lanes
 class _LaneCache:
     """Per-map data of lanes the agents need (discrete paths, start curvature, stop lines)."""
 
@@ -172,6 +342,90 @@ class _LaneCache:
         return out
 
 
+def _box_gap(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distance between axis-aligned boxes ``(n, 4)`` (0 where they overlap): a lower bound of
+    the distance between any shapes inside them."""
+    gx = np.maximum(0.0, np.maximum(b[:, 0] - a[:, 2], a[:, 0] - b[:, 2]))
+    gy = np.maximum(0.0, np.maximum(b[:, 1] - a[:, 3], a[:, 1] - b[:, 3]))
+    return np.hypot(gx, gy)
+
+
+class _Search:
+    """The nearest corridor-intersecting entry of each agent, over successive groups of
+    candidate pairs. Candidates are evaluated in rounds, smallest box-distance bound first; a
+    candidate whose bound exceeds the agent's best distance can neither win nor tie."""
+
+    def __init__(self, corridors: ObjArray, own0: ObjArray, own1: ObjArray, own_box: FloatArray
+                 ) -> None:
+        n = len(corridors)
+        self.corridors, self.own0, self.own1, self.own_box = corridors, own0, own1, own_box
+        self.best_d = np.full(n, np.inf)
+        self.best_key = np.full(n, np.inf)  # occupancy order of the best entry (ties)
+        self.lead_id: list[str | None] = [None] * n
+        self.lead_moving = np.zeros(n, dtype=bool)
+        self.lead_speed = np.zeros(n)
+        self.lead_heading = np.zeros(n)
+
+    def run(self, owner: IntArray, part0: ObjArray, part1: ObjArray, box: FloatArray,
+            key: FloatArray, ids: list[str], moving: BoolArray, speed: FloatArray,
+            heading: FloatArray) -> None:
+        """Consider candidate pairs (``owner``: agent index of each)."""
+        if not len(owner):
+            return
+        bound = _box_gap(self.own_box[owner], box)
+        order = np.lexsort((key, bound, owner))  # per agent, smallest bound first
+        pending = np.ones(len(owner), dtype=bool)
+        while True:
+            live = pending & (bound <= self.best_d[owner])
+            if not live.any():
+                return
+            # This round: per agent, its live pairs with the smallest bound (ties together).
+            cand = order[live[order]]
+            first = np.ones(len(cand), dtype=bool)
+            first[1:] = owner[cand[1:]] != owner[cand[:-1]]
+            group_start = np.maximum.accumulate(np.where(first, np.arange(len(cand)), 0))
+            pick = cand[bound[cand] <= bound[cand][group_start]]
+            pending[pick] = False
+            corridor = self.corridors[owner[pick]]
+            hit = shapely.intersects(part0[pick], corridor) | shapely.intersects(part1[pick], corridor)
+            pick = pick[hit]
+            if not len(pick):
+                continue
+            o0, o1 = self.own0[owner[pick]], self.own1[owner[pick]]
+            d = np.nanmin(np.stack([shapely.distance(o0, part0[pick]),
+                                    shapely.distance(o0, part1[pick]),
+                                    shapely.distance(o1, part0[pick]),
+                                    shapely.distance(o1, part1[pick])]), axis=0)
+            for q, dq in zip(pick.tolist(), d.tolist(), strict=True):
+                a = int(owner[q])
+                if dq < self.best_d[a] or (dq == self.best_d[a] and key[q] < self.best_key[a]):
+                    self.best_d[a], self.best_key[a] = dq, key[q]
+                    self.lead_id[a] = ids[q]
+                    self.lead_moving[a], self.lead_speed[a] = moving[q], speed[q]
+                    self.lead_heading[a] = heading[q]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Step:
+    """One update's shared inputs: the state before it and the fixed occupancy entries."""
+
+    act: IntArray
+    near: BoolArray
+    cover: FloatArray
+    tspan: float
+    bounded: FloatArray
+    old: _Occupancy
+    old_pose: FloatArray
+    old_velocity: FloatArray
+    fixed_parts: ObjArray  # the ego, then the open-loop objects
+    fixed_bbox: FloatArray
+    fixed_ids: list[str]
+    fixed_moving: BoolArray
+    fixed_speed: FloatArray
+    fixed_heading: FloatArray
+    stop_lines: dict[int, list[tuple[str, Any]]]
+
+
 class IDMAgents(AgentsModel):
     """nuPlan's reactive IDM agents (see the module docstring)."""
 
@@ -218,7 +472,7 @@ class IDMAgents(AgentsModel):
         lengths, widths, progress, speeds, targets = [], [], [], [], []
         paths: list[AgentPath] = []
         routes: list[deque[str]] = []
-        geoms: list[_Geometry] = []
+        boxes: list[Any] = []
         dropped: list[str] = []
         target = cfg.target_velocity_mps
         for j in np.flatnonzero(valid0 & (tracks.types == ObjectType.VEHICLE)):
@@ -229,8 +483,9 @@ class IDMAgents(AgentsModel):
                 dropped.append(token)
                 continue
             lane, prog = start
-            sx, sy, sh = self._nearest_pose(lane, float(state[0]), float(state[1]))
-            box = _box(sx, sy, sh, float(state[AgentIndex.LENGTH]), float(state[AgentIndex.WIDTH]))
+            snapped = np.array([self._nearest_pose(lane, float(state[0]), float(state[1]))])
+            box = shapely.polygons(_corners(snapped, state[AgentIndex.LENGTH:AgentIndex.LENGTH + 1],
+                                            state[AgentIndex.WIDTH:AgentIndex.WIDTH + 1])[0])
             if bool(np.any(shapely.intersects(box, np.array(check, dtype=object)))):
                 dropped.append(token)
                 continue
@@ -251,7 +506,7 @@ class IDMAgents(AgentsModel):
             targets.append(target)
             paths.append(path)
             routes.append(deque([lane.id], maxlen=cfg.max_route_length))
-            geoms.append(_Box(box))
+            boxes.append(box)
 
         n = len(tokens)
         self._tokens = tokens
@@ -260,10 +515,10 @@ class IDMAgents(AgentsModel):
         self._progress = np.array(progress, dtype=np.float64)
         self._velocity = np.array(speeds, dtype=np.float64)
         self._target = np.array(targets, dtype=np.float64)
-        self._paths = paths
         self._routes = routes
-        self._geoms = geoms
         self._active = np.ones(n, dtype=bool)
+        self._paths: list[AgentPath] = list(paths)
+        self._store = _PathStore(paths)
         self._start = np.array([p.start for p in paths], dtype=np.float64)
         self._end = np.array([p.end for p in paths], dtype=np.float64)
         self._seg = np.array([max(self._lanes.max_segment_m, p.max_segment_m) for p in paths],
@@ -271,9 +526,14 @@ class IDMAgents(AgentsModel):
         lanes = [scenario.map.lanes[r[-1]] for r in routes]
         self._end_limit = np.array([lane.speed_limit_mps or 0.0 for lane in lanes], np.float64)
         self._signalised = [{lane.id} if lane.has_traffic_light else set() for lane in lanes]
-        self._pose = np.zeros((n, 3))
-        for k in range(n):
-            self._pose[k] = paths[k].state(paths[k].clamp(progress[k]))
+        rows = np.arange(n)
+        self._pose = (self._store.poses(rows, _clip(self._progress, self._start, self._end))
+                      if n else np.zeros((0, 3)))
+        self._occ = _Occupancy(n)
+        for k, box in enumerate(boxes):
+            self._occ.part0[k], self._occ.part1[k] = box, _EMPTY
+        if n:
+            self._occ.bbox[:] = shapely.bounds(np.array(boxes, dtype=object))
         self.spawned = tuple(tokens)
         self.not_spawned = tuple(dropped)
 
@@ -282,14 +542,15 @@ class IDMAgents(AgentsModel):
             raise RuntimeError("IDMAgents.reset(scenario) must be called first")
         return self._scenario
 
-    def _ego_polygon(self, ego: FloatArray) -> Any:
-        x, y, h = self._ego_center(ego)
-        return _box(float(x), float(y), float(h), self._ego_length, self._ego_width)
-
     def _ego_center(self, ego: FloatArray) -> FloatArray:
         h = float(ego[EgoIndex.HEADING])
         return np.array([float(ego[EgoIndex.X]) + self._ego_offset * math.cos(h),
                          float(ego[EgoIndex.Y]) + self._ego_offset * math.sin(h), h])
+
+    def _ego_polygon(self, ego: FloatArray) -> Any:
+        corners = _corners(self._ego_center(ego)[None, :], np.array([self._ego_length]),
+                           np.array([self._ego_width]))
+        return shapely.polygons(corners[0])
 
     def _starting_segment(self, x: float, y: float, heading: float) -> tuple[Lane, float] | None:
         """The lane (or connector, inside an intersection) under a vehicle, by closest raw
@@ -332,9 +593,10 @@ class IDMAgents(AgentsModel):
         act = np.flatnonzero(self._active)
         pose = self._pose[act]
         v = self._velocity[act]
-        agents = np.column_stack([
-            pose, self._length[act], self._width[act], v * np.cos(pose[:, 2]), v * np.sin(pose[:, 2]),
-        ]) if len(act) else np.zeros((0, len(AgentIndex)))
+        agents = _cols(
+            pose[:, 0], pose[:, 1], pose[:, 2], self._length[act], self._width[act],
+            v * np.cos(pose[:, 2]), v * np.sin(pose[:, 2]),
+        ) if len(act) else np.zeros((0, len(AgentIndex)))
         idx = s.index(self._iteration)
         ol = np.flatnonzero(s.tracks.valid[idx] & self._open_loop_mask)
         tokens = tuple(self._tokens[k] for k in act) + tuple(s.tracks.tokens[k] for k in ol)
@@ -399,85 +661,57 @@ class IDMAgents(AgentsModel):
         limit = self._end_limit[act]
         self._target[act] = np.where(limit > 0.0, limit, self._target[act])
 
-        # Open-loop objects of the next iteration, the ego box of this one.
+        # Fixed entries: the ego box of this iteration, the open-loop objects of the next one.
         ol = np.flatnonzero(s.tracks.valid[nxt] & self._open_loop_mask)
         ol_states = s.tracks.states[nxt, ol]
-        old_pose = self._pose.copy()
-        old_velocity = self._velocity.copy()
-        old_geoms = list(self._geoms)
         bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
-
-        # ---- broad phase: a disc around every entry (covering its shape before and after this
-        # update), a box around every corridor.
-        lk, wk, vk = self._length[act], self._width[act], old_velocity[act]
-        seg = self._seg[act]
-        headway = cfg.headway_time_s
-        fp_old = np.maximum(lk / 2.0 + headway * vk, seg) + wk / 2.0
-        fp_new = np.maximum(lk / 2.0 + headway * (vk + cfg.accel_max_mps2 * tspan), seg) + wk / 2.0
-        reach = np.maximum(np.maximum(fp_old, np.hypot(lk, wk) / 2.0), vk * tspan + seg + fp_new)
-        cx = np.concatenate([old_pose[act, 0], [ego_c[0]], ol_states[:, 0]])
-        cy = np.concatenate([old_pose[act, 1], [ego_c[1]], ol_states[:, 1]])
-        cr = np.concatenate([
-            reach + seg + 1e-6, [math.hypot(self._ego_length, self._ego_width) / 2.0],
-            np.hypot(ol_states[:, AgentIndex.LENGTH], ol_states[:, AgentIndex.WIDTH]) / 2.0,
-        ])
-        bounds = np.array([self._paths[k].to_go_bounds(float(bounded[k])) for k in act.tolist()])
-        half_w = wk / 2.0
-        near = ((cx + cr >= (bounds[:, 0] - half_w)[:, None])
-                & (cx - cr <= (bounds[:, 2] + half_w)[:, None])
-                & (cy + cr >= (bounds[:, 1] - half_w)[:, None])
-                & (cy - cr <= (bounds[:, 3] + half_w)[:, None]))
-        na = len(act)
-        near[np.arange(na), np.arange(na)] = False
-        interacting = near.any(axis=1)
-        red_stop: dict[int, list[tuple[str, Any]]] = {}
+        near, cover = self._near_entries(act, bounded, tspan, ego_c, ol_states)
+        interacting: BoolArray = np.asarray(near.any(axis=1), dtype=bool)
+        stop_lines: dict[int, list[tuple[str, Any]]] = {}
         if red:
             for r, k in enumerate(act.tolist()):
                 if self._signalised[k] & red:
                     lines = self._red_stop_lines(k, red)
                     if lines:
-                        red_stop[r] = lines
+                        stop_lines[r] = lines
                         interacting[r] = True
 
-        # ---- free road: one vectorised IDM step.
+        step = None
+        rows = np.flatnonzero(interacting)
+        if len(rows):
+            fixed_pose = np.vstack([ego_c[None, :], ol_states[:, :3]])
+            fixed_len = np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]])
+            fixed_wid = np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]])
+            step = _Step(
+                act=act, near=near, cover=cover, tspan=tspan, bounded=bounded,
+                old=self._occ.copy(),
+                old_pose=self._pose.copy(), old_velocity=self._velocity.copy(),
+                fixed_parts=np.asarray(shapely.polygons(_corners(fixed_pose, fixed_len, fixed_wid))),
+                fixed_bbox=_box_bounds(fixed_pose, fixed_len, fixed_wid),
+                fixed_ids=["ego", *(s.tracks.tokens[k] for k in ol)],
+                fixed_moving=np.concatenate([[True], np.zeros(len(ol), dtype=bool)]),
+                fixed_speed=np.concatenate([[math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
+                                                        float(ego_state[EgoIndex.VELOCITY_Y]))],
+                                            np.zeros(len(ol))]),
+                fixed_heading=np.concatenate([[float(ego_state[EgoIndex.HEADING])],
+                                              np.zeros(len(ol))]),
+                stop_lines=stop_lines,
+            )
+
+        # Free road: one vectorised IDM step.
         free = act[~interacting]
         if len(free):
             gap = self._end[free] - self._progress[free]
-            self._idm_step(free, gap, np.zeros(len(free)), self._length[free] / 2.0, tspan)
-            for k, g in zip(free.tolist(), gap.tolist(), strict=True):
-                self._after_step(k, None, g, 0.0, float(self._length[k]) / 2.0)
+            half = self._length[free] / 2.0
+            self._idm_step(free, gap, np.zeros(len(free)), half, tspan)
+            self._after_steps(free, [None] * len(free), gap, np.zeros(len(free)), half)
 
-        # ---- the rest, one after the other in creation order (exact geometry).
-        if interacting.any():
-            ego_geom = _Box(self._ego_polygon(ego_state))
-            ol_geoms = [_Box(p) for p in box_polygons(
-                ol_states[:, :3], ol_states[:, AgentIndex.LENGTH], ol_states[:, AgentIndex.WIDTH])]
-            ego_speed = math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
-                                   float(ego_state[EgoIndex.VELOCITY_Y]))
-            ego_heading = float(ego_state[EgoIndex.HEADING])
-            act_list = act.tolist()
-            for r in np.flatnonzero(interacting).tolist():
-                k = act_list[r]
-                # Occupancy entries near the corridor: (id, geometry, moving, speed, heading).
-                entries: list[_Entry] = []
-                for c in np.flatnonzero(near[r]).tolist():
-                    if c < na:  # earlier agents are seen after their update, later ones before
-                        j = act_list[c]
-                        if j < k:
-                            entries.append((self._tokens[j], self._geoms[j], True,
-                                            float(self._velocity[j]), float(self._pose[j, 2])))
-                        else:
-                            entries.append((self._tokens[j], old_geoms[j], True,
-                                            float(old_velocity[j]), float(old_pose[j, 2])))
-                    elif c == na:
-                        entries.append(("ego", ego_geom, True, ego_speed, ego_heading))
-                    else:  # pedestrians and static objects count as standing still
-                        i = c - na - 1
-                        entries.append((s.tracks.tokens[ol[i]], ol_geoms[i], False, 0.0, 0.0))
-                for sid, poly in red_stop.get(r, []):
-                    entries.append((f"stop_line_{sid}", _Box(poly), False, 0.0, 0.0))
-                self._exact_step(k, entries, float(bounded[k]), old_geoms[k], float(old_pose[k, 2]),
-                                 tspan)
+        # The others, with polygons: first the entries that do not depend on the update order
+        # (later agents, the ego, objects, stop lines), then, in waves, the earlier agents that
+        # could still be nearer.
+        if step is not None:
+            self._exact(rows, step)
+        self._footprint_bounds(act)
         if self.record_updates:
             order = {tok: i for i, tok in enumerate(self._tokens)}
             self.last_updates.sort(key=lambda u: order[u.token])
@@ -493,6 +727,7 @@ class IDMAgents(AgentsModel):
 
     def _set_path(self, k: int, path: AgentPath) -> None:
         self._paths[k] = path
+        self._store.set(k, path)
         self._start[k] = path.start
         self._end[k] = path.end
         self._seg[k] = max(self._lanes.max_segment_m, path.max_segment_m)
@@ -529,39 +764,265 @@ class IDMAgents(AgentsModel):
                     out.setdefault(sid, (sid, poly))
         return list(out.values())
 
-    def _exact_step(self, k: int, entries: list[_Entry], bounded: float, own: _Geometry,
-                    heading: float, tspan: float) -> None:
-        """Lead search with polygons for one agent, then its IDM step."""
-        corridor = self._paths[k].to_go_buffer(bounded, float(self._width[k]) / 2.0)
-        parts = [e[1].parts() for e in entries]
-        flat = [p for ps in parts for p in ps]
-        hit_flat = shapely.intersects(np.array(flat, dtype=object), corridor).tolist()
-        hits: list[int] = []
-        pos = 0
-        for i, ps in enumerate(parts):
-            if any(hit_flat[pos : pos + len(ps)]):
-                hits.append(i)
-            pos += len(ps)
-        length_k = float(self._length[k])
-        if not hits:
-            gap = self._end[k] - float(self._progress[k])
-            self._idm_scalar(k, gap, 0.0, length_k / 2.0, tspan)
-            self._after_step(k, None, gap, 0.0, length_k / 2.0)
-            return
-        own_parts = np.array(own.parts(), dtype=object)
-        best, distance = -1, math.inf
-        for i in hits:
-            d = float(np.min(shapely.distance(own_parts[:, None],
-                                              np.array(parts[i], dtype=object)[None, :])))
-            if d < distance:
-                best, distance = i, d
-        lead_id, _, moving, v_lead, h_lead = entries[best]
-        v_proj = v_lead * math.cos(_principal(h_lead - heading)) if moving else 0.0
-        self._idm_scalar(k, distance, v_proj, 0.0, tspan)
-        self._after_step(k, lead_id, distance, v_proj, 0.0)
+    # -------------------------------------------------------------------------- broad phase
+    def _near_entries(self, act: IntArray, bounded: FloatArray, tspan: float, ego_c: FloatArray,
+                      ol_states: FloatArray) -> tuple[BoolArray, FloatArray]:
+        """``(agents, entries)``: may the entry (agents, then the ego, then the open-loop
+        objects) touch the agent's corridor? Conservative: False means it cannot. Also returns
+        the boxes ``(agents, 4)`` covering each agent's entry before and after this update."""
+        cfg = self.config
+        pad = self._store
+        lk, wk, vk = self._length[act], self._width[act], self._velocity[act]
+        half_w = wk / 2.0 * _BUFFER_SLACK + 1e-6
+        start, end = self._start[act], self._end[act]
+        # Corridors: the path from the agent's (bounded) progress to its end.
+        corridor = pad.bounds(act, bounded[act], np.full(len(act), np.inf))
+        corridor[:, :2] -= half_w[:, None]
+        corridor[:, 2:] += half_w[:, None]
+        # Each agent's entry after this update: a footprint over at most this path range ...
+        p = self._progress[act]
+        v_max = vk + cfg.accel_max_mps2 * tspan
+        lo = _clip(p - lk / 2.0, start, end)
+        hi = _clip(p + vk * tspan + lk / 2.0 + cfg.headway_time_s * v_max, start, end)
+        new = pad.bounds(act, lo, hi)
+        new[:, :2] -= half_w[:, None]
+        new[:, 2:] += half_w[:, None]
+        # ... and a box centred on the path between here and one step further.
+        c_lo, c_hi = bounded[act], _clip(p + vk * tspan, start, end)
+        centres = pad.bounds(act, c_lo, c_hi)
+        h_lo, h_hi = pad.heading_range(act, c_lo, c_hi)
+        cmax, smax = _max_abs_cos_sin(h_lo, h_hi)
+        ex = lk / 2.0 * cmax + wk / 2.0 * smax + 1e-6
+        ey = lk / 2.0 * smax + wk / 2.0 * cmax + 1e-6
+        old = self._occ.bbox[act]
+        cover = _cols(
+            np.minimum.reduce([old[:, 0], new[:, 0], centres[:, 0] - ex]),
+            np.minimum.reduce([old[:, 1], new[:, 1], centres[:, 1] - ey]),
+            np.maximum.reduce([old[:, 2], new[:, 2], centres[:, 2] + ex]),
+            np.maximum.reduce([old[:, 3], new[:, 3], centres[:, 3] + ey]),
+        )
+        fixed = _box_bounds(np.vstack([ego_c[None, :], ol_states[:, :3]]),
+                            np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]]),
+                            np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]]))
+        entries = np.vstack([cover, fixed])
+        near = ((entries[None, :, 2] >= corridor[:, None, 0])
+                & (entries[None, :, 0] <= corridor[:, None, 2])
+                & (entries[None, :, 3] >= corridor[:, None, 1])
+                & (entries[None, :, 1] <= corridor[:, None, 3]))
+        near[np.arange(len(act)), np.arange(len(act))] = False
+        return near, cover
 
-    def _idm_step(self, agents: npt.NDArray[np.int64], lead_distance: FloatArray,
-                  lead_velocity: FloatArray, length_rear: FloatArray, tspan: float) -> None:
+    # ---------------------------------------------------------------------------- geometry
+    def _materialise(self, occ: _Occupancy, agents: IntArray) -> None:
+        """Build the polygons of the footprints of ``agents`` in ``occ`` that have none yet."""
+        todo = agents[occ.part0[agents] == None]  # noqa: E711 (element-wise on an object array)
+        if not len(todo):
+            return
+        w = self._width[todo] / 2.0
+        if len(todo) <= _SMALL_BATCH:  # a few: plain Python beats array set-up
+            self._materialise_few(occ, todo)
+            return
+        corners = _corners(occ.pose[todo], self._length[todo], w * 2.0)
+        pieces = np.empty(len(todo), dtype=object)
+        current = occ.version[todo] == self._store.version[todo]  # made on the current path
+        rect = np.zeros(len(todo), dtype=bool)
+        quads = np.zeros((len(todo), 4, 2))
+        if current.any():
+            sel = np.flatnonzero(current)
+            rows = todo[sel]
+            ok, q = self._trim_rectangles(rows, occ.start[rows], occ.end[rows], w[sel])
+            rect[sel[ok]] = True
+            quads[sel[ok]] = q[ok]
+        polys = np.asarray(shapely.polygons(np.concatenate([corners, quads[rect]])))
+        boxes, rects = polys[: len(todo)], polys[len(todo):]
+        pieces[rect] = rects
+        curved = np.flatnonzero(~rect)
+        if len(curved):
+            xy = []
+            for i in curved.tolist():
+                path = occ.paths[int(todo[i])]
+                assert path is not None
+                _, piece_xy = path.trim_piece(float(occ.start[todo[i]]), float(occ.end[todo[i]]),
+                                              float(w[i]))
+                xy.append(piece_xy)
+            pieces[curved] = shapely.buffer(_lines(xy), w[curved], cap_style="flat")
+        occ.part0[todo] = pieces
+        occ.part1[todo] = boxes
+
+    def _materialise_few(self, occ: _Occupancy, todo: IntArray) -> None:
+        """``_materialise`` for a few footprints, one at a time (same geometry)."""
+        quads: list[FloatArray] = []
+        curved: list[FloatArray] = []
+        curved_w: list[float] = []
+        plan: list[tuple[int, int]] = []  # (box index, piece index; < 0: curved)
+        for k in todo.tolist():
+            path = occ.paths[k]
+            assert path is not None
+            w = float(self._width[k]) / 2.0
+            rect, xy = path.trim_piece(float(occ.start[k]), float(occ.end[k]), w)
+            box_i = len(quads)
+            quads.append(_corners(occ.pose[k : k + 1], self._length[k : k + 1],
+                                  self._width[k : k + 1])[0])
+            if rect is not None:
+                plan.append((box_i, len(quads)))
+                quads.append(rect)
+            else:
+                plan.append((box_i, -1 - len(curved)))
+                curved.append(xy)
+                curved_w.append(w)
+        polys = shapely.polygons(np.stack(quads))
+        buffers = (shapely.buffer(_lines(curved), np.array(curved_w), cap_style="flat")
+                   if curved else [])
+        for k, (box_i, piece_i) in zip(todo.tolist(), plan, strict=True):
+            occ.part1[k] = polys[box_i]
+            occ.part0[k] = polys[piece_i] if piece_i >= 0 else buffers[-1 - piece_i]
+
+    def _trim_rectangles(self, rows: IntArray, start: FloatArray, end: FloatArray,
+                         radius: FloatArray) -> tuple[BoolArray, FloatArray]:
+        """``trim_path`` pieces of the current paths as rectangles where they are straight:
+        (straight mask, corners ``(n, 4, 2)``)."""
+        pad = self._store
+        front = pad.count(rows, start)
+        n = pad.n_vertices[rows]
+        tail = pad.count(rows, end, strict=True) - 1
+        last_two, first_two = front >= n, tail < 0
+        a = pad.poses(rows, start)[:, :2]
+        b = pad.poses(rows, end)[:, :2]
+        first = np.maximum(front - 1, 0)
+        last = np.minimum(np.maximum(tail, front - 1), n - 2)
+        a = np.where(last_two[:, None], pad.vertex(rows, n - 2),
+                     np.where(first_two[:, None], pad.vertex(rows, np.zeros_like(n)), a))
+        b = np.where(last_two[:, None], pad.vertex(rows, n - 1),
+                     np.where(first_two[:, None], pad.vertex(rows, np.ones_like(n)), b))
+        first = np.where(last_two, n - 2, np.where(first_two, 0, first))
+        last = np.where(last_two, n - 2, np.where(first_two, 0, last))
+        straight = ((pad.runs(rows, first) == pad.runs(rows, last))
+                    & (np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]) > 0))
+        return straight, _rectangles(a, b, radius)
+
+    def _corridors(self, agents: IntArray, bounded: FloatArray) -> ObjArray:
+        """Corridor polygons (flat-capped buffers of the paths ahead) of ``agents``."""
+        pad = self._store
+        front = pad.count(agents, bounded)
+        n = pad.n_vertices[agents]
+        w = self._width[agents] / 2.0
+        at_end = front >= n
+        a = np.where(at_end[:, None], pad.vertex(agents, n - 2),
+                     pad.poses(agents, bounded)[:, :2])
+        b = pad.vertex(agents, n - 1)
+        first = np.where(at_end, n - 2, front - 1)
+        straight = ((pad.runs(agents, first) == pad.runs(agents, n - 2))
+                    & (np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]) > 0))
+        out = np.empty(len(agents), dtype=object)
+        if straight.any():
+            out[straight] = shapely.polygons(_rectangles(a[straight], b[straight], w[straight]))
+        curved = np.flatnonzero(~straight)
+        if len(curved):
+            xy = [self._paths[int(agents[i])].to_go_piece(float(bounded[i]), float(w[i]))[1]
+                  for i in curved.tolist()]
+            out[curved] = shapely.buffer(_lines(xy), w[curved], cap_style="flat")
+        return out
+
+    # -------------------------------------------------------------------------------- waves
+    def _exact(self, rows: IntArray, step: _Step) -> None:
+        """Lead search with polygons and IDM step of the agents ``act[rows]``."""
+        act, na = step.act, len(step.act)
+        agents = act[rows]
+        m = len(agents)
+        pr, col = np.nonzero(step.near[rows])  # candidate pairs, occupancy order per agent
+        is_agent = col < na
+        j = np.where(is_agent, act[np.minimum(col, na - 1)], -1)
+        newer = is_agent & (j < agents[pr])  # earlier agents: seen after their update
+        corridors = self._corridors(agents, step.bounded[agents])
+        old = step.old
+        self._materialise(old, np.unique(np.concatenate([agents, j[is_agent & ~newer]])))
+        search = _Search(corridors, old.part0[agents], old.part1[agents], old.bbox[agents])
+
+        # Entries independent of the order, and the stop lines of red connectors on the route.
+        ind = np.flatnonzero(~newer)
+        jj = np.maximum(j[ind], 0)
+        fx = np.where(is_agent[ind], 0, col[ind] - na)
+        ag = is_agent[ind]
+        p0 = np.where(ag, old.part0[jj], step.fixed_parts[fx])
+        p1 = np.where(ag, old.part1[jj], _EMPTY)
+        box = np.where(ag[:, None], old.bbox[jj], step.fixed_bbox[fx])
+        speed = np.where(ag, step.old_velocity[jj], step.fixed_speed[fx])
+        heading = np.where(ag, step.old_pose[jj, 2], step.fixed_heading[fx])
+        moving = ag | step.fixed_moving[fx]
+        key = col[ind].astype(np.float64)
+        ids = [self._tokens[a] if a >= 0 else step.fixed_ids[f]
+               for a, f in zip(j[ind].tolist(), fx.tolist(), strict=True)]
+        owner = pr[ind]
+        extra = [(i, sid, poly) for i, r in enumerate(rows.tolist())
+                 for sid, poly in step.stop_lines.get(r, [])]
+        if extra:
+            polys = np.array([e[2] for e in extra], dtype=object)
+            owner = np.concatenate([owner, [e[0] for e in extra]]).astype(np.int64)
+            p0 = np.concatenate([p0, polys])
+            p1 = np.concatenate([p1, np.full(len(extra), _EMPTY, dtype=object)])
+            box = np.vstack([box, shapely.bounds(polys)])
+            speed = np.concatenate([speed, np.zeros(len(extra))])
+            heading = np.concatenate([heading, np.zeros(len(extra))])
+            moving = np.concatenate([moving, np.zeros(len(extra), dtype=bool)])
+            key = np.concatenate([key, step.near.shape[1] + np.arange(len(extra), dtype=np.float64)])
+            ids += [f"stop_line_{e[1]}" for e in extra]
+        search.run(owner, p0, p1, box, key, ids, moving, speed, heading)
+
+        # Earlier agents that could still be nearer (their updated box is covered by ``cover``).
+        nw = np.flatnonzero(newer)
+        own_box = old.bbox[agents]
+        bound = _box_gap(own_box[pr[nw]], step.cover[col[nw]])
+        nw = nw[bound <= search.best_d[pr[nw]]]
+        pos = np.full(na, -1, dtype=np.int64)
+        pos[rows] = np.arange(m)
+        dep_a, dep_b = pr[nw], pos[col[nw]]
+        keep = dep_b >= 0  # dependencies on agents updated in this pass (free ones are done)
+        dep_a, dep_b = dep_a[keep], dep_b[keep]
+        level = np.zeros(m, dtype=np.int64)
+        for _ in range(m):
+            deeper = level.copy()
+            np.maximum.at(deeper, dep_a, level[dep_b] + 1)
+            if np.array_equal(deeper, level):
+                break
+            level = deeper
+        wave_of_pair = level[pr[nw]]
+        for lv in range(int(level.max()) + 1 if m else 0):
+            mine = nw[wave_of_pair == lv]
+            if len(mine):
+                jn = j[mine]
+                self._materialise(self._occ, np.unique(jn))
+                search.run(pr[mine], self._occ.part0[jn], self._occ.part1[jn], step.cover[col[mine]],
+                           col[mine].astype(np.float64), [self._tokens[a] for a in jn.tolist()],
+                           np.ones(len(mine), dtype=bool), self._velocity[jn], self._pose[jn, 2])
+            wave = np.flatnonzero(level == lv)
+            self._finish(agents[wave], search, wave, step)
+
+    def _finish(self, agents: IntArray, search: _Search, idx: IntArray, step: _Step) -> None:
+        """IDM step of agents whose lead search is complete (``idx`` into the search arrays)."""
+        lead = search.best_key[idx] < np.inf
+        distance = np.where(lead, search.best_d[idx], self._end[agents] - self._progress[agents])
+        length_rear = np.where(lead, 0.0, self._length[agents] / 2.0)
+        rel = _principal(search.lead_heading[idx] - step.old_pose[agents, 2])
+        v_lead = np.where(lead & search.lead_moving[idx], search.lead_speed[idx] * np.cos(rel), 0.0)
+        leads = [search.lead_id[i] for i in idx.tolist()]
+        self._idm_step(agents, distance, v_lead, length_rear, step.tspan)
+        self._after_steps(agents, leads, distance, v_lead, length_rear)
+
+    def _footprint_bounds(self, agents: IntArray) -> None:
+        """Bounding boxes of the footprints made in this update: the path piece (with bracketing
+        vertices) buffered, and the box."""
+        occ = self._occ
+        half_w = self._width[agents] / 2.0 * _BUFFER_SLACK + 1e-6
+        piece = self._store.bounds(agents, occ.start[agents], occ.end[agents])
+        box = _box_bounds(self._pose[agents], self._length[agents], self._width[agents])
+        occ.bbox[agents] = _cols(
+            np.minimum(piece[:, 0] - half_w, box[:, 0]), np.minimum(piece[:, 1] - half_w, box[:, 1]),
+            np.maximum(piece[:, 2] + half_w, box[:, 2]), np.maximum(piece[:, 3] + half_w, box[:, 3]),
+        )
+
+    # ------------------------------------------------------------------------------ updates
+    def _idm_step(self, agents: IntArray, lead_distance: FloatArray, lead_velocity: FloatArray,
+                  length_rear: FloatArray, tspan: float) -> None:
         """Forward-Euler IDM step from position 0 (nuPlan's ``solve_forward_euler_idm_policy``),
         vectorised over agents."""
         cfg = self.config
@@ -572,34 +1033,34 @@ class IDMAgents(AgentsModel):
         v_dot = a * (1.0 - (v / self._target[agents]) ** cfg.acceleration_exponent
                      - (s_star / s_alpha) ** 2)
         self._progress[agents] += tspan * v
-        self._velocity[agents] = np.maximum(v + tspan * np.clip(v_dot, -b, a), 0.0)
+        self._velocity[agents] = np.maximum(v + tspan * _clip(v_dot, -b, a), 0.0)
 
-    def _idm_scalar(self, k: int, lead_distance: float, lead_velocity: float, length_rear: float,
-                    tspan: float) -> None:
-        """``_idm_step`` for one agent, in plain floats."""
-        cfg = self.config
-        v = float(self._velocity[k])
-        s0, a, b = cfg.min_gap_to_lead_agent_m, cfg.accel_max_mps2, cfg.decel_max_mps2
-        s_star = s0 + v * cfg.headway_time_s + (v * (v - lead_velocity)) / (2.0 * math.sqrt(a * b))
-        s_alpha = max(lead_distance - length_rear, s0)
-        v_dot = a * (1.0 - (v / float(self._target[k])) ** cfg.acceleration_exponent
-                     - (s_star / s_alpha) ** 2)
-        self._progress[k] += tspan * v
-        self._velocity[k] = max(v + tspan * min(max(-b, v_dot), a), 0.0)
-
-    def _after_step(self, k: int, lead_id: str | None, distance: float, v_lead: float,
-                    length_rear: float) -> None:
-        """New pose and footprint of an agent after its IDM step; record the update."""
-        path = self._paths[k]
-        p, v = float(self._progress[k]), float(self._velocity[k])
-        pose = path.state(path.clamp(p))
-        self._pose[k] = pose
-        length = float(self._length[k])
-        start = path.clamp(p - length / 2.0)
-        end = path.clamp(p + length / 2.0 + v * self.config.headway_time_s)
-        self._geoms[k] = _Footprint(path, start, end, pose, length, float(self._width[k]))
+    def _after_steps(self, agents: IntArray, leads: list[str | None], distance: FloatArray,
+                     v_lead: FloatArray, length_rear: FloatArray) -> None:
+        """New poses and footprints of agents after their IDM step; record the updates."""
+        p, v = self._progress[agents], self._velocity[agents]
+        start, end = self._start[agents], self._end[agents]
+        if len(agents) <= _SMALL_BATCH:
+            for k in agents.tolist():
+                path = self._paths[k]
+                self._pose[k] = path.state(path.clamp(float(self._progress[k])))
+        else:
+            self._pose[agents] = self._store.poses(agents, _clip(p, start, end))
+        length = self._length[agents]
+        occ = self._occ
+        occ.is_footprint[agents] = True
+        occ.start[agents] = _clip(p - length / 2.0, start, end)
+        occ.end[agents] = _clip(p + length / 2.0 + v * self.config.headway_time_s, start, end)
+        occ.pose[agents] = self._pose[agents]
+        occ.version[agents] = self._store.version[agents]
+        occ.part0[agents] = None
+        occ.part1[agents] = None
+        for k in agents.tolist():
+            occ.paths[k] = self._paths[k]
         if self.record_updates:
-            self.last_updates.append(AgentUpdate(
-                self._tokens[k], lead_id, distance, v_lead, length_rear, p, v,
-                float(self._target[k]), tuple(self._routes[k]),
-            ))
+            for i, k in enumerate(agents.tolist()):
+                self.last_updates.append(AgentUpdate(
+                    self._tokens[k], leads[i], float(distance[i]), float(v_lead[i]),
+                    float(length_rear[i]), float(p[i]), float(v[i]), float(self._target[k]),
+                    tuple(self._routes[k]),
+                ))

@@ -12,19 +12,17 @@ they are reproduced here (they are the reference behaviour, not options):
 * headings are interpolated linearly on unwrapped vertex headings and wrapped to [-pi, pi).
 
 Corridors and footprints are flat-capped buffers of pieces of these paths. A piece whose segments
-are all parallel is buffered analytically (a rectangle: the same polygon GEOS returns, without its
-cost); any other piece goes through GEOS, as the reference.
+are all parallel is buffered analytically (a rectangle: the shape GEOS returns, without its cost);
+any other piece is buffered by GEOS, as in the reference.
 """
 
 from __future__ import annotations
 
 import math
 from bisect import bisect_left, bisect_right
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import shapely
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,13 +43,15 @@ class AgentPath:
         s: ``(n,)`` arc length of each vertex [m] (n >= 2).
         x, y: ``(n,)`` vertex coordinates [m].
         heading: ``(n,)`` vertex headings as given (not unwrapped) [rad].
+        heading_unwrapped: ``(n,)`` the same, unwrapped along the path.
         xy: ``(n, 2)`` vertices.
         max_segment_m: Longest segment.
-        suffix_min, suffix_max: ``(n, 2)`` bounding box of the vertices ``k..n-1``.
+        runs: ``(n - 1,)`` id of the straight run each segment belongs to (consecutive parallel
+            segments share an id).
     """
 
-    __slots__ = ("_hu", "_run", "_s", "_x", "_y", "end", "heading", "max_segment_m", "s", "start",
-                 "suffix_max", "suffix_min", "x", "xy", "y")
+    __slots__ = ("_hu", "_run", "_s", "_x", "_y", "end", "heading", "heading_unwrapped",
+                 "max_segment_m", "runs", "s", "start", "x", "xy", "y")
 
     def __init__(self, s: FloatArray, x: FloatArray, y: FloatArray, heading: FloatArray) -> None:
         if len(s) < 2:
@@ -60,10 +60,9 @@ class AgentPath:
         self.xy = np.column_stack([x, y])
         self.start, self.end = float(s[0]), float(s[-1])
         self._s, self._x, self._y = s.tolist(), x.tolist(), y.tolist()
-        self._hu = np.unwrap(heading).tolist()
+        self.heading_unwrapped = np.unwrap(heading)
+        self._hu = self.heading_unwrapped.tolist()
         self.max_segment_m = float(np.max(np.diff(s)))
-        self.suffix_min = np.minimum.accumulate(self.xy[::-1], axis=0)[::-1]
-        self.suffix_max = np.maximum.accumulate(self.xy[::-1], axis=0)[::-1]
         # Runs of parallel segments (same id = same straight line, same direction).
         d = np.diff(self.xy, axis=0)
         norm = np.hypot(d[:, 0], d[:, 1])
@@ -71,7 +70,8 @@ class AgentPath:
         cross = np.abs(u[1:, 0] * u[:-1, 1] - u[1:, 1] * u[:-1, 0])
         dot = np.sum(u[1:] * u[:-1], axis=1)
         breaks = (cross > _PARALLEL_TOL) | (dot <= 0) | (norm[1:] == 0) | (norm[:-1] == 0)
-        self._run = np.concatenate([[0], np.cumsum(breaks)]).tolist()
+        self.runs = np.concatenate([[0], np.cumsum(breaks)]).astype(np.int64)
+        self._run = self.runs.tolist()
 
     def clamp(self, progress: float) -> float:
         """``progress`` clamped to the path."""
@@ -110,52 +110,50 @@ class AgentPath:
             np.concatenate([[h0], self.heading[idx:]]),
         )
 
-    def to_go_bounds(self, progress: float) -> tuple[float, float, float, float]:
-        """Bounding box ``(xmin, ymin, xmax, ymax)`` of ``to_go(progress)``."""
+    def to_go_piece(self, progress: float, radius: float) -> tuple[FloatArray | None, FloatArray]:
+        """The corridor of ``to_go(progress)``: the corners ``(4, 2)`` of its flat-capped buffer
+        if it is straight (else None), and its vertices ``(k, 2)`` (to buffer with GEOS)."""
         idx = bisect_right(self._s, progress)
-        if idx >= len(self._s):
-            b = self.xy[-2:]
-            return (float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 0].max()),
-                    float(b[:, 1].max()))
-        x0, y0, _ = self.state(progress)
-        lo, hi = self.suffix_min[idx], self.suffix_max[idx]
-        return (min(x0, float(lo[0])), min(y0, float(lo[1])), max(x0, float(hi[0])),
-                max(y0, float(hi[1])))
+        n = len(self._s)
+        if idx >= n:
+            xy, first, last = self.xy[-2:], n - 2, n - 2
+        else:
+            x0, y0, _ = self.state(progress)
+            xy, first, last = np.vstack([[x0, y0], self.xy[idx:]]), idx - 1, n - 2
+        return self._rectangle(xy, first, last, radius), xy
 
-    def to_go_buffer(self, progress: float, radius: float) -> Any:
-        """Flat-capped buffer of ``to_go(progress)`` (the agent's corridor)."""
-        idx = bisect_right(self._s, progress)
-        if idx >= len(self._s):
-            return self._buffer(self.xy[-2:], len(self._s) - 2, len(self._s) - 2, radius)
-        x0, y0, _ = self.state(progress)
-        xy = np.vstack([[x0, y0], self.xy[idx:]])
-        return self._buffer(xy, idx - 1, len(self._s) - 2, radius)
-
-    def trim_buffer(self, start: float, end: float, radius: float) -> Any:
-        """Flat-capped buffer of the path between two arc lengths inside it (``trim_path``)."""
+    def trim_piece(self, start: float, end: float, radius: float
+                   ) -> tuple[FloatArray | None, FloatArray]:
+        """The path between two arc lengths inside it (``trim_path``), as ``to_go_piece``."""
         front = bisect_right(self._s, start)
         n = len(self._s)
-        if front >= n:
-            return self._buffer(self.xy[-2:], n - 2, n - 2, radius)
         tail = bisect_left(self._s, end) - 1
-        if tail < 0:
-            return self._buffer(self.xy[:2], 0, 0, radius)
-        xs, ys, _ = self.state(start)
-        xe, ye, _ = self.state(end)
-        xy = np.vstack([[xs, ys], self.xy[front : tail + 1], [xe, ye]])
-        return self._buffer(xy, max(front - 1, 0), min(max(tail, front - 1), n - 2), radius)
+        if front >= n:
+            xy, first, last = self.xy[-2:], n - 2, n - 2
+        elif tail < 0:
+            xy, first, last = self.xy[:2], 0, 0
+        else:
+            xs, ys, _ = self.state(start)
+            xe, ye, _ = self.state(end)
+            xy = np.vstack([[xs, ys], self.xy[front : tail + 1], [xe, ye]])
+            first, last = max(front - 1, 0), min(max(tail, front - 1), n - 2)
+        return self._rectangle(xy, first, last, radius), xy
 
-    def _buffer(self, xy: FloatArray, first_seg: int, last_seg: int, radius: float) -> Any:
-        """Buffer of a piece of the path whose points lie on segments ``first..last``."""
-        a, b = xy[0], xy[-1]
-        dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+    def _rectangle(self, xy: FloatArray, first_seg: int, last_seg: int, radius: float
+                   ) -> FloatArray | None:
+        """Corners ``(4, 2)`` of the buffer of a straight piece lying on segments
+        ``first..last`` (all parallel), else None."""
+        if self._run[first_seg] != self._run[last_seg]:
+            return None
+        ax, ay = float(xy[0, 0]), float(xy[0, 1])
+        bx, by = float(xy[-1, 0]), float(xy[-1, 1])
+        dx, dy = bx - ax, by - ay
         length = math.hypot(dx, dy)
-        if self._run[first_seg] == self._run[last_seg] and length > 0.0:
-            nx, ny = -dy / length * radius, dx / length * radius
-            ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
-            return shapely.polygons(np.array([[ax + nx, ay + ny], [ax - nx, ay - ny],
-                                              [bx - nx, by - ny], [bx + nx, by + ny]]))
-        return shapely.buffer(shapely.linestrings(xy), radius, cap_style="flat")
+        if length <= 0.0:
+            return None
+        nx, ny = -dy / length * radius, dx / length * radius
+        return np.array([[ax + nx, ay + ny], [ax - nx, ay - ny], [bx - nx, by - ny],
+                         [bx + nx, by + ny]])
 
 
 def path_from_states(x: FloatArray, y: FloatArray, heading: FloatArray) -> AgentPath:
