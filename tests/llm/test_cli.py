@@ -9,7 +9,7 @@ import typer
 from typer.testing import CliRunner
 
 from llm_assist.llm import cli as llm_cli
-from tests.llm.conftest import needs_llama
+from tests.llm.conftest import TEST_THREADS, needs_llama
 
 main = typer.Typer()
 main.add_typer(llm_cli.app, name="llm")  # exactly how src/llm_assist/cli.py mounts it
@@ -43,7 +43,8 @@ def test_check_reports_typed_errors(monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.mark.llm
 @needs_llama
 def test_check_embedded_model() -> None:
-    result = runner.invoke(main, ["llm", "check", "--max-tokens", "8", "--json"])
+    result = runner.invoke(main, ["llm", "check", "--max-tokens", "8", "--json",
+                                  "--threads", str(TEST_THREADS)])
     assert result.exit_code == 0, result.output
     doc = json.loads(result.output)
     assert doc["model_id"].startswith("SmolLM2") and doc["completion_tokens"] >= 1

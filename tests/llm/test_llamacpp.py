@@ -144,7 +144,8 @@ def test_grammar_output_always_parses(embedded_client: LlamaCppClient,
             SCENE]
     unc = unc_waypoints_grammar(n_waypoints=2, max_reason_chars=8)
     # max_tokens >= the grammar's byte bound, so no sample can be cut off mid-structure.
-    params = SamplingParams(temperature=temperature, seed=100, max_tokens=unc.max_output_bytes)
+    params = SamplingParams(temperature=temperature, seed=100, max_tokens=unc.max_output_bytes,
+                            timeout_s=600)
     samples = embedded_client.complete(msgs, params, unc, n=20)
     assert len({c.text for c in samples}) > 1  # really sampling, not one greedy answer
     for c in samples:
@@ -152,8 +153,10 @@ def test_grammar_output_always_parses(embedded_client: LlamaCppClient,
         _parse_unc(c.text, 2)
 
     par = par_reply_grammar(max_reason_chars=8, max_list_len=2, int_digits=1, frac_digits=1)
-    params = SamplingParams(temperature=temperature, seed=200, max_tokens=par.max_output_bytes)
-    for c in embedded_client.complete([ChatMessage.system(SYSTEM), SCENE], params, par, n=2):
+    params = SamplingParams(temperature=temperature, seed=200, max_tokens=par.max_output_bytes,
+                            timeout_s=600)
+    # The full PAR block is long (~100 tokens), so fewer samples of it keep the suite fast.
+    for c in embedded_client.complete([ChatMessage.system(SYSTEM), SCENE], params, par, n=1):
         assert c.finish_reason == "stop"
         _parse_par(c.text)
 

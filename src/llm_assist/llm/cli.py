@@ -40,6 +40,8 @@ def check(
     model: str | None = typer.Option(None, "--model", help="Model name (or GGUF id)."),
     base_url: str | None = typer.Option(None, "--base-url", help="API root, e.g. .../v1."),
     model_path: str | None = typer.Option(None, "--model-path", help="Local GGUF file."),
+    threads: int | None = typer.Option(None, "--threads", min=1,
+                                       help="CPU threads of an in-process model."),
     api_key_env: str | None = typer.Option(None, "--api-key-env",
                                            help="Name of the env var holding the API key."),
     prompt: str = typer.Option(_DEFAULT_PROMPT, "--prompt", help="User message to send."),
@@ -60,6 +62,8 @@ def check(
         overrides["model_path"] = model_path
     if api_key_env is not None:
         overrides["api_key_env"] = api_key_env
+    if threads is not None:
+        overrides["n_threads"] = threads
     constraint = _constraint(grammar)
     if constraint is not None and constraint.max_output_bytes is not None:
         max_tokens = max(max_tokens, constraint.max_output_bytes)

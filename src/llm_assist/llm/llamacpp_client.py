@@ -10,8 +10,10 @@ llama.cpp's sampler API (model loading, tokenising and batched evaluation stay w
 * **Fast grammar-constrained decoding.** llama-cpp-python applies the grammar to all ~49k
   candidates at every step, which costs ~100 ms per token for free-text rules on 2 cores. Here a
   token is sampled without the grammar first and kept if the grammar accepts it; only a rejected
-  token triggers the full masked resample (what llama.cpp's own ``common_sampler`` does). The
-  output is still guaranteed to match the grammar.
+  token triggers the full masked resample (what llama.cpp's own ``common_sampler`` does). Where
+  the grammar admits exactly one continuation (the fixed keys and punctuation of a PAR or UNC
+  reply), the forced text is appended without sampling and evaluated in one batch
+  ("jump-forward"). The output is still guaranteed to match the grammar.
 * **KV reuse of a fixed system prompt.** The common prefix of consecutive prompts is never
   re-evaluated, and the llama.cpp state after each system prompt is kept (small LRU), so a
   system prompt is restored rather than recomputed when other prompts ran in between.
@@ -127,6 +129,36 @@ class _Snapshot:
     state: bytes
 
 
+@dataclass(frozen=True, slots=True)
+class _JumpTables:
+    """Vocabulary facts for jump-forward decoding.
+
+    Attributes:
+        first_byte: ``(n_vocab,)`` int16, first byte of each token's text, -1 if it has none.
+        byte_token: Token whose text is exactly that one byte, per byte value (-1 if none).
+        probe_ids: Single-byte tokens of printable ASCII, tab and newline, then the EOG token:
+            a cheap first test of whether the next byte is forced.
+    """
+
+    first_byte: np.ndarray
+    byte_token: np.ndarray
+    probe_ids: np.ndarray
+
+
+def _build_jump_tables(llm: Any, eog: int) -> _JumpTables:
+    n_vocab = int(llm.n_vocab())
+    first = np.full(n_vocab, -1, dtype=np.int16)
+    byte_token = np.full(256, -1, dtype=np.int64)
+    for tok in range(n_vocab):
+        piece = bytes(llm.detokenize([tok]))
+        if piece:
+            first[tok] = piece[0]
+            if len(piece) == 1 and byte_token[piece[0]] < 0:
+                byte_token[piece[0]] = tok
+    probe = [int(byte_token[b]) for b in (9, 10, *range(32, 127)) if byte_token[b] >= 0]
+    return _JumpTables(first, byte_token, np.array([*probe, eog], dtype=np.int32))
+
+
 class _Sampler:
     """One completion's samplers: a plain chain plus an optional grammar, freed by :meth:`close`.
 
@@ -135,11 +167,12 @@ class _Sampler:
     """
 
     def __init__(self, lc: Any, llm: Any, params: SamplingParams, seed: int, gbnf: str | None,
-                 candidates: Any) -> None:
+                 candidates: Any, jump: _JumpTables | None = None) -> None:
         self._lc = lc
         self._ctx = llm.ctx
         self._candidates = candidates
         self._view = np.ctypeslib.as_array(candidates)
+        self._jump = jump
         self._chain = lc.llama_sampler_chain_init(lc.llama_sampler_chain_default_params())
         if params.temperature <= 0.0:
             lc.llama_sampler_chain_add(self._chain, lc.llama_sampler_init_greedy())
@@ -158,6 +191,9 @@ class _Sampler:
                 self.close()
                 raise LLMConfigError("llama.cpp rejected the grammar")
         self._one = (lc.llama_token_data * 1)()
+        n_probe = 0 if jump is None else len(jump.probe_ids)
+        self._probe = (lc.llama_token_data * max(1, n_probe))()
+        self._probe_view = np.ctypeslib.as_array(self._probe)
         self.full_resamples = 0
 
     def _grammar_accepts(self, token: int) -> bool:
@@ -190,6 +226,43 @@ class _Sampler:
         lc.llama_sampler_accept(self._grammar, token)
         return token
 
+    def _valid_mask(self, data: Any, view: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """Which of ``ids`` the grammar accepts next (leaves the grammar state unchanged)."""
+        view["id"] = ids
+        view["logit"] = 0.0
+        view["p"] = 0.0
+        arr = self._lc.llama_token_data_array(data=data, size=len(ids), selected=-1,
+                                              sorted=False)
+        self._lc.llama_sampler_apply(self._grammar, ctypes.byref(arr))
+        mask: np.ndarray = np.isfinite(view["logit"][: len(ids)])
+        return mask
+
+    def forced_bytes(self, limit: int) -> bytes:
+        """The bytes the grammar allows as the only continuation (and advance over them).
+
+        A byte is forced when every token the grammar accepts starts with it and the sequence
+        may not end here. A cheap probe over single-byte tokens rules most positions out before
+        the exact check over the whole vocabulary.
+        """
+        jump = self._jump
+        if self._grammar is None or jump is None:
+            return b""
+        out = bytearray()
+        n_vocab = self._view.shape[0]
+        all_ids = np.arange(n_vocab, dtype=np.int32)
+        while len(out) < limit:
+            probe_ok = self._valid_mask(self._probe, self._probe_view, jump.probe_ids)
+            if probe_ok[-1] or probe_ok[:-1].sum() > 1:
+                break  # the reply may end here, or two different bytes may follow
+            valid = self._valid_mask(self._candidates, self._view, all_ids)
+            firsts = np.unique(jump.first_byte[valid])
+            if len(firsts) != 1 or firsts[0] < 0 or jump.byte_token[firsts[0]] < 0:
+                break
+            byte = int(firsts[0])
+            self._lc.llama_sampler_accept(self._grammar, int(jump.byte_token[byte]))
+            out.append(byte)
+        return bytes(out)
+
     def close(self) -> None:
         for name in ("_grammar", "_chain"):
             smpl = getattr(self, name, None)
@@ -212,6 +285,7 @@ class LlamaCppClient(BaseLLMClient):
         n_batch: Prompt-evaluation batch [tokens].
         cache_system_prompt: Keep the state after each system prompt (see module docstring).
         max_cached_prompts: How many system-prompt states to keep (LRU).
+        jump_forward: Append text a grammar forces without sampling it (see module docstring).
         on_truncated: Truncation policy (see :class:`BaseLLMClient`).
 
     Raises:
@@ -222,7 +296,8 @@ class LlamaCppClient(BaseLLMClient):
     def __init__(self, model_path: str | os.PathLike[str] | None = None,
                  model_id: str | None = None, n_ctx: int = 4096, n_threads: int | None = None,
                  n_batch: int = 512, cache_system_prompt: bool = True,
-                 max_cached_prompts: int = 4, on_truncated: TruncationPolicy = "raise") -> None:
+                 max_cached_prompts: int = 4, jump_forward: bool = True,
+                 on_truncated: TruncationPolicy = "raise") -> None:
         path = embedded_model_path() if model_path is None else Path(model_path)
         super().__init__(model_id or path.name.removesuffix(".gguf"), on_truncated)
         if not path.is_file():
@@ -231,6 +306,8 @@ class LlamaCppClient(BaseLLMClient):
         self.model_path = path
         self.n_threads = n_threads or default_n_threads()
         self.cache_system_prompt = cache_system_prompt
+        self.jump_forward = jump_forward
+        self._jump: _JumpTables | None = None
         self._max_states = max(1, max_cached_prompts)
         self._lock = threading.Lock()
         t0 = time.perf_counter()
@@ -386,6 +463,19 @@ class LlamaCppClient(BaseLLMClient):
 
     # -- generation -----------------------------------------------------------------------------
 
+    def _jump_tables(self) -> _JumpTables:
+        if self._jump is None:  # ~0.5 s once: the text of every token
+            self._jump = _build_jump_tables(self._llm, int(self._llm.token_eos()))
+        return self._jump
+
+    def _forced_tokens(self, forced: bytes) -> list[int]:
+        """Tokens for text the grammar forced: the natural tokenisation if it round-trips."""
+        natural = list(self._llm.tokenize(forced, add_bos=False, special=False))
+        if bytes(self._llm.detokenize(natural)) == forced:
+            return natural
+        assert self._jump is not None
+        return [int(self._jump.byte_token[b]) for b in forced]
+
     def _complete(self, request: LLMRequest) -> list[RawCompletion]:
         p = request.params
         with self._lock:
@@ -402,7 +492,9 @@ class LlamaCppClient(BaseLLMClient):
             out: list[RawCompletion] = []
             for i in range(request.n):
                 self._load_prompt(request.messages, prompt)
-                sampler = _Sampler(self._lc, self._llm, p, base_seed + i, gbnf, self._candidates)
+                jump = self._jump_tables() if gbnf is not None and self.jump_forward else None
+                sampler = _Sampler(self._lc, self._llm, p, base_seed + i, gbnf, self._candidates,
+                                   jump)
                 try:
                     text, reason, n_gen = self._decode(sampler, p, len(prompt), deadline)
                 finally:
@@ -424,7 +516,12 @@ class LlamaCppClient(BaseLLMClient):
             if lc.llama_vocab_is_eog(self._vocab, token):
                 reason = "stop"
                 break
-            generated.append(token)
+            step = [token]
+            forced = sampler.forced_bytes(limit=4 * (max_new - len(generated)))
+            if forced:
+                step += self._forced_tokens(forced)
+            step = step[: max_new - len(generated)]
+            generated.extend(step)
             if p.stop:
                 text = bytes(llm.detokenize(generated)).decode("utf-8", "ignore")
                 cut = min((text.find(s) for s in p.stop if s in text), default=-1)
@@ -432,7 +529,7 @@ class LlamaCppClient(BaseLLMClient):
                     return text[:cut], "stop", len(generated)
             if len(generated) < max_new:
                 try:
-                    llm.eval([token])
+                    llm.eval(step)  # forced text goes in one batch
                 except RuntimeError as exc:
                     llm.reset()
                     raise LLMServerError(f"llama.cpp decode failed: {exc}") from exc
