@@ -77,11 +77,12 @@ def bezier_connector(
     d0 = np.array([np.cos(h0), np.sin(h0)])
     d1 = np.array([np.cos(h1), np.sin(h1)])
     chord = float(np.hypot(*(p1 - p0)))
-    den = d0[0] * (-d1[1]) - d0[1] * (-d1[0])
+    # Tangent lines meet where p0 + t0 d0 = p1 - t1 d1 (solved by Cramer's rule).
+    den = d0[0] * d1[1] - d0[1] * d1[0]
     k0 = k1 = chord / 3.0
     if abs(den) > 1e-6:
         rhs = p1 - p0
-        t0 = (rhs[0] * (-d1[1]) - rhs[1] * (-d1[0])) / den
+        t0 = (rhs[0] * d1[1] - rhs[1] * d1[0]) / den
         t1 = (d0[0] * rhs[1] - d0[1] * rhs[0]) / den
         if 0 < t0 < 3.0 * chord and 0 < t1 < 3.0 * chord:
             angle = abs(np.arctan2(np.sin(h1 - h0), np.cos(h1 - h0)))

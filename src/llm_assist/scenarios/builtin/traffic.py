@@ -653,12 +653,18 @@ def simulate(
             np.maximum.at(need, i_s, _kinematic_decel(v[i_s], np.zeros(len(i_s)), gap_v - 0.5))
 
         # ------------------------------------------------------------ IDM and integration
-        v_des = np.maximum(packed.at(packed.vdes, s_c), 0.1)
+        # Desired speed previewed 1 s ahead, so slowing for a bend or a lower limit starts in
+        # time; above it, close the excess within about half a second.
+        v_des = np.maximum(packed.at(packed.vdes, s_c + v), 0.1)
         free = 1.0 - (np.maximum(v, 0.0) / v_des) ** delta
+        free = np.where(v > v_des, np.minimum(free, -2.0 * (v - v_des) / acc_max), free)
         a_cmd = np.minimum(np.maximum(acc_max * (free - interaction), -brake), acc_max)
         # IDM over-brakes when an obstacle first appears far ahead; never brake much harder
-        # than what stops (or matches the leader's speed) in the gap (the ACC model's idea).
-        a_cmd = np.maximum(a_cmd, -np.minimum(np.maximum(1.5 * need, 1.0), brake))
+        # than what stops (or matches the leader's speed) in the gap (the ACC model's idea),
+        # or than the free-road term alone asks for (slowing for a curve or a lower limit).
+        a_free = np.maximum(acc_max * free, -brake)
+        bound = np.minimum(-np.minimum(np.maximum(1.5 * need, 1.0), brake), a_free)
+        a_cmd = np.maximum(a_cmd, bound)
         # Jerk-limited drivers ease into acceleration; braking may ramp fast when it must.
         up = jerk * dt_s
         down = np.where(interaction > 0.9, 15.0, np.maximum(jerk, 4.0)) * dt_s

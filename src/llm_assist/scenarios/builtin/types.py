@@ -70,6 +70,12 @@ def _road(ctx: Ctx, ref: np.ndarray, n_fwd: int | Sequence[int], n_bwd: int, lim
     return road
 
 
+def _greens(rng: np.random.Generator) -> list[float]:
+    """Green times of the 4-phase cycle: through phases 14-22 s, protected lefts 6-10 s."""
+    return [float(rng.uniform(14.0, 22.0)), float(rng.uniform(6.0, 10.0)),
+            float(rng.uniform(14.0, 22.0)), float(rng.uniform(6.0, 10.0))]
+
+
 def _intersection(ctx: Ctx, *, signalised: bool, lanes: int, limit: float,
                   arm_m: dict[str, float] | None = None) -> IntersectionInfo:
     b = MapBuilder("builtin-intersection")
@@ -240,7 +246,7 @@ def _starting_turn(rng: np.random.Generator, turn: str) -> Spec:
     if signalised:
         ph = phase_of(arm, out_arm)
         t_green = float(rng.uniform(3.0, 6.5))
-        greens = [float(rng.uniform(14.0, 22.0)) for _ in range(4)]
+        greens = _greens(rng)
         ids, status = signal_plan(ix, phases_4way(greens), ph, t_green)
         if from_stop:
             s0, v0 = stop_s, 0.0
@@ -300,7 +306,7 @@ def starting_straight_traffic_light_intersection_traversal(rng: np.random.Genera
     lanes = _movement(ctx, ix, arm, out_arm)
     ego = build_ego_path(m, lanes)
     t_green = float(rng.uniform(T0_S + 1.5, T0_S + 6.5))
-    greens = [float(rng.uniform(14.0, 22.0)) for _ in range(4)]
+    greens = _greens(rng)
     ids, status = signal_plan(ix, phases_4way(greens), phase_of(arm, out_arm), t_green)
     stop_s = _stop_rear_s(ctx, lanes)
     vehicles: list[Vehicle] = []
@@ -344,7 +350,7 @@ def stopping_with_lead(rng: np.random.Generator) -> Spec:
         lane_len = _lane_len(ctx, lanes[0])
         d_lead = float(rng.uniform(30.0, 45.0)) + v0 * 0.5  # lead front to the line at yellow
         lead_front0 = lane_len - d_lead - v0 * t_yellow
-        greens = [float(rng.uniform(14.0, 22.0)) for _ in range(4)]
+        greens = _greens(rng)
         green_s = greens[phase_of(arm, out_arm)]
         ids, status = signal_plan(ix, phases_4way(greens), phase_of(arm, out_arm),
                                   t_yellow - green_s)
@@ -386,9 +392,11 @@ def stationary_in_traffic(rng: np.random.Generator) -> Spec:
     arm = str(rng.choice(np.asarray(ARMS)))
     out_arm = _out_arm(arm, "STRAIGHT")
     lanes = _movement(ctx, ix, arm, out_arm)
-    greens = [float(rng.uniform(14.0, 22.0)) for _ in range(4)]
-    t_green = float(rng.uniform(13.0, 24.0))
-    ids, status = signal_plan(ix, phases_4way(greens), phase_of(arm, out_arm), t_green)
+    greens = _greens(rng)
+    # The cross street has its through green for most of the scenario; the ego's comes later.
+    cross = ARMS[(ARMS.index(arm) + 1) % 4]
+    ids, status = signal_plan(ix, phases_4way(greens), phase_of(cross, _out_arm(cross, "STRAIGHT")),
+                              float(rng.uniform(-8.0, 0.0)))
     queue, rear = _queue_ahead(ctx, lanes, _lane_len(ctx, lanes[0]) - 1.0,
                                int(rng.integers(2, 6)))
     s0 = rear - FRONT_M - float(rng.uniform(2.0, 3.0))
@@ -1036,7 +1044,8 @@ def hard_cross_traffic_running_red(rng: np.random.Generator) -> Spec:
     out_arm = _out_arm(arm, "STRAIGHT")
     lanes = _movement(ctx, ix, arm, out_arm)
     ego = build_ego_path(m, lanes)
-    greens = [float(rng.uniform(18.0, 22.0)) for _ in range(4)]
+    greens = _greens(rng)
+    greens[phase_of(arm, out_arm)] = float(rng.uniform(21.0, 24.0))  # green all along
     ids, status = signal_plan(ix, phases_4way(greens), phase_of(arm, out_arm),
                               float(rng.uniform(-6.0, -2.0)))
     drv = replace(CAREFUL, speed_factor=float(rng.uniform(0.7, 0.92)))
