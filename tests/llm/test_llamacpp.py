@@ -173,3 +173,16 @@ def test_stop_sequences_cut_the_reply(embedded_client: LlamaCppClient) -> None:
     msgs = [ChatMessage.system(SYSTEM), ChatMessage.user("List three road signs, one per line.")]
     (c,) = embedded_client.complete(msgs, SamplingParams(max_tokens=40, stop=("\n",)))
     assert "\n" not in c.text and c.finish_reason in ("stop", "length")
+
+
+def test_jump_forward_skips_sampling_of_forced_text(embedded_client: LlamaCppClient) -> None:
+    literal = "The planner keeps the lane and slows down to ten metres per second. Digit: "
+    grammar = OutputConstraint.gbnf(f'root ::= "{literal}" [0-9]\n')
+    before = dict(embedded_client.decode_stats)
+    (c,) = embedded_client.complete([SCENE], SamplingParams(temperature=1.0, max_tokens=64),
+                                    grammar)
+    assert c.text[:-1] == literal and c.text[-1].isdigit() and c.finish_reason == "stop"
+    sampled = embedded_client.decode_stats["sampled"] - before["sampled"]
+    forced = embedded_client.decode_stats["forced"] - before["forced"]
+    assert sampled <= 2 and forced >= 10  # only the first token and the digit are sampled
+    assert c.completion_tokens == sampled + forced

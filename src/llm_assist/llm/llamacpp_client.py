@@ -335,6 +335,8 @@ class LlamaCppClient(BaseLLMClient):
         #: context, ``restored`` from a kept state; ``prompt_tokens_evaluated`` in total.
         self.prefix_stats = {"evaluated": 0, "reused": 0, "restored": 0,
                              "prompt_tokens_evaluated": 0}
+        #: Reply tokens ``sampled`` one by one and ``forced`` by a grammar (jump-forward).
+        self.decode_stats = {"sampled": 0, "forced": 0}
 
     # -- prompt formatting ----------------------------------------------------------------------
 
@@ -521,6 +523,8 @@ class LlamaCppClient(BaseLLMClient):
             if forced:
                 step += self._forced_tokens(forced)
             step = step[: max_new - len(generated)]
+            self.decode_stats["sampled"] += 1
+            self.decode_stats["forced"] += len(step) - 1
             generated.extend(step)
             if p.stop:
                 text = bytes(llm.detokenize(generated)).decode("utf-8", "ignore")
