@@ -1,0 +1,138 @@
+"""``llm-assist simulate`` and ``llm-assist render`` through typer's test runner."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from llm_assist.planners import registry
+from llm_assist.planners.baselines import ConstantVelocityPlanner
+from llm_assist.sim import cli
+from llm_assist.sim.history import load_history
+from llm_assist.sim.planner import PlannerInput, Trajectory
+from llm_assist.world.files import save_scenario
+from tests.sim.scenes import road_scenario
+
+
+def plain(output: str) -> str:
+    """CLI output without line wrapping and box drawing (rich wraps long lines)."""
+    return re.sub(r"[\s│╭╮╰╯─]+", "", output)
+
+
+def app() -> typer.Typer:
+    root = typer.Typer()
+    cli.register(root)
+    return root
+
+
+class Exploding(ConstantVelocityPlanner):
+    name = "exploding_test"
+
+    def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
+        if planner_input.iteration == 3 and planner_input.ego_states[-1, 0] < 30.0:
+            raise RuntimeError("kaboom")
+        return super().compute_planner_trajectory(planner_input)
+
+
+@pytest.fixture()
+def scenario_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    save_scenario(road_scenario(ego_x=20.0, ego_y=0.0, ego_speed=5.0, num_iterations=30,
+                                vehicles=[("car", 40.0, 0.0, 5.0)], token="first"), folder)
+    save_scenario(road_scenario(ego_x=40.0, ego_y=0.0, ego_speed=5.0, num_iterations=30,
+                                token="second"), folder)
+    (folder / "broken.scn.npz").write_bytes(b"not a scenario")
+    return folder
+
+
+def test_simulate_writes_histories_and_summary(scenario_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app(), ["simulate", "--planner", "log_replay", "--scenarios",
+                                     str(scenario_dir), "--mode", "reactive", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "broken.scn.npz" in plain(res.output)  # the bad file is reported, the rest runs
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "reactive" and len(summary["runs"]) == 2
+    assert all(r["ok"] for r in summary["runs"])
+    h = load_history(out / "first.hist.npz")
+    assert h.num_samples == 29 and h.mode == "reactive" and h.planner_name == "log_replay"
+
+
+def test_one_failing_scenario_is_recorded_and_the_run_goes_on(scenario_dir: Path,
+                                                             tmp_path: Path) -> None:
+    registry.register_planner("exploding_test", Exploding, overwrite=True)
+    try:
+        out = tmp_path / "out"
+        res = CliRunner().invoke(app(), ["simulate", "--planner", "exploding_test",
+                                         "--scenarios", str(scenario_dir), "--out", str(out)])
+    finally:
+        registry.PLANNERS.pop("exploding_test")
+    assert res.exit_code == 0, res.output
+    runs = {r["token"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
+    assert not runs["first"]["ok"] and "kaboom" in runs["first"]["error"]
+    assert runs["second"]["ok"]
+    assert "kaboom" in plain(res.output)
+    assert load_history(out / "first.hist.npz").num_samples == 3  # partial history kept
+
+
+def test_simulate_limit_types_and_bad_arguments(scenario_dir: Path, tmp_path: Path) -> None:
+    runner = CliRunner()
+    out = tmp_path / "out"
+    res = runner.invoke(app(), ["simulate", "--planner", "constant_velocity", "--scenarios",
+                                str(scenario_dir), "--limit", "1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert len(json.loads((out / "summary.json").read_text())["runs"]) == 1
+    res = runner.invoke(app(), ["simulate", "--planner", "constant_velocity", "--scenarios",
+                                str(scenario_dir), "--types", "no_such_type", "--out", str(out)])
+    assert res.exit_code == 1 and "noscenarios" in plain(res.output)
+    res = runner.invoke(app(), ["simulate", "--planner", "nope", "--scenarios",
+                                str(scenario_dir), "--out", str(out)])
+    assert res.exit_code == 2 and "unknownplanner" in plain(res.output)
+    res = runner.invoke(app(), ["simulate", "--planner", "idm", "--scenarios", str(scenario_dir),
+                                "--mode", "sideways", "--out", str(out)])
+    assert res.exit_code == 2 and "unknownsimulationmode" in plain(res.output)
+    res = runner.invoke(app(), ["simulate", "--planner", "idm", "-p", "bogus=1", "--scenarios",
+                                str(scenario_dir), "--out", str(out)])
+    assert res.exit_code == 2 and "rejects" in plain(res.output)
+    res = runner.invoke(app(), ["simulate", "--planner", "idm", "--scenarios",
+                                str(tmp_path / "missing"), "--out", str(out)])
+    assert res.exit_code == 2 and "nosuchfile" in plain(res.output)
+
+
+def test_render_gif_and_clear_errors(scenario_dir: Path, tmp_path: Path) -> None:
+    runner = CliRunner()
+    out = tmp_path / "out"
+    runner.invoke(app(), ["simulate", "--planner", "idm", "--scenarios", str(scenario_dir),
+                          "--out", str(out), "--limit", "1"])
+    gif = tmp_path / "run.gif"
+    res = runner.invoke(app(), ["render", str(out / "first.hist.npz"), "--out", str(gif),
+                                "--every", "4", "--dpi", "40"])
+    assert res.exit_code == 0, res.output
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    res = runner.invoke(app(), ["render", str(out / "first.hist.npz"), "--out",
+                                str(tmp_path / "x.avi")])
+    assert res.exit_code == 2 and "unsupportedanimationformat" in plain(res.output)
+    bare = tmp_path / "bare"
+    runner.invoke(app(), ["simulate", "--planner", "idm", "--scenarios", str(scenario_dir),
+                          "--out", str(bare), "--limit", "1", "--no-embed-scenario"])
+    res = runner.invoke(app(), ["render", str(bare / "first.hist.npz"), "--out", str(gif)])
+    assert res.exit_code == 2 and "noembeddedscenario" in plain(res.output)
+
+
+def test_mp4_without_ffmpeg_is_a_clear_error(scenario_dir: Path, tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    import llm_assist.viz.animate as animate
+
+    monkeypatch.setattr(animate.shutil, "which", lambda _: None)
+    out = tmp_path / "out"
+    CliRunner().invoke(app(), ["simulate", "--planner", "constant_velocity", "--scenarios",
+                               str(scenario_dir), "--out", str(out), "--limit", "1"])
+    res = CliRunner().invoke(app(), ["render", str(out / "first.hist.npz"), "--out",
+                                     str(tmp_path / "run.mp4")])
+    assert res.exit_code == 2 and "needsffmpeg" in plain(res.output)
