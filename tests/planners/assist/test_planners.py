@@ -16,7 +16,11 @@ from llm_assist.planners.assist.base import select
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.llm_only import LLMOnlyPlanner
 from llm_assist.planners.assist.par import LLMAssistPAR, canonical_args
-from llm_assist.planners.assist.reasoning_log import reasoning_by_step, records_from_reports
+from llm_assist.planners.assist.reasoning_log import (
+    reasoning_by_step,
+    reasoning_panel,
+    records_from_reports,
+)
 from llm_assist.planners.assist.search import SearchAssistPlanner
 from llm_assist.planners.assist.unc import LLMAssistUNC
 from llm_assist.world.scenario import Scenario
@@ -330,6 +334,8 @@ def test_reasoning_jsonl_and_render_text(scenario: Scenario, tmp_path: Path) -> 
 
     texts = reasoning_by_step(History())
     assert sorted(texts) == [0, 1, 2]
+    panel = reasoning_panel(History(), hold_steps=1)
+    assert panel[0] == texts[0] and panel[3] is not None and panel[3].startswith("(0.1 s ago)")
     assert "go left" in texts[0] and "chose llm #1 (1.00 vs PDM 0.50)" in texts[0]
     summary = p.summary()
     assert summary["call_rate"] == 1.0 and summary["queries_per_call"] == 1.0

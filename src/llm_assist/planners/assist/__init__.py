@@ -7,12 +7,15 @@
 
 Settings live in :class:`AssistConfig` (presets ``paper``, ``embedded``, ``improved``).
 Replies are parsed by :func:`parse_par_reply` / :func:`parse_unc_reply`, which never execute
-anything and never raise. Heavy LLM backends load lazily on the first triggered step.
+anything and never raise. Heavy LLM backends load lazily on the first triggered step. The
+registry names map to :func:`make_par`, :func:`make_unc`, :func:`make_llm_only` and
+:func:`make_search`; :func:`reasoning_panel` gives ``render`` the text to show per sample.
 """
 
 from __future__ import annotations
 
 from llm_assist.planners.assist.config import PRESETS, AssistConfig, AssistConfigError
+from llm_assist.planners.assist.factory import make_llm_only, make_par, make_search, make_unc
 from llm_assist.planners.assist.llm_only import LLMOnlyPlanner
 from llm_assist.planners.assist.par import LLMAssistPAR
 from llm_assist.planners.assist.parsing import (
@@ -24,7 +27,11 @@ from llm_assist.planners.assist.parsing import (
     parse_par_reply,
     parse_unc_reply,
 )
-from llm_assist.planners.assist.reasoning_log import reasoning_by_step, reasoning_text
+from llm_assist.planners.assist.reasoning_log import (
+    reasoning_by_step,
+    reasoning_panel,
+    reasoning_text,
+)
 from llm_assist.planners.assist.scene_text import SceneTextConfig, describe_scene, format_scene
 from llm_assist.planners.assist.search import SearchAssistPlanner
 from llm_assist.planners.assist.trigger import Trigger, TriggerConfig, TriggerDecision
@@ -49,8 +56,13 @@ __all__ = [
     "UncReply",
     "describe_scene",
     "format_scene",
+    "make_llm_only",
+    "make_par",
+    "make_search",
+    "make_unc",
     "parse_par_reply",
     "parse_unc_reply",
     "reasoning_by_step",
+    "reasoning_panel",
     "reasoning_text",
 ]

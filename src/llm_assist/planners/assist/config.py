@@ -196,7 +196,7 @@ _PAPER = AssistConfig()
 PRESETS: Mapping[str, AssistConfig] = MappingProxyType({
     "paper": _PAPER,
     "embedded": _PAPER.replace(
-        max_queries=2, max_tokens=256, timeout_s=60.0, max_reason_chars=120,
+        max_queries=2, max_tokens=256, timeout_s=120.0, max_reason_chars=80,
         feedback_table=False, scene={"max_entities": 8},
     ),
     "improved": _PAPER.replace(

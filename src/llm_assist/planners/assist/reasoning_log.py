@@ -23,6 +23,7 @@ __all__ = [
     "QueryRecord",
     "ReasoningLog",
     "reasoning_by_step",
+    "reasoning_panel",
     "reasoning_text",
     "records_from_reports",
     "write_jsonl",
@@ -303,4 +304,24 @@ def reasoning_by_step(history: Any, max_chars: int = 600) -> dict[int, str]:
     for i, rep in enumerate(getattr(history, "planner_reports", ()) or ()):
         if isinstance(rep, Mapping) and isinstance(rep.get("llm_call"), Mapping):
             out[i] = reasoning_text(rep["llm_call"], max_chars)
+    return out
+
+
+def reasoning_panel(history: Any, hold_steps: int = 10, max_chars: int = 600) -> list[str | None]:
+    """Per sample, the reasoning text to show beside the scene (for ``render``).
+
+    A call's text stays on screen for ``hold_steps`` samples (1 s) after its step, marked with
+    how long ago it was, so a single call is readable in a 10 Hz animation; None where there is
+    nothing to show.
+    """
+    n = len(getattr(history, "planner_reports", ()) or ())
+    texts = reasoning_by_step(history, max_chars)
+    out: list[str | None] = [None] * n
+    last: tuple[int, str] | None = None
+    for i in range(n):
+        if i in texts:
+            last = (i, texts[i])
+        if last is not None and i - last[0] <= hold_steps:
+            age = i - last[0]
+            out[i] = last[1] if age == 0 else f"({age / 10:.1f} s ago) {last[1]}"
     return out

@@ -8,11 +8,14 @@ and the constraint never disagree:
   parameters, as the prompt asks), then ``Reasoning: ...``;
 * UNC: ``Trajectory: [(x, y), (x, y), (x, y), (x, y)]``, then ``Reasoning: ...``.
 
-Numbers have bounded digits so even a 135M model cannot ramble; values are still validated by
+Numbers have bounded digits and the rationale ends at its first period, so even a 135M model
+cannot ramble; values are still validated by
 :mod:`llm_assist.planners.assist.parsing` after decoding.
 """
 
 from __future__ import annotations
+
+import math
 
 from llm_assist.llm.grammars import gbnf_literal
 from llm_assist.llm.types import OutputConstraint
@@ -20,13 +23,36 @@ from llm_assist.planners.assist.params import PAR_KEYS, PAR_SPECS, ParamKind
 
 __all__ = ["par_paper_grammar", "unc_paper_grammar"]
 
-# Printable ASCII without the backtick.
-_TEXT = r"[ -_a-~]"
+# Printable ASCII without the backtick, and without the period (which ends the sentence).
+_SENTENCE = r"[ -\-/-_a-~]"
+
+
+def _bounded_number(hi: float) -> str:
+    """GBNF for a decimal with 1-2 decimals whose integer part is below ``floor(hi)``, or
+    exactly ``<floor(hi)>.0`` (so at most ``hi``; 0..99).
+
+    The validator still checks the exact range (open lower bounds, e.g. ``accel_max = 0.0``).
+    """
+    top = math.floor(hi)
+    if not 1 <= top <= 99:
+        raise ValueError(f"bounded numbers need 1 <= floor(hi) <= 99, got {hi}")
+    dec = '"." [0-9] [0-9]?'
+    last = top - 1  # the largest integer part before the literal top value
+    alts = [f"[0-{min(last, 9)}]"]
+    tens, units = divmod(last, 10)
+    if tens >= 2:
+        alts.append(f"[1-{tens - 1}] [0-9]")
+    if tens >= 1:
+        alts.append(f'"{tens}" [0-{units}]')
+    return f'({" | ".join(alts)}) {dec} | "{top}.0"'
 
 
 def par_paper_grammar(max_reason_chars: int = 200, max_list_len: int = 5,
                       include_brake: bool = True) -> OutputConstraint:
     """The PAR reply as the paper's prompt shows it: a python block, then the rationale.
+
+    Each parameter's numbers are limited to its range's digits (see :func:`_bounded_number`),
+    and the one-sentence rationale ends at its first period.
 
     Args:
         max_reason_chars: Longest rationale.
@@ -40,18 +66,20 @@ def par_paper_grammar(max_reason_chars: int = 200, max_list_len: int = 5,
     rules: list[str] = []
     longest = 0
     for i, key in enumerate(keys):
-        kind = PAR_SPECS[key].kind
+        spec = PAR_SPECS[key]
         head = f'new_args["{key}"] = '
         if key == "lateral_offsets":
-            body = f'"[" snum (", " snum){{0,{more}}} "]"'
+            body = f'"[" lat (", " lat){{0,{more}}} "]"'
+            rules.append(f"lat ::= \"-\"? ({_bounded_number(spec.hi)})")
             longest = max(longest, len(head) + 2 + max_list_len * 7)
         elif key == "speed_limit_fraction":
             body = f'"[" frac (", " frac){{0,{more}}} "]"'
             longest = max(longest, len(head) + 2 + max_list_len * 6)
-        elif kind == ParamKind.FLAG:
+        elif spec.kind == ParamKind.FLAG:
             body = '("0.0" | "1.0")'
         else:
-            body = "unum"
+            body = f"n{i}"
+            rules.append(f"n{i} ::= {_bounded_number(spec.hi)}")
         longest = max(longest, len(head) + 6)
         rules.append(f"p{i} ::= {gbnf_literal(head)} {body} \"\\n\"")
     stmt = " | ".join(f"p{i}" for i in range(len(keys)))
@@ -59,13 +87,11 @@ def par_paper_grammar(max_reason_chars: int = 200, max_list_len: int = 5,
         f'root ::= "```python\\n" stmt{{0,{len(keys)}}} "```\\nReasoning: " reason',
         f"stmt ::= {stmt}",
         *rules,
-        f"reason ::= {_TEXT}{{1,{max(1, max_reason_chars)}}}",
-        'snum ::= "-"? unum',
-        'unum ::= [0-9] [0-9]? "." [0-9] [0-9]?',
+        f'reason ::= {_SENTENCE}{{1,{max(1, max_reason_chars)}}} "."',
         # Fractions in (0, 1]: 0.0 would make IDM's target speed zero.
         'frac ::= "0." ([1-9] [0-9]? | "0" [1-9]) | "1.0"',
     ]
-    max_bytes = 10 + len(keys) * (longest + 1) + 15 + max(1, max_reason_chars)
+    max_bytes = 10 + len(keys) * (longest + 1) + 16 + max(1, max_reason_chars)
     return OutputConstraint.gbnf("\n".join(lines) + "\n", name="par_paper",
                                  max_output_bytes=max_bytes)
 
@@ -79,8 +105,8 @@ def unc_paper_grammar(num_waypoints: int = 4, max_reason_chars: int = 200) -> Ou
         f'root ::= "Trajectory: [" {pts} "]\\nReasoning: " reason',
         'wp ::= "(" num ", " num ")"',
         'num ::= "-"? [0-9] [0-9]? [0-9]? "." [0-9] [0-9]?',
-        f"reason ::= {_TEXT}{{1,{max(1, max_reason_chars)}}}",
+        f'reason ::= {_SENTENCE}{{1,{max(1, max_reason_chars)}}} "."',
     ]
-    max_bytes = 14 + num_waypoints * 20 + 13 + max(1, max_reason_chars)
+    max_bytes = 14 + num_waypoints * 20 + 14 + max(1, max_reason_chars)
     return OutputConstraint.gbnf("\n".join(lines) + "\n", name="unc_paper",
                                  max_output_bytes=max_bytes)
