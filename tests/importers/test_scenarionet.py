@@ -232,3 +232,14 @@ def test_unreadable_and_unsafe_files(tmp_path: Path) -> None:
         with pytest.raises(ScenarioImportError) as err:
             import_scenarionet_file(path)
         assert needle in str(err.value) and path.name in str(err.value)
+
+
+def test_nuscenes_ego_is_logged_at_the_rear_axle() -> None:
+    """In turns a rear-axle point has no lateral velocity; a point d ahead has d * yaw rate."""
+    s = imported(shared_data_dir("scenarionet") / "nuscenes_scene-0061.pkl.gz")[0][0]
+    assert s.metadata["ego_logged_at"] == "rear_axle"
+    e = s.ego_states
+    turning = np.abs(e[:, EgoIndex.ANGULAR_VELOCITY]) > 0.1
+    assert turning.sum() > 20
+    ratio = np.median(e[turning, EgoIndex.VELOCITY_Y] / e[turning, EgoIndex.ANGULAR_VELOCITY])
+    assert abs(ratio) < 0.3  # vs about -1.46 m had the centre been moved back to a rear axle

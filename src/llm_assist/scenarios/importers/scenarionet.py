@@ -14,9 +14,10 @@ metadata}`` (see ``ecosystem_notes.md``), loaded here with the restricted unpick
   from that lane (from its stop point on) get its per-step state.
 * **Areas**: ``CROSSWALK`` -> crosswalks, ``DRIVEWAY`` -> generic drivable areas, ``STOP_SIGN``
   -> stop lines across the lanes it lists.
-* **Ego**: ``metadata.sdc_id`` is the logged expert; ScenarioNet logs the box centre, which is
-  moved to the rear axle of ``ScenarioNetConfig.vehicle``; velocities, accelerations, yaw rate and
-  steering are derived from the poses (``kinematics``).
+* **Ego**: ``metadata.sdc_id`` is the logged expert. Waymo logs its box centre, which is moved
+  to the rear axle of ``ScenarioNetConfig.vehicle``; nuScenes logs the rear axle itself (see
+  ``ScenarioNetConfig.ego_at_center``). Velocities, accelerations, yaw rate and steering are
+  derived from the poses (``kinematics``).
 * **Route**: roadblocks the logged ego drove (nuPlan's ``get_roadblock_ids_from_trajectory``)
   over the whole log; the mission goal is the last logged rear-axle pose.
 * **Windows**: ``windows.plan_windows`` (15 s by default, or what the log has; Waymo: 9.1 s
@@ -79,6 +80,9 @@ _OBJECT_TYPES: dict[str, ObjectType] = {
     "BARRIER": ObjectType.BARRIER,
 }
 
+_REAR_AXLE_DATASETS = frozenset({"nuscenes"})
+"""Datasets whose logged ego position is the rear axle rather than the box centre."""
+
 _LIGHT_STATES: dict[str, TrafficLightStatus] = {
     # Waymo lane states (as ScenarioNet stores them) ...
     "LANE_STATE_STOP": TrafficLightStatus.RED,
@@ -109,7 +113,10 @@ class ScenarioNetConfig:
         kinematics: Derivative estimation for the expert ego states.
         vehicle: Ego vehicle of the scenarios (the logged centre is moved to its rear axle).
         speed_limit_defaults_mps: Speed limit by lane type where the source has none.
-        ego_at_center: The logged ego position is the box centre (ScenarioNet's convention).
+        ego_at_center: The logged ego position is the box centre (then moved to the rear
+            axle) or already the rear axle; None decides by dataset: nuScenes logs the rear axle
+            (its ego poses are rear-axle poses; the logged track's lateral velocity in turns
+            confirms it), the other datasets the box centre.
     """
 
     window: WindowConfig = DEFAULT_WINDOW
@@ -119,7 +126,7 @@ class ScenarioNetConfig:
     speed_limit_defaults_mps: Mapping[str, float] = field(
         default_factory=lambda: dict(SPEED_LIMIT_DEFAULTS_MPS)
     )
-    ego_at_center: bool = True
+    ego_at_center: bool | None = None
 
 
 DEFAULT_SCENARIONET = ScenarioNetConfig()
@@ -454,7 +461,9 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
         raise _Bad(f"map: {exc}") from None
 
     ego_key, ego_xy, ego_h = _ego_log(data, n)
-    ego = ego_states_from_poses(time_s, ego_xy, ego_h, cfg.vehicle, at_center=cfg.ego_at_center,
+    at_center = cfg.ego_at_center if cfg.ego_at_center is not None else (
+        dataset.lower() not in _REAR_AXLE_DATASETS)
+    ego = ego_states_from_poses(time_s, ego_xy, ego_h, cfg.vehicle, at_center=at_center,
                                 config=cfg.kinematics)
     route = route_or_nearest(graph.map, ego[:, :2])
     goal = ego[-1, :3].copy()
@@ -519,6 +528,7 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
                 "window_start_index": w.start,
                 "num_source_lanes": len(lanes),
                 "dropped_source_lanes": len(graph.dropped),
+                "ego_logged_at": "box_centre" if at_center else "rear_axle",
             },
         ))
     return out
