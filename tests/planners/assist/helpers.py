@@ -132,6 +132,18 @@ class FakePDM:
                                                                    else 0.0),
                                base, np.array([base]))
 
+    def score_trajectories(self, planner_input: PlannerInput,
+                           trajectories: Sequence[Trajectory]) -> list[TrajectoryScore]:
+        """Joint scores: by average speed (a crawl scores low once compared with the rest)."""
+        speeds = [float(np.hypot(*(t.states[-1, :2] - t.states[0, :2]))) / 8.0
+                  for t in trajectories]
+        top = max(max(speeds), 1e-9)
+        out = []
+        for v in speeds:
+            s = 0.4 + 0.6 * v / top
+            out.append(TrajectoryScore(s, dict.fromkeys(METRIC_NAMES, 1.0), 1.0, np.array([s])))
+        return out
+
     def report(self) -> dict[str, Any]:
         return {"fake": True}
 

@@ -152,6 +152,22 @@ def test_helpful_parameters_are_taken(scenario: Scenario) -> None:
     assert call["chosen"] == (1 if c1["score"] > c0["score"] else 0)
 
 
+def test_joint_comparison_with_real_scorer(scenario: Scenario) -> None:
+    gentle = ("```python\nnew_args[\"speed_limit_fraction\"] = [0.1]\n```\nReasoning: crawl.")
+    par = LLMAssistPAR(ScriptedClient(default=gentle),
+                       AssistConfig(max_queries=1, comparison="joint",
+                                    trigger=_trigger(ALWAYS)))
+    par.initialize(initialization(scenario))
+    pi = planner_input(scenario, 0)
+    par.compute_trajectory(pi)
+    c0, c1 = par.report()["llm_call"]["candidates"]
+    # PDM's own output, re-scored beside its proposals, keeps its score; the crawl, alone a
+    # perfect 1.0 under its own progress normalisation, loses progress in the joint one.
+    assert c0["score"] == pytest.approx(c0["own_score"], abs=1e-6)
+    assert c1["own_score"] == pytest.approx(1.0) and c1["score"] < c1["own_score"]
+    assert par.report()["chosen_source"] == "pdm"
+
+
 def test_unc_with_real_scorer(scenario: Scenario) -> None:
     reply = ("Trajectory: [(10.0, 0.0), (20.0, 0.0), (30.0, 0.0), (40.0, 0.0)]\n"
              "Reasoning: follow the lead.")

@@ -341,6 +341,25 @@ def test_reasoning_jsonl_and_render_text(scenario: Scenario, tmp_path: Path) -> 
     assert summary["call_rate"] == 1.0 and summary["queries_per_call"] == 1.0
 
 
+def test_joint_comparison_rejects_a_crawl(scenario: Scenario) -> None:
+    crawl = block('new_args["speed_limit_fraction"] = [0.05]', "crawl")
+
+    def own(args, pi) -> float:  # type: ignore[no-untyped-def]
+        return 1.0 if args["speed_limit_fraction"] == (0.05,) else 0.5  # looks perfect alone
+
+    paper = par(ScriptedClient(default=crawl), FakePDM(own), scenario, max_queries=1)
+    paper.compute_trajectory(planner_input(scenario, 2))
+    assert paper.report()["llm_call"]["chosen_source"] == "llm"
+    joint = par(ScriptedClient(default=crawl), FakePDM(own), scenario, max_queries=1,
+                comparison="joint")
+    joint.compute_trajectory(planner_input(scenario, 2))
+    call = joint.report()["llm_call"]
+    assert call["chosen_source"] == "pdm"
+    c0, c1 = call["candidates"]
+    assert c1["own_score"] == 1.0 and c1["score"] < c0["score"] == 1.0
+    assert c0["own_score"] == 0.5
+
+
 def test_canonical_args() -> None:
     a = {"lateral_offsets": (-1.0, 0.0, 1.0), "accel_max": (2.0,)}
     b = {"lateral_offsets": (-1.0, 1.0, 1.0), "accel_max": 2.0}

@@ -69,6 +69,10 @@ def test_entities_kinds_ids_and_missing_time_points(scenario: Scenario) -> None:
     # The origin is the ego at t: the lead (5 m/s) was 10 m and 5 m further back before.
     assert "- Vehicle 1\n\t- Position: ([20.0, 0.0], [25.0, 0.0], [30.0, 0.0])" in text
     assert "- Traffic cone 2\n\t- Position: (None, [34.5, -3.5], [34.5, -3.5])" in text
+    # Lanes per time point (None while unobserved); the paper's single-lane form on request.
+    assert cone.lanes == (None, "a1", "a1") and desc.ego.lanes == ("a0", "a0", "a0")
+    assert "\t- Lane: (None, a1, a1)" in text
+    assert "\t- Lane: a1" in format_scene(desc, SceneTextConfig(lane_history=False))
 
 
 def test_missing_time_point_reads_none(scenario: Scenario) -> None:

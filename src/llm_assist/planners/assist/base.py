@@ -15,6 +15,7 @@ LLM does can raise out of ``compute_planner_trajectory``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import threading
@@ -22,6 +23,8 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from llm_assist.llm.client import LLMClient
 from llm_assist.llm.config import LLMConfig, make_client
@@ -99,6 +102,8 @@ class Candidate:
         outcome: The PDM evaluation, if any (its score table feeds back to the LLM).
         query: The query that produced it.
         error: Why it failed.
+        own_score: With the joint comparison, the score from its own evaluation (``score``
+            is then the joint one).
     """
 
     index: int
@@ -114,6 +119,7 @@ class Candidate:
     outcome: PDMOutcome | None = None
     query: int | None = None
     error: str | None = None
+    own_score: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -135,7 +141,7 @@ class Candidate:
                                                 for k, v in self.args.items()}
         return CandidateRecord(self.index, self.source, self.query, args, self.waypoints,
                                self.score, self.reference_score, dict(self.metrics),
-                               self.cleared, self.emergency_brake, self.error)
+                               self.cleared, self.emergency_brake, self.error, self.own_score)
 
 
 def select(candidates: Sequence[Candidate]) -> int:
@@ -358,6 +364,8 @@ class AssistPlannerBase(Planner):
             if out.stop:
                 stop_reason = "backend_error"
                 break
+        if self.config.comparison == "joint" and len(candidates) > 1:
+            candidates = self._joint(planner_input, decision, candidates)
         chosen = candidates[select(candidates)]
         llm_time = sum(r.latency_s for r in queries) if queries else time.perf_counter() - t0
         record = CallRecord(
@@ -376,6 +384,34 @@ class AssistPlannerBase(Planner):
         self._report["chosen_source"] = chosen.source
         self._report["llm_time_s"] = round(llm_time, 6)
         return chosen
+
+    def _joint(self, planner_input: PlannerInput, decision: TriggerDecision,
+               candidates: list[Candidate]) -> list[Candidate]:
+        """Re-score every scored candidate's trajectory in one PDM evaluation (common progress
+        normalisation); candidates keep their own score as ``own_score``."""
+        pdm = getattr(self, "pdm", None)
+        ok = [i for i, c in enumerate(candidates) if c.ok]
+        if pdm is None or not hasattr(pdm, "score_trajectories") or ok[:1] != [0]:
+            return candidates
+        try:
+            joint = pdm.score_trajectories(planner_input,
+                                           [candidates[i].trajectory for i in ok])
+        except Exception:  # fall back to the paper's own-score comparison
+            _log.exception("%s: joint scoring failed; comparing own scores", self.name)
+            return candidates
+        out = list(candidates)
+        ref = float(joint[0].score)
+        for i, ts in zip(ok, joint, strict=True):
+            c = candidates[i]
+            assert c.trajectory is not None
+            metrics = {k: float(v) for k, v in ts.metrics.items()}
+            pseudo = PDMOutcome(c.trajectory, ProposalScores(
+                np.array([ts.score]), {k: np.array([v]) for k, v in metrics.items()}, ({},), 0,
+                c.emergency_brake))
+            out[i] = dataclasses.replace(c, score=float(ts.score), reference_score=ref,
+                                         metrics=metrics, own_score=c.score,
+                                         cleared=self.trigger.clears(decision, pseudo))
+        return out
 
     def _base_report(self, outcome: PDMOutcome | None, decision: TriggerDecision,
                      pdm_report: Mapping[str, Any] | None) -> None:

@@ -7,8 +7,8 @@ Presets (:data:`PRESETS`):
   and frame, each candidate compared by its own predicted score.
 * ``embedded``: ``paper`` sized for the in-process 135M model: the 8 nearest entities, short
   rationales, no score table in the feedback, 2 queries, grammar-constrained replies.
-* ``improved``: ``paper`` plus the absolute triggers (stuck with a free route, emergency brake)
-  and PDM's diagnosis line in the scene text.
+* ``improved``: ``paper`` plus the absolute triggers (stuck with a free route, emergency brake),
+  PDM's diagnosis line in the scene text, and the joint comparison of candidates.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ __all__ = ["PRESETS", "AssistConfig", "AssistConfigError"]
 GrammarMode = Literal["paper", "reason_first", "none"]
 BaseArgs = Literal["pdm", "paper"]
 SearchMode = Literal["random", "schedule"]
+Comparison = Literal["own", "joint"]
 
 _NESTED = {
     "scene": SceneTextConfig,
@@ -76,6 +77,10 @@ class AssistConfig:
         prompt_path: A user system-prompt file (None: the built-in one).
         log_dir: Write one reasoning JSONL per scenario here (None: only in reports).
         search: Parameter source of the search-assist control.
+        comparison: How candidates are compared for the choice: ``"own"`` (the paper): each
+            by the predicted score of its own evaluation, where progress is normalised within
+            that evaluation (so a crawling parameter set can look perfect); ``"joint"``: all
+            candidates' trajectories re-scored in one evaluation beside PDM's proposals.
         scene: Scene-text options.
         trigger: Invocation thresholds.
         unc: UNC waypoint bounds.
@@ -102,6 +107,7 @@ class AssistConfig:
     prompt_path: str | None = None
     log_dir: str | None = None
     search: SearchMode = "random"
+    comparison: Comparison = "own"
     scene: SceneTextConfig = field(default_factory=SceneTextConfig)
     trigger: TriggerConfig = field(default_factory=TriggerConfig)
     unc: UncLimits = field(default_factory=UncLimits)
@@ -125,6 +131,8 @@ class AssistConfig:
             raise AssistConfigError("max_reason_chars must be in [0, 2000]")
         if self.base_args not in ("pdm", "paper"):
             raise AssistConfigError(f"base_args must be 'pdm' or 'paper', got {self.base_args!r}")
+        if self.comparison not in ("own", "joint"):
+            raise AssistConfigError(f"comparison must be 'own' or 'joint', got {self.comparison!r}")
         if self.search not in ("random", "schedule"):
             raise AssistConfigError(f"search must be 'random' or 'schedule', got {self.search!r}")
         for name, cls in _NESTED.items():
@@ -200,7 +208,7 @@ PRESETS: Mapping[str, AssistConfig] = MappingProxyType({
         feedback_table=False, scene={"max_entities": 8},
     ),
     "improved": _PAPER.replace(
-        include_diagnosis=True,
+        include_diagnosis=True, comparison="joint",
         trigger={"stuck_speed_mps": 0.3, "stuck_time_s": 3.0, "on_emergency_brake": True},
     ),
 })

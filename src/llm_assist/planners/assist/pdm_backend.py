@@ -3,7 +3,7 @@
 * :meth:`PDMClosedBackend.plan` is PDM-Closed's own ``compute_planner_trajectory`` (it
   advances the planner exactly as running PDM-Closed alone would);
 * :meth:`PDMClosedBackend.evaluate` is ``PDMClosedPlanner.evaluate`` (same step, no advance);
-* :meth:`PDMClosedBackend.score_trajectory` scores an external trajectory beside the last
+* :meth:`PDMClosedBackend.score_trajectories` scores external trajectories beside the last
   step's proposals: the trajectory's first 4 s become reference poses, which PDM's LQR +
   bicycle simulation tracks as for its own proposals, and the scorer rates all of them
   together (so progress is normalised jointly). PDM-Closed has no public hook for the step's
@@ -16,7 +16,7 @@ view lists every path including ``0.0`` (as the paper's ``new_args``), sorted.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -58,6 +58,17 @@ def params_to_args(params: PDMParams) -> dict[str, ParValue]:
         out["speed_limit_fraction"] = (out["speed_limit_fraction"],)
     out["emergency_brake"] = bool(params.emergency_brake)
     return out
+
+
+def _reference(trajectory: Trajectory, now_us: int, grid_s: np.ndarray) -> np.ndarray:
+    """A trajectory's rear-axle poses on PDM's proposal grid ``(len(grid), 3)``."""
+    t_rel = (trajectory.time_us - now_us) / 1e6
+    if t_rel[0] > 1e-6 or t_rel[-1] < grid_s[-1] - 1e-6:
+        raise ValueError("the trajectory must cover the proposal horizon from now")
+    poses = trajectory.states[:, [EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING]]
+    heading = np.unwrap(poses[:, 2])
+    return np.stack([np.interp(grid_s, t_rel, poses[:, 0]), np.interp(grid_s, t_rel, poses[:, 1]),
+                     np.interp(grid_s, t_rel, heading)], -1)
 
 
 def _metrics(scores: Scores) -> dict[str, np.ndarray]:
@@ -125,6 +136,17 @@ class PDMClosedBackend:
     def score_trajectory(self, planner_input: PlannerInput,
                          trajectory: Trajectory) -> TrajectoryScore:
         """Score ``trajectory`` as one more proposal beside the last step's proposals."""
+        (out,) = self.score_trajectories(planner_input, [trajectory])
+        return out
+
+    def score_trajectories(self, planner_input: PlannerInput,
+                           trajectories: Sequence[Trajectory]) -> list[TrajectoryScore]:
+        """Score several trajectories together, beside the last step's proposals.
+
+        Each trajectory's first 4 s are tracked by PDM's LQR + bicycle simulation like a
+        proposal's reference; the scorer then rates PDM's proposals and all of them in one
+        evaluation, so progress is normalised jointly.
+        """
         from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
         from llm_assist.planners.pdm.drivable import build_drivable_area_map
         from llm_assist.planners.pdm.observation import build_forecast, overlapping_tokens
@@ -134,7 +156,7 @@ class PDMClosedBackend:
         pl = self.planner
         last = pl.last_result
         if last is None:
-            raise RuntimeError("score_trajectory needs a planned step first")
+            raise RuntimeError("score_trajectories needs a planned step first")
         try:
             scene_map = pl._map
             route = pl._route
@@ -145,22 +167,16 @@ class PDMClosedBackend:
             raise RuntimeError(f"PDMClosedPlanner internals changed: {exc}") from exc
         if scene_map is None or route is None or centerline is None:
             raise RuntimeError("PDM-Closed has not planned this scenario yet")
+        if not trajectories:
+            return []
         cfg = pl.config
         quirks = cfg.quirks
         v = cfg.vehicle
         dt = cfg.sampling.dt_s
-        n_prop = cfg.sampling.proposal_num_poses
+        grid = dt * np.arange(cfg.sampling.proposal_num_poses + 1)
+        refs = np.stack([_reference(t, planner_input.now_us, grid) for t in trajectories])
         ego = np.asarray(planner_input.ego_state, np.float64)
-        # The external trajectory sampled on PDM's proposal grid (0.1 s, 4 s).
-        t_rel = (trajectory.time_us - planner_input.now_us) / 1e6
-        grid = dt * np.arange(n_prop + 1)
-        if t_rel[0] > 1e-6 or t_rel[-1] < grid[-1] - 1e-6:
-            raise ValueError("the trajectory must cover the proposal horizon from now")
-        poses = trajectory.states[:, [EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING]]
-        heading = np.unwrap(poses[:, 2])
-        ref = np.stack([np.interp(grid, t_rel, poses[:, 0]), np.interp(grid, t_rel, poses[:, 1]),
-                        np.interp(grid, t_rel, heading)], -1)[None]
-        simulated = simulate_proposals(ref, ego, dt, v.wheel_base_m, cfg.tracker, cfg.bicycle,
+        simulated = simulate_proposals(refs, ego, dt, v.wheel_base_m, cfg.tracker, cfg.bicycle,
                                        reference_jerk_band=quirks.reference_jerk_band)
         center, corners = box_corners_from_rear_axle(ego[:3], v.rear_axle_to_center_m,
                                                      v.half_length_m, v.half_width_m)
@@ -170,13 +186,18 @@ class PDMClosedBackend:
         forecast = build_forecast(planner_input.observation, center, planner_input.traffic_lights,
                                   route.lane_ids, scene_map, prior, cfg.observation, cfg.sampling)
         ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
+        n_pdm = len(last.simulated)
         states = np.concatenate([last.simulated, simulated], axis=0)
         joint = score(states, forecast, ignored, drivable, route.lane_id_set, centerline[2],
                       scene_map, v, cfg.scorer, dt, yaw_default_window=quirks.yaw_default_window,
                       progress_clip_negative=quirks.progress_clip_negative)
         total = np.asarray(joint.total, np.float64)
-        metrics = {k: float(a[-1]) for k, a in _metrics(joint).items()}
-        return TrajectoryScore(float(total[-1]), metrics, float(total[:-1].max()), total[:-1])
+        metrics = _metrics(joint)
+        pdm_best = float(total[:n_pdm].max()) if n_pdm else 0.0
+        return [TrajectoryScore(float(total[n_pdm + k]),
+                                {name: float(a[n_pdm + k]) for name, a in metrics.items()},
+                                pdm_best, total[:n_pdm])
+                for k in range(len(trajectories))]
 
     def report(self) -> dict[str, Any]:
         """PDM's report of the last step (without the per-proposal table)."""

@@ -9,7 +9,7 @@ tests can substitute any object with the same methods.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -145,6 +145,11 @@ class PDMBackend(Protocol):
     def score_trajectory(self, planner_input: PlannerInput,
                          trajectory: Trajectory) -> TrajectoryScore:
         """Score an external trajectory beside the proposals of the current step (UNC)."""
+        ...
+
+    def score_trajectories(self, planner_input: PlannerInput,
+                           trajectories: Sequence[Trajectory]) -> list[TrajectoryScore]:
+        """Score several trajectories in one evaluation beside the proposals (joint choice)."""
         ...
 
     def report(self) -> dict[str, Any]:

@@ -110,6 +110,7 @@ class CandidateRecord:
         cleared: Whether it resolves the triggers.
         emergency_brake: Whether the emergency brake fired for it.
         error: Why it failed (parse error, invalid parameters, implausible trajectory).
+        own_score: Its own evaluation's score when ``score`` comes from the joint comparison.
     """
 
     index: int
@@ -123,6 +124,7 @@ class CandidateRecord:
     cleared: bool = False
     emergency_brake: bool = False
     error: str | None = None
+    own_score: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
@@ -131,7 +133,7 @@ class CandidateRecord:
             "args": self.args, "waypoints": self.waypoints, "score": self.score,
             "reference_score": self.reference_score, "metrics": self.metrics,
             "cleared": self.cleared, "emergency_brake": self.emergency_brake,
-            "error": self.error,
+            "error": self.error, "own_score": self.own_score,
         })
 
 

@@ -18,8 +18,9 @@ integer that stays the same for a track during a scenario; raw track tokens and 
 never copied verbatim into the prompt unless they are short and plain (``[A-Za-z0-9_.-]``),
 because text from data files must not become an injection channel.
 
-**Lane.** The lane or lane connector containing the entity's position at t (ties broken by
-heading), ``None`` when it is off every lane; the ego falls back to the nearest lane.
+**Lane.** At each time point, the lane or lane connector containing the entity's position
+(ties broken by heading), ``None`` when it is off every lane; the ego falls back to the nearest
+lane. ``lane_history=False`` prints only the lane at t, as the paper's example does.
 
 **Rounding.** Every number is rounded to ``decimals`` (2) and printed as Python prints floats
 (``-6.6``, ``0.0``; never ``-0.0``).
@@ -86,6 +87,8 @@ class SceneTextConfig:
         include_static: Describe static objects.
         include_traffic_lights: List traffic-light states on the route.
         include_size: Add each object's length x width (not in the paper's format).
+        lane_history: Print the lane at every time point (False: only at t, like the paper's
+            example ``Lane: 18553``).
     """
 
     radius_m: float = 50.0
@@ -96,6 +99,7 @@ class SceneTextConfig:
     include_static: bool = True
     include_traffic_lights: bool = True
     include_size: bool = False
+    lane_history: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_m) and self.radius_m > 0):
@@ -156,7 +160,7 @@ class EntityState:
         positions: ``(x, y)`` [m] per time point, ``None`` where not observed.
         headings: Heading [rad] per time point.
         speeds: Speed [m/s] per time point.
-        lane: Lane id at t, or ``None``.
+        lanes: Lane id per time point (``None`` off every lane or unobserved).
         distance_m: Distance to the ego at t.
         size: ``(length, width)`` [m], for objects.
     """
@@ -166,9 +170,14 @@ class EntityState:
     positions: tuple[tuple[float, float] | None, ...]
     headings: tuple[float | None, ...]
     speeds: tuple[float | None, ...]
-    lane: str | None
+    lanes: tuple[str | None, ...]
     distance_m: float = 0.0
     size: tuple[float, float] | None = None
+
+    @property
+    def lane(self) -> str | None:
+        """The lane at t."""
+        return self.lanes[-1] if self.lanes else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -338,22 +347,36 @@ def describe_scene(
         obs = planner_input.observations[i]
         per_time.append({tok: obs.states[j] for j, tok in enumerate(obs.tokens)})
 
-    lane_xy = np.vstack([ego_rows[-1:, [EgoIndex.X, EgoIndex.Y]],
-                         st[order][:, [AgentIndex.X, AgentIndex.Y]]]) if order else \
-        ego_rows[-1:, [EgoIndex.X, EgoIndex.Y]]
-    lane_h = np.concatenate([[ego_rows[-1, EgoIndex.HEADING]],
-                             st[order][:, AgentIndex.HEADING]]) if order else \
-        np.array([ego_rows[-1, EgoIndex.HEADING]])
-    lanes = _lanes_at(map_, lane_xy, lane_h)
-    ego_lane = lanes[0]
-    if ego_lane is None and map_.lanes:
-        ego_lane = map_.nearest_lane(frame.origin[0], frame.origin[1], frame.origin[2])
+    # Global poses of every described entity at every time point (NaN where unobserved), then
+    # one batched lane lookup for all of them.
+    n_t = len(idx)
+    poses = np.full((1 + len(order), n_t, 3), np.nan)
+    poses[0] = ego_rows[:, [EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING]]
+    cols = [AgentIndex.X, AgentIndex.Y, AgentIndex.HEADING]
+    for k, j in enumerate(order):
+        tok = obs_now.tokens[j]
+        for t, table in enumerate(per_time):
+            row = table.get(tok)
+            if row is not None:
+                poses[k + 1, t] = row[cols]
+    seen = ~np.isnan(poses[..., 0])
+    flat = poses[seen]
+    lane_ids = np.full(seen.shape, None, dtype=object)
+    lane_ids[seen] = np.array(_lanes_at(map_, flat[:, :2], flat[:, 2]), dtype=object)
+    if map_.lanes:
+        for t in range(n_t):  # the ego is always somewhere: fall back to the nearest lane
+            if lane_ids[0, t] is None:
+                x, y, h = poses[0, t]
+                lane_ids[0, t] = map_.nearest_lane(float(x), float(y), float(h))
+
+    def _lanes(e: int) -> tuple[str | None, ...]:
+        return tuple(None if v is None else safe_id(str(v)) for v in lane_ids[e])
 
     entities = [EntityState(
         "Ego Vehicle", "ego",
         tuple((float(x), float(y)) for x, y in ego_xy),
         tuple(float(h) for h in ego_h), tuple(float(v) for v in ego_v),
-        None if ego_lane is None else safe_id(ego_lane), 0.0,
+        _lanes(0), 0.0,
     )]
     for k, j in enumerate(order):
         tok = obs_now.tokens[j]
@@ -374,10 +397,9 @@ def describe_scene(
             headings.append(float(frame.heading_to_scene(s[AgentIndex.HEADING])))
             speeds.append(0.0 if kind == "static" else
                           float(math.hypot(s[AgentIndex.VELOCITY_X], s[AgentIndex.VELOCITY_Y])))
-        lane = lanes[k + 1]
         entities.append(EntityState(
             f"{label} {namer.name(tok)}", kind, tuple(positions), tuple(headings), tuple(speeds),
-            None if lane is None else safe_id(lane), float(d[j]),
+            _lanes(k + 1), float(d[j]),
             (float(st[j, AgentIndex.LENGTH]), float(st[j, AgentIndex.WIDTH])),
         ))
 
@@ -470,7 +492,10 @@ def format_scene(desc: SceneDescription, config: SceneTextConfig | None = None,
         lines.append("\t- Position: (" + ", ".join(_point(p, dec) for p in ent.positions) + ")")
         lines.append(f"\t- Heading: {_tuple(ent.headings, dec)}")
         lines.append(f"\t- Speed: {_tuple(ent.speeds, dec)}")
-        lines.append(f"\t- Lane: {ent.lane}")
+        if cfg.lane_history:
+            lines.append("\t- Lane: (" + ", ".join(str(x) for x in ent.lanes) + ")")
+        else:
+            lines.append(f"\t- Lane: {ent.lane}")
         if cfg.include_size and ent.size is not None:
             lines.append(f"\t- Size: {format_number(ent.size[0], dec)} x "
                          f"{format_number(ent.size[1], dec)}")
