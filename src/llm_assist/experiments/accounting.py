@@ -1,14 +1,19 @@
 """Runtime accounting from a simulation history: planner time, LLM calls, latency, tokens.
 
 The numbers come from the history's per-step planner runtimes and the planners' per-step
-reports (``Planner.report()``). The report convention read here:
+reports (``Planner.report()``). Two report layouts are read:
 
-* PDM-based planners put their best predicted proposal score under ``"best_score"`` (at the top
-  level or inside a ``"pdm"`` mapping); a list ``"scores"`` of proposal scores also works;
-* LLM planners list the requests of a step under ``"llm_calls"`` (or ``"llm": {"calls": ...}``),
-  each a mapping with ``latency_s``, ``prompt_tokens``, ``completion_tokens``, ``ok`` (or
-  ``error``), and optionally ``trigger`` and ``reasoning``; a step-level ``"trigger"`` (a string
-  or a list of strings) names why the LLM was invoked.
+* the LLM-Assist planners' (``planners.assist``): ``"llm_call"`` holds the step's call record
+  (``queries`` with ``latency_s``, tokens, ``backend_error`` and the ``parse`` result with its
+  ``reasoning``; ``candidates`` with their predicted scores; ``chosen``), ``"trigger"`` lists
+  the reasons that fired, ``"llm_called"`` says whether the LLM was invoked, and ``"pdm"`` is
+  PDM-Closed's own report of the step;
+* a generic one for other planners: ``"llm_calls"`` (or ``"llm": {"calls": ...}``), a list of
+  mappings with ``latency_s``, ``prompt_tokens``, ``completion_tokens``, ``ok`` / ``error``,
+  ``trigger`` and ``reasoning``.
+
+PDM-based planners report their best predicted proposal score as ``"best_score"`` (at the top
+level, or inside ``"pdm"`` / ``"pdm_scores"``); a list ``"scores"`` of proposal scores works too.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ def _number(v: Any) -> float | None:
 
 def step_predicted_score(report: Mapping[str, Any]) -> float | None:
     """PDM's best predicted score at one step, or ``None``."""
-    for scope in (_sub(report, "pdm"), report):
+    for scope in (_sub(report, "pdm"), _sub(report, "pdm_scores"), report):
         if scope is None:
             continue
         for key in _SCORE_KEYS:
@@ -65,8 +70,36 @@ def predicted_scores(reports: Sequence[Mapping[str, Any]]) -> list[float]:
     return [float(v) for v in out if v is not None]
 
 
+def _assist_calls(rec: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The queries of an LLM-Assist call record, in the generic layout."""
+    cands = {c.get("index"): c for c in rec.get("candidates", ()) if isinstance(c, Mapping)}
+    out: list[Mapping[str, Any]] = []
+    for q in rec.get("queries", ()):
+        if not isinstance(q, Mapping):
+            continue
+        parse = q.get("parse") if isinstance(q.get("parse"), Mapping) else {}
+        assert isinstance(parse, Mapping)
+        cand = cands.get(q.get("candidate"))
+        error = q.get("backend_error") or (None if parse.get("ok") else (
+            parse.get("code") or parse.get("message") or "no parseable reply"))
+        out.append({
+            "latency_s": q.get("latency_s"), "prompt_tokens": q.get("prompt_tokens"),
+            "completion_tokens": q.get("completion_tokens"), "ok": error is None,
+            "error": error, "reasoning": parse.get("reasoning") or None,
+            "params": parse.get("values"), "waypoints": parse.get("waypoints"),
+            "score": None if cand is None else cand.get("score"),
+            "chosen": cand is not None and cand.get("index") == rec.get("chosen"),
+            "cached": q.get("cached"), "model_id": q.get("model_id"),
+            "prompt_hash": q.get("prompt_hash"), "reply": q.get("reply"),
+        })
+    return out
+
+
 def llm_calls(report: Mapping[str, Any]) -> list[Mapping[str, Any]]:
-    """The LLM requests of one step."""
+    """The LLM requests of one step (generic layout)."""
+    rec = report.get("llm_call")
+    if isinstance(rec, Mapping):
+        return _assist_calls(rec)
     calls = report.get("llm_calls")
     if calls is None:
         llm = _sub(report, "llm")
@@ -76,13 +109,21 @@ def llm_calls(report: Mapping[str, Any]) -> list[Mapping[str, Any]]:
     return [c for c in calls if isinstance(c, Mapping)]
 
 
+def invoked(report: Mapping[str, Any]) -> bool:
+    """Whether the LLM (or the search control) was invoked at this step."""
+    if "llm_called" in report:
+        return bool(report["llm_called"])
+    return isinstance(report.get("llm_call"), Mapping) or bool(llm_calls(report))
+
+
 def _step_triggers(report: Mapping[str, Any]) -> list[str]:
     scope = _sub(report, "llm") or report
     t = scope.get("trigger", scope.get("triggers"))
     if isinstance(t, str):
         return [t]
     if isinstance(t, Sequence):
-        return [str(x) for x in t]
+        return [str(x.get("name", x.get("text", "?"))) if isinstance(x, Mapping) else str(x)
+                for x in t]
     return []
 
 
@@ -90,13 +131,13 @@ def triggers(reports: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     """How often each invocation trigger fired (counted once per invoked step)."""
     counts: dict[str, int] = {}
     for r in reports:
-        calls = llm_calls(r)
+        if not invoked(r):
+            continue
         names = _step_triggers(r)
-        if not names and calls:
-            names = sorted({str(c["trigger"]) for c in calls if c.get("trigger")})
-        if calls or names:
-            for n in names or ["unspecified"]:
-                counts[n] = counts.get(n, 0) + 1
+        if not names:
+            names = sorted({str(c["trigger"]) for c in llm_calls(r) if c.get("trigger")})
+        for n in names or ["unspecified"]:
+            counts[n] = counts.get(n, 0) + 1
     return counts
 
 
@@ -125,7 +166,7 @@ def runtime_stats(planner_runtime_s: Sequence[float] | np.ndarray,
     requests = steps = failures = p_tok = c_tok = 0
     for r in reports:
         calls = llm_calls(r)
-        if not calls:
+        if not invoked(r):
             continue
         steps += 1
         for c in calls:
@@ -173,10 +214,10 @@ def llm_log_entries(reports: Sequence[Mapping[str, Any]],
             entry: dict[str, Any] = {"step": step, "query": q}
             if time_us is not None and step < len(time_us):
                 entry["time_us"] = int(time_us[step])
-            entry["trigger"] = c.get("trigger") or (step_trig[0] if step_trig else None)
-            for key in ("reasoning", "parsed", "params", "predicted_score", "score", "chosen",
-                        "error", "ok", "latency_s", "prompt_tokens", "completion_tokens",
-                        "raw_reply", "reply", "prompt_hash"):
-                if key in c:
+            entry["trigger"] = c.get("trigger") or (", ".join(step_trig) or None)
+            for key in ("reasoning", "params", "waypoints", "score", "chosen", "error", "ok",
+                        "latency_s", "prompt_tokens", "completion_tokens", "cached",
+                        "model_id", "prompt_hash", "reply"):
+                if c.get(key) is not None:
                     entry[key] = c[key]
             yield entry

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,75 +37,38 @@ def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None =
                            ) -> list[Path]:
     """The files of a built-in (sub)suite, generated into the suite cache on first use.
 
+    Args:
+        spec: The set (``subset``, ``types``, ``per_type``, ``seed``).
+        cache_dir: Cache root (default: the suite's, ``$LLM_ASSIST_CACHE`` or
+            ``~/.cache/llm-assist``).
+
     Raises:
-        ConfigError: Unknown scenario types, or the built-in suite is not available.
+        ConfigError: Unknown scenario types.
     """
-    try:
-        builtin = importlib.import_module("llm_assist.scenarios.builtin")
-    except ModuleNotFoundError as exc:
-        raise ConfigError(f"the built-in scenario suite is not available ({exc})") from None
-    standard = tuple(getattr(builtin, "SCENARIO_TYPES", ()))
-    hard = tuple(getattr(builtin, "HARD_TYPES", ()))
+    from llm_assist.scenarios.builtin import suite
+    from llm_assist.world.files import scenario_files
+
+    standard, hard = tuple(suite.SCENARIO_TYPES), tuple(suite.HARD_TYPES)
     pool = {"default": standard, "hard": hard, "all": standard + hard}[spec.subset]
     unknown = [t for t in spec.types if t not in standard + hard]
     if unknown:
         raise ConfigError(f"unknown built-in scenario type(s) {unknown}; "
                           f"known: {sorted(standard + hard)}")
-    types = tuple(t for t in pool if not spec.types or t in spec.types)
+    types = [t for t in pool if not spec.types or t in spec.types]
     if not types:
-        raise ConfigError(f"no built-in types selected (subset={spec.subset!r}, types={spec.types})")
-    kwargs: dict[str, Any] = {"types": types, "seed": spec.seed}
+        raise ConfigError(f"no built-in types selected (subset={spec.subset!r}, "
+                          f"types={list(spec.types)})")
+    kwargs: dict[str, Any] = {"types": types, "seed": spec.seed,
+                              "workers": max(1, os.cpu_count() or 1)}
     if spec.per_type is not None:
         kwargs["per_type"] = spec.per_type
     if cache_dir is not None:
-        kwargs["cache_dir"] = Path(cache_dir)
-    cached = getattr(builtin, "cached_suite_files", None)
-    if cached is not None:
-        return [Path(p) for p in cached(**_accepted(cached, kwargs))]
-    # Fallback: generate in memory and save into a folder keyed by the generation settings.
-    from llm_assist.world.files import save_scenarios, scenario_files
-
-    folder = _suite_cache_folder(builtin, kwargs)
-    marker = folder / ".complete"
-    if not marker.exists():
-        suite = builtin.generate_suite(**_accepted(builtin.generate_suite,
-                                                   {k: v for k, v in kwargs.items()
-                                                    if k != "cache_dir"}))
-        tmp = folder.with_name(folder.name + ".tmp")
-        save_scenarios(suite, tmp)
-        if folder.exists():
-            import shutil
-
-            shutil.rmtree(folder)
-        tmp.replace(folder)
-        marker.touch()
-    return scenario_files(folder)
-
-
-def _suite_cache_folder(builtin: Any, kwargs: Mapping[str, Any]) -> Path:
-    import hashlib
-    import json
-
-    root = kwargs.get("cache_dir")
-    if root is None:
-        helper = getattr(builtin, "cache_dir", None) or getattr(builtin, "default_cache_dir", None)
-        root = Path(helper()) if callable(helper) else Path.home() / ".cache" / "llm-assist"
-    key = json.dumps({k: (list(v) if isinstance(v, tuple) else v)
-                      for k, v in kwargs.items() if k != "cache_dir"}, sort_keys=True)
-    version = str(getattr(builtin, "SUITE_VERSION", "0"))
-    digest = hashlib.sha256((version + key).encode()).hexdigest()[:12]
-    return Path(root) / f"suite-{digest}"
-
-
-def _accepted(fn: Callable[..., Any], kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """The subset of ``kwargs`` that ``fn`` accepts (all of them if it takes ``**kwargs``)."""
+        kwargs["cache_root"] = cache_dir
     try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return dict(kwargs)
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return dict(kwargs)
-    return {k: v for k, v in kwargs.items() if k in params}
+        folder = suite.builtin_suite_dir(**kwargs)
+    except ValueError as exc:
+        raise ConfigError(f"built-in suite: {exc}") from None
+    return list(scenario_files(folder))
 
 
 def load_scenario(path: str) -> Scenario:
@@ -129,43 +93,36 @@ def planner_factory(name: str) -> Callable[..., Planner]:
             return factory
         except (ImportError, AttributeError) as exc:
             raise ConfigError(f"planner {name!r}: cannot import ({exc})") from None
-    try:
-        registry = importlib.import_module("llm_assist.planners.registry")
-    except ModuleNotFoundError as exc:
-        raise ConfigError(f"planner registry not available ({exc})") from None
-    table = _registry_table(registry)
-    if name not in table:
-        raise ConfigError(f"unknown planner {name!r}; registered: {sorted(table)}")
-    return table[name]
+    from llm_assist.planners.registry import PLANNERS
+
+    if name not in PLANNERS:
+        raise ConfigError(f"unknown planner {name!r}; registered: {', '.join(sorted(PLANNERS))}"
+                          " (or give an import path package.module:Factory)")
+    return PLANNERS[name]
 
 
-def _registry_table(registry: Any) -> Mapping[str, Callable[..., Planner]]:
-    for attr in ("PLANNERS", "REGISTRY", "planners"):
-        table = getattr(registry, attr, None)
-        if isinstance(table, Mapping):
-            return table
-    names = getattr(registry, "available_planners", None) or getattr(registry, "names", None)
-    get = getattr(registry, "get_factory", None) or getattr(registry, "factory", None)
-    if callable(names) and callable(get):
-        return {n: get(n) for n in names()}
-    raise ConfigError("planner registry exposes no name -> factory table")
+ASSIST_PLANNERS = frozenset({"llm_assist_par", "llm_assist_unc", "llm_only", "search_assist"})
+"""Registered planners built by ``planners.assist.factory``: ``config`` (an ``AssistConfig``
+mapping, which carries the seed) and, except for the search control, ``llm``."""
 
 
-def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None) -> Planner:
-    """Build a fresh planner for one scenario.
-
-    The factory receives ``spec.params``; ``seed`` and the LLM config are passed when the
-    factory takes them (as ``seed`` and ``llm`` / ``llm_config``).
-
-    Raises:
-        ConfigError: Unknown planner or parameters the factory rejects.
-    """
-    factory = planner_factory(spec.name)
+def planner_kwargs(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
+                   ) -> dict[str, Any]:
+    """The factory keyword arguments of one task: the spec's params plus seed and LLM."""
     kwargs: dict[str, Any] = dict(spec.params)
+    if spec.name in ASSIST_PLANNERS:
+        config = dict(kwargs.get("config") or {})
+        if seed is not None:
+            config.setdefault("seed", seed)
+        kwargs["config"] = config
+        if spec.name != "search_assist" and llm is not None:
+            kwargs.setdefault("llm", llm)
+        return kwargs
+    factory = planner_factory(spec.name)
     try:
         params = inspect.signature(factory).parameters
     except (TypeError, ValueError):
-        params = {}  # type: ignore[assignment]
+        return kwargs
     # Only factories that name ``seed`` get one: ``**kwargs`` often forwards to a config.
     if seed is not None and "seed" in params and "seed" not in kwargs:
         kwargs["seed"] = seed
@@ -174,11 +131,22 @@ def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
             if key in params and key not in kwargs:
                 kwargs[key] = llm
                 break
+    return kwargs
+
+
+def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None) -> Planner:
+    """Build a fresh planner for one scenario (see :func:`planner_kwargs`).
+
+    Raises:
+        ConfigError: Unknown planner or parameters the factory rejects.
+    """
+    factory = planner_factory(spec.name)
+    kwargs = planner_kwargs(spec, llm=llm, seed=seed)
     try:
         planner = factory(**kwargs)
-    except TypeError as exc:
-        raise ConfigError(f"planner {spec.label!r}: bad parameters {sorted(spec.params)} ({exc})"
-                          ) from None
+    except (TypeError, ValueError) as exc:  # the factories' way of rejecting parameters
+        raise ConfigError(f"planner {spec.label!r}: bad parameters {sorted(spec.params)}: "
+                          f"{exc}") from None
     if not isinstance(planner, Planner):
         raise ConfigError(f"planner {spec.label!r}: factory returned {type(planner).__name__}")
     return planner
@@ -210,22 +178,18 @@ class Evaluation:
 
 
 def evaluate(history: SimulationHistory, scenario: Scenario) -> Evaluation:
-    """Compute the nuPlan closed-loop metrics of one run."""
-    metrics = importlib.import_module("llm_assist.metrics")
-    ev = metrics.evaluate_history(history, scenario)
-    results = getattr(ev, "metrics", None) or getattr(ev, "results", None) or {}
-    if not isinstance(results, Mapping):
-        results = {r.name: r for r in results}
+    """Compute the nuPlan closed-loop metrics of one run (every metric's statistics kept)."""
+    from llm_assist.metrics import evaluate_history
+
+    ev = evaluate_history(history, scenario)
     scores: dict[str, float] = {}
     details: dict[str, Any] = {}
-    for name, r in results.items():
-        score = getattr(r, "score", None)
-        if score is not None:
-            scores[name] = float(score)
-        stats = getattr(r, "statistics_by_name", None)
-        if callable(stats):
-            details[name] = {k: _json_value(v) for k, v in stats().items()}
-    return Evaluation(float(ev.score), scores, {"statistics": details})
+    for name, r in ev.metrics.items():
+        if r.score is not None:
+            scores[name] = float(r.score)
+        details[name] = {k: _json_value(v) for k, v in r.statistics_by_name().items()}
+    return Evaluation(float(ev.score), scores, {"statistics": details,
+                                                 "score_parts": ev.parts.to_dict()})
 
 
 def _json_value(v: Any) -> Any:
@@ -251,14 +215,13 @@ def load_history(path: str | Path) -> SimulationHistory:
     return _load(path)
 
 
-def animate_history(history: SimulationHistory, scenario: Scenario, path: str | Path) -> bool:
-    """Render a GIF of a run when the viz package provides an animator; False otherwise."""
+def animate_history(history: SimulationHistory, scenario: Scenario, path: str | Path, *,
+                    step: int = 3, dpi: int = 60) -> bool:
+    """Render a small GIF of a run (every ``step``-th sample, in real time); False if the viz
+    package is not available."""
     try:
-        anim = importlib.import_module("llm_assist.viz.animate")
-    except ModuleNotFoundError:
+        from llm_assist.viz.animate import animate_history as _animate
+    except ImportError:
         return False
-    fn = getattr(anim, "animate_history", None) or getattr(anim, "animate", None)
-    if fn is None:
-        return False
-    fn(history, scenario, path)
+    _animate(history, scenario, path, fps=max(1, round(10 / step)), step=step, dpi=dpi)
     return Path(path).exists()

@@ -263,9 +263,27 @@ def _roc_section(doc: _Doc, config: ExperimentConfig, records: Sequence[Mapping[
                       caption=f"Proposed invocation thresholds, {tables.CHALLENGE_NAMES[mode]}")
 
 
-def _reasoning_entries(store: ResultsStore, task_id: str, limit: int = 4) -> list[dict[str, Any]]:
-    entries = [e for e in store.read_log(task_id) if e.get("reasoning") or e.get("error")]
-    return entries[:limit]
+def _reasoning_lines(store: ResultsStore, task_id: str, max_steps: int = 4) -> list[str]:
+    """What the LLM said at the first steps it was called: one line per distinct reply."""
+    by_step: dict[int, list[dict[str, Any]]] = {}
+    for e in store.read_log(task_id):
+        by_step.setdefault(int(e.get("step", -1)), []).append(e)
+    lines = []
+    for step in sorted(by_step)[:max_steps]:
+        entries = by_step[step]
+        texts: dict[str, list[dict[str, Any]]] = {}
+        for e in entries:
+            text = str(e.get("reasoning") or (f"(failed: {e['error']})" if e.get("error")
+                                              else "(no reasoning given)"))
+            texts.setdefault(text, []).append(e)
+        for text, group in texts.items():
+            times = f" (x{len(group)})" if len(group) > 1 else ""
+            scored = [g["score"] for g in group if isinstance(g.get("score"), int | float)]
+            score = f"; predicted {max(scored):.2f}" if scored else ""
+            chosen = "; chosen" if any(g.get("chosen") for g in group) else ""
+            lines.append(f"step {step} [{group[0].get('trigger') or 'trigger ?'}]{times}: "
+                         f"{text.rstrip('.')}{score}{chosen}")
+    return lines
 
 
 def _animate_pair(config: ExperimentConfig, store: ResultsStore, rows: Sequence[Mapping[str, Any]],
@@ -336,10 +354,8 @@ def _cases_section(doc: _Doc, config: ExperimentConfig, store: ResultsStore,
                    f"steps, {crow.get('llm_requests', 0)} requests, "
                    f"{float(crow.get('llm_time_s') or 0):.1f} s LLM time.")
             doc.para(llm, cls="note")
-            for e in _reasoning_entries(store, crow["task_id"]):
-                text = str(e.get("reasoning") or f"(failed: {e.get('error')})")
-                line = f"step {e.get('step')}, trigger {e.get('trigger')}: {text}"
-                doc.md.append(f"> {line}")
+            for line in _reasoning_lines(store, crow["task_id"]):
+                doc.md.append(f"> {line}  ")
                 doc.html.append(f"<blockquote>{html.escape(line)}</blockquote>")
             doc.md.append("")
             if animations:

@@ -1,7 +1,9 @@
 """The paper's tables and ablations (and our controls) as presets.
 
-The planner parameter names used here are the planners' factory keywords; they are collected
-in the ``_PAR`` / ``_UNC`` helpers so a rename in the planners is a change in one place.
+Planner parameters are the registry factories' keywords (``planners.registry``): PDM-Closed
+takes ``sweep`` / ``params`` / ``preset``; the LLM-Assist planners take ``config`` (fields of
+``planners.assist.AssistConfig``: ``max_queries``, ``temperature``, ``llm_controls_brake``,
+...), built by the ``_par`` / ``_unc`` / ``_search`` helpers below.
 
 Scenarios: the paper runs nuPlan's Val14 (1,114 scenarios of 14 types); the presets run the
 built-in procedural suite (14 types x 20 by default) unless a config points at a folder of
@@ -41,21 +43,24 @@ def _pdm(label: str = "PDM-Closed", **params: Any) -> PlannerSpec:
     return PlannerSpec("pdm_closed", label=label, params=params)
 
 
-def _par(label: str = "LLM-Assist PAR", *, queries: int = _MAIN_QUERIES, llm: str | None = None,
-         **params: Any) -> PlannerSpec:
-    return PlannerSpec("llm_assist_par", label=label, params={"max_queries": queries, **params},
+def _assist(name: str, label: str, queries: int, llm: str | None, **config: Any) -> PlannerSpec:
+    return PlannerSpec(name, label=label, params={"config": {"max_queries": queries, **config}},
                        llm=llm)
+
+
+def _par(label: str = "LLM-Assist PAR", *, queries: int = _MAIN_QUERIES, llm: str | None = None,
+         **config: Any) -> PlannerSpec:
+    return _assist("llm_assist_par", label, queries, llm, **config)
 
 
 def _unc(label: str = "LLM-Assist UNC", *, queries: int = _MAIN_QUERIES, llm: str | None = None,
-         **params: Any) -> PlannerSpec:
-    return PlannerSpec("llm_assist_unc", label=label, params={"max_queries": queries, **params},
-                       llm=llm)
+         **config: Any) -> PlannerSpec:
+    return _assist("llm_assist_unc", label, queries, llm, **config)
 
 
 def _search(label: str = "Search-Assist (control)", *, queries: int = _MAIN_QUERIES,
-            **params: Any) -> PlannerSpec:
-    return PlannerSpec("search_assist", label=label, params={"max_queries": queries, **params})
+            **config: Any) -> PlannerSpec:
+    return _assist("search_assist", label, queries, None, **config)
 
 
 def _ref(mode: str, label: str, *values: float) -> ReferenceRow:
@@ -221,7 +226,7 @@ def _llm_only() -> Preset:
             name="llm_only",
             description="The LLM as the only planner (UNC prompt every step) vs PAR, on a "
                         "140-scenario subset (10 per type).",
-            planners=(PlannerSpec("llm_only", label="LLM only"),
+            planners=(PlannerSpec("llm_only", label="LLM only", params={"config": {}}),
                       _par(queries=_ABLATION_QUERIES)),
             modes=_BOTH, scenarios=(ScenarioSetSpec(kind="builtin", per_type=10),),
             table=TableSpec("LLM-only vs LLM-Assist (the paper's Table 3)", "Method",
@@ -287,10 +292,12 @@ def _smoke() -> Preset:
         name="smoke",
         config=ExperimentConfig(
             name="smoke",
-            description="A minute-long end-to-end check: PDM-Closed and PAR with the scripted "
-                        "LLM on one scenario per type.",
+            description="A few-minute end-to-end check: PDM-Closed and PAR with the scripted "
+                        "LLM on three scenarios (one of them from the hard set).",
             planners=(_pdm(), _par()),
-            modes=_BOTH, scenarios=(ScenarioSetSpec(kind="builtin", per_type=1),),
+            modes=_BOTH, scenarios=(ScenarioSetSpec(
+                kind="builtin", subset="all", per_type=1,
+                types=("stopping_with_lead", "starting_left_turn", "hard_cones_intruding_lane")),),
             llm=LLMSpec(preset="scripted"),
             table=TableSpec("Smoke test", "Method", baseline="PDM-Closed"),
         ),
