@@ -26,6 +26,7 @@ _COMMAND_MODULES = (
     "llm_assist.llm.cli",
     "llm_assist.experiments.cli",
     "llm_assist.viz.cli",
+    "llm_assist.demo",
 )
 
 

@@ -25,7 +25,11 @@ BUILTIN = "builtin"
 
 
 def register(root: typer.Typer) -> None:
-    """Mount the ``scenarios`` sub-app on the root CLI."""
+    """Mount the ``scenarios`` sub-app (with ``import`` from the importers) on the root CLI."""
+    from llm_assist.scenarios.importers.cli import register_import
+
+    if not any(c.name == "import" for c in app.registered_commands):
+        register_import(app)
     root.add_typer(app, name="scenarios")
 
 
