@@ -1,4 +1,5 @@
-"""Simulator overhead per step (everything but the planner), non-reactive and reactive.
+"""Simulator overhead per step (everything but the planner), non-reactive and reactive; and the
+drift of log replay from the expert under the two-stage controller (``--drift``).
 
 Runs the ``idm`` planner on built-in scenarios (one per type by default) and reports, per step,
 the CPU time spent outside the planner: controller, observation update (log replay or IDM
@@ -8,6 +9,7 @@ too. Target: <= 0.5 ms per step on one core.
 
     PYTHONPATH=src .venv/bin/python benchmarks/bench_sim.py [--per-type N] [--seed S]
         [--types T1,T2] [--planner NAME] [--repeat R]
+    PYTHONPATH=src .venv/bin/python benchmarks/bench_sim.py --drift --per-type 5
 """
 
 from __future__ import annotations
@@ -124,6 +126,31 @@ def run(scenarios: list[Scenario], planner_name: str, mode: SimMode, repeat: int
             "tracks": agents}
 
 
+def drift(scenarios: list[Scenario]) -> None:
+    """Position / heading / speed error of log replay (non-reactive) against the expert."""
+    pos, head, speed, per_type = [], [], [], defaultdict(list)
+    for scenario in scenarios:
+        result = Simulator(scenario, make_planner("log_replay"), preset(SimMode.NONREACTIVE)).run()
+        h = result.history
+        expert = scenario.expert_iterations[: h.num_samples]
+        err = np.hypot(*(h.ego_states[:, :2] - expert[:, :2]).T)
+        dh = np.abs((h.ego_states[:, 2] - expert[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        dv = np.abs(h.ego_states[:, 3] - expert[:, 3])
+        pos.append(err)
+        head.append(dh)
+        speed.append(dv)
+        per_type[scenario.scenario_type].append(float(err.max()))
+    p, hd, sp = np.concatenate(pos), np.concatenate(head), np.concatenate(speed)
+    worst = np.array([e.max() for e in pos])
+    print(f"log replay vs expert over {len(scenarios)} scenarios ({len(p)} samples): position "
+          f"error mean {p.mean():.3f} m, median {np.median(p):.3f} m, p95 {np.percentile(p, 95):.3f}"
+          f" m, max {p.max():.3f} m; per-scenario max: median {np.median(worst):.3f} m; heading "
+          f"error mean {hd.mean():.4f} rad, max {hd.max():.4f} rad; speed error mean "
+          f"{sp.mean():.3f} m/s, max {sp.max():.3f} m/s")
+    for t, vals in sorted(per_type.items()):
+        print(f"  {t:58s} max position error {max(vals):.3f} m")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--per-type", type=int, default=1)
@@ -131,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--types", default="")
     ap.add_argument("--planner", default="idm")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--drift", action="store_true",
+                    help="Measure log replay's drift from the expert instead of timing.")
     args = ap.parse_args(argv)
     types = [t for t in args.types.split(",") if t] or None
     print(machine_note())
@@ -138,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     if not scenarios:
         print("no scenarios")
         return 1
+    if args.drift:
+        drift(scenarios)
+        return 0
     print(f"{len(scenarios)} scenarios, planner {args.planner!r}, "
           f"tracks per scenario median {statistics.median(s.tracks.num_tracks for s in scenarios)}")
     for mode in (SimMode.NONREACTIVE, SimMode.REACTIVE):

@@ -153,3 +153,18 @@ def test_every_registered_baseline_runs_both_modes() -> None:
             result = run_simulation(scenario, planner, mode=mode)
             assert result.ok, f"{name}/{mode}: {result.error}"
             assert result.history.num_samples == 39
+
+
+@pytest.mark.parametrize("scenario_type", ["following_lane_with_lead", "starting_right_turn"])
+def test_log_replay_tracks_builtin_scenarios_like_nuplan(scenario_type: str) -> None:
+    """On built-in scenarios the replay stays within the reference controller's drift (about a
+    metre at most, the largest on turns from standstill; docs/simulator.md has suite figures)."""
+    suite = pytest.importorskip("llm_assist.scenarios.builtin.suite")
+    try:
+        scenario = suite.generate_scenario(scenario_type, 0, 0)
+    except Exception as exc:  # the generator is developed separately
+        pytest.skip(f"built-in scenario unavailable: {exc}")
+    h = run_simulation(scenario, LogReplayPlanner(), mode="nonreactive").history
+    err = np.hypot(*(h.ego_states[:, :2] - scenario.expert_iterations[: h.num_samples, :2]).T)
+    assert err[0] == 0.0
+    assert err.max() < 2.0 and err.mean() < 0.8

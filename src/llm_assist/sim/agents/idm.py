@@ -137,11 +137,12 @@ def _max_abs_cos_sin(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatA
     return cmax, smax
 
 
-def _cols(*columns: Any) -> FloatArray:
-    """Columns ``(n,)`` (or scalars) side by side as ``(n, k)`` (cheaper than column_stack)."""
-    n = max(np.shape(c)[0] if np.ndim(c) else 1 for c in columns)
-    out = np.empty((n, len(columns)))
-    for i, c in enumerate(columns):
+def _cols(first: FloatArray, *rest: Any) -> FloatArray:
+    """Columns ``(n,)`` side by side as ``(n, k)`` (cheaper than ``column_stack``); the first must
+    be an array, the others may be scalars."""
+    out = np.empty((len(first), 1 + len(rest)))
+    out[:, 0] = first
+    for i, c in enumerate(rest, start=1):
         out[:, i] = c
     return out
 
@@ -221,24 +222,23 @@ class _PathStore:
         last = np.minimum(self.count(rows, hi), n - 1)
         return self.offset[rows] + first, self.offset[rows] + np.maximum(last, first) + 1
 
-    def _reduce(self, arr: np.ndarray, a: IntArray, b: IntArray, ufunc: np.ufunc) -> FloatArray:
+    def bounds(self, rows: IntArray, lo: FloatArray, hi: FloatArray, *,
+               headings: bool = False) -> FloatArray:
+        """Bounding boxes ``(n, 4)`` (xmin, ymin, xmax, ymax) of the path pieces ``[lo, hi]``
+        (with bracketing vertices); with ``headings``, two more columns: the smallest and largest
+        unwrapped heading over the piece."""
+        a, b = self._ranges(rows, lo, hi)
         idx = np.empty(2 * len(a), dtype=np.int64)
         idx[0::2], idx[1::2] = a, b
-        return np.asarray(ufunc.reduceat(arr, idx)[0::2], dtype=np.float64)
-
-    def bounds(self, rows: IntArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
-        """Bounding boxes ``(n, 4)`` of the path pieces ``[lo, hi]`` (with bracketing vertices)."""
-        a, b = self._ranges(rows, lo, hi)
-        return _cols(self._reduce(self.x, a, b, np.minimum),
-                                self._reduce(self.y, a, b, np.minimum),
-                                self._reduce(self.x, a, b, np.maximum),
-                                self._reduce(self.y, a, b, np.maximum))
-
-    def heading_range(self, rows: IntArray, lo: FloatArray, hi: FloatArray
-                      ) -> tuple[FloatArray, FloatArray]:
-        """Smallest and largest unwrapped heading over the path pieces ``[lo, hi]``."""
-        a, b = self._ranges(rows, lo, hi)
-        return self._reduce(self.h, a, b, np.minimum), self._reduce(self.h, a, b, np.maximum)
+        out = np.empty((len(a), 6 if headings else 4))
+        out[:, 0] = np.minimum.reduceat(self.x, idx)[0::2]
+        out[:, 1] = np.minimum.reduceat(self.y, idx)[0::2]
+        out[:, 2] = np.maximum.reduceat(self.x, idx)[0::2]
+        out[:, 3] = np.maximum.reduceat(self.y, idx)[0::2]
+        if headings:
+            out[:, 4] = np.minimum.reduceat(self.h, idx)[0::2]
+            out[:, 5] = np.maximum.reduceat(self.h, idx)[0::2]
+        return out
 
     def poses(self, rows: IntArray, p: FloatArray) -> FloatArray:
         """Poses ``(n, 3)`` at arc lengths inside the paths (``AgentPath.state`` arithmetic)."""
@@ -775,22 +775,24 @@ class IDMAgents(AgentsModel):
         lk, wk, vk = self._length[act], self._width[act], self._velocity[act]
         half_w = wk / 2.0 * _BUFFER_SLACK + 1e-6
         start, end = self._start[act], self._end[act]
-        # Corridors: the path from the agent's (bounded) progress to its end.
-        corridor = pad.bounds(act, bounded[act], np.full(len(act), np.inf))
-        corridor[:, :2] -= half_w[:, None]
-        corridor[:, 2:] += half_w[:, None]
-        # Each agent's entry after this update: a footprint over at most this path range ...
+        # Three path pieces per agent, bounded together: its corridor (from its bounded progress
+        # to the end), the longest footprint it can have after this update, and the stretch its
+        # box centre can move along.
+        n_act = len(act)
         p = self._progress[act]
         v_max = vk + cfg.accel_max_mps2 * tspan
-        lo = _clip(p - lk / 2.0, start, end)
-        hi = _clip(p + vk * tspan + lk / 2.0 + cfg.headway_time_s * v_max, start, end)
-        new = pad.bounds(act, lo, hi)
-        new[:, :2] -= half_w[:, None]
-        new[:, 2:] += half_w[:, None]
-        # ... and a box centred on the path between here and one step further.
         c_lo, c_hi = bounded[act], _clip(p + vk * tspan, start, end)
-        centres = pad.bounds(act, c_lo, c_hi)
-        h_lo, h_hi = pad.heading_range(act, c_lo, c_hi)
+        lo = np.concatenate([c_lo, _clip(p - lk / 2.0, start, end), c_lo])
+        hi = np.concatenate([np.full(n_act, np.inf),
+                             _clip(p + vk * tspan + lk / 2.0 + cfg.headway_time_s * v_max, start, end),
+                             c_hi])
+        rows3 = np.concatenate([act, act, act])
+        piece = pad.bounds(rows3, lo, hi, headings=True)
+        piece[: 2 * n_act, :2] -= np.concatenate([half_w, half_w])[:, None]
+        piece[: 2 * n_act, 2:4] += np.concatenate([half_w, half_w])[:, None]
+        corridor, new = piece[:n_act, :4], piece[n_act : 2 * n_act, :4]
+        centres = piece[2 * n_act :, :4]
+        h_lo, h_hi = piece[2 * n_act :, 4], piece[2 * n_act :, 5]
         cmax, smax = _max_abs_cos_sin(h_lo, h_hi)
         ex = lk / 2.0 * cmax + wk / 2.0 * smax + 1e-6
         ey = lk / 2.0 * smax + wk / 2.0 * cmax + 1e-6
@@ -861,8 +863,12 @@ class IDMAgents(AgentsModel):
             w = float(self._width[k]) / 2.0
             rect, xy = path.trim_piece(float(occ.start[k]), float(occ.end[k]), w)
             box_i = len(quads)
-            quads.append(_corners(occ.pose[k : k + 1], self._length[k : k + 1],
-                                  self._width[k : k + 1])[0])
+            x, y, h = occ.pose[k].tolist()
+            c, sn = math.cos(h), math.sin(h)
+            half_l = float(self._length[k]) / 2.0
+            lx, ly, wx, wy = half_l * c, half_l * sn, -w * sn, w * c
+            quads.append(np.array([[x + lx + wx, y + ly + wy], [x - lx + wx, y - ly + wy],
+                                   [x - lx - wx, y - ly - wy], [x + lx - wx, y + ly - wy]]))
             if rect is not None:
                 plan.append((box_i, len(quads)))
                 quads.append(rect)
