@@ -37,7 +37,7 @@ def _parse_params(values: list[str]) -> dict[str, Any]:
     return out
 
 
-def _load_scenarios(source: str, types: list[str] | None, per_type: int, seed: int,
+def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, seed: int,
                     limit: int | None) -> tuple[list[Any], list[str]]:
     """The scenarios to run and a note per file that could not be loaded."""
     from llm_assist.world.files import load_folder
@@ -49,8 +49,11 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int, seed: i
         except ImportError as exc:
             raise typer.BadParameter(f"the built-in suite is not available ({exc})",
                                      param_hint="--scenarios") from None
+        kwargs: dict[str, Any] = {"seed": seed, "types": types}
+        if per_type is not None:
+            kwargs["per_type"] = per_type
         try:
-            folder = suite.builtin_suite_dir(per_type=per_type, seed=seed, types=types)
+            folder = suite.builtin_suite_dir(**kwargs)
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--types") from None
         report = load_folder(folder)
@@ -75,8 +78,9 @@ def simulate(
     mode: str = typer.Option("nonreactive", "--mode", help="reactive | nonreactive."),
     limit: int | None = typer.Option(None, "--limit", min=1, help="Run at most N scenarios."),
     types: str | None = typer.Option(None, "--types", help="Comma-separated scenario types."),
-    per_type: int = typer.Option(5, "--per-type", min=1,
-                                 help="Built-in suite: scenarios per type."),
+    per_type: int | None = typer.Option(None, "--per-type", min=1,
+                                        help="Built-in suite: scenarios per type (default: the "
+                                             "suite's)."),
     seed: int = typer.Option(0, "--seed", help="Built-in suite: generator seed."),
     controller: str = typer.Option("two_stage", "--controller",
                                    help="two_stage (LQR + bicycle) | perfect_tracking."),
