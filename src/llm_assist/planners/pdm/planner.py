@@ -386,13 +386,18 @@ class PDMClosedPlanner(Planner):
             if lane is None:
                 raise RouteError("the route has no lanes to start from")
             centerline = self._centerline
-            if centerline is None or not quirks.paths_fixed_after_first_iteration:
+            rebuild = centerline is None or (not quirks.paths_fixed_after_first_iteration
+                                             and centerline[0] != lane.id)
+            if rebuild:
+                # Rebuilt per step (fixed preset) only when the starting lane changes: the search
+                # from the same lane on the same route yields the same centerline.
                 poses, _ = discrete_centerline(scene_map, route, lane,
                                                cfg.route.centerline_search_depth)
                 centerline = (lane.id, poses, PDMPath(poses))
                 if commit:
                     self._centerline = centerline
                     self._path_cache = {}
+            assert centerline is not None
             center_path = centerline[2]
             paths = (center_path, *(self._offset_path(center_path, o) for o in offsets))
             proposals = ProposalSet(paths, np.array([0.0, *offsets], np.float64), policies)
