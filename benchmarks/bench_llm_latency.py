@@ -14,7 +14,7 @@ forces is appended without sampling: ``sampled`` counts the tokens that were sam
 for a cached query. On shared virtual machines the hypervisor may steal CPU time; the script
 prints the steal fraction seen during the run (from /proc/stat) next to the numbers.
 
-Run: ``python benchmarks/bench_llm_latency.py [--threads 2] [--repeats 3]``.
+Run: ``python benchmarks/bench_llm_latency.py [--threads 2] [--repeats 3] [--quantize q4_0]``.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from llm_assist.llm import (
+    QUANT_TYPES,
     ChatMessage,
     LlamaCppClient,
     OutputConstraint,
@@ -165,6 +166,8 @@ def main() -> int:
     ap.add_argument("--system-tokens", type=int, default=1100, help="fixed system prompt size")
     ap.add_argument("--scene-tokens", type=int, default=400, help="per-call scene size")
     ap.add_argument("--model-path", default=None, help="GGUF file (default: embedded SmolLM2)")
+    ap.add_argument("--quantize", choices=QUANT_TYPES, default=None,
+                    help="run a re-quantised copy (q4_0 is the fastest on CPUs)")
     args = ap.parse_args()
     if importlib.util.find_spec("llama_cpp") is None:
         print("skipped: llama_cpp is not installed (pip install 'llm-assist[local]')")
@@ -172,7 +175,7 @@ def main() -> int:
 
     cpu0 = cpu_sample()
     client = LlamaCppClient(args.model_path, n_ctx=4096, n_threads=args.threads,
-                            on_truncated="flag")
+                            quantize=args.quantize, on_truncated="flag")
     print(f"model {client.model_id}, {args.threads} threads, load {client.load_time_s:.2f} s")
     grammar = par_reply_grammar(max_reason_chars=60, max_list_len=3)
     assert grammar.max_output_bytes is not None

@@ -186,3 +186,17 @@ def test_jump_forward_skips_sampling_of_forced_text(embedded_client: LlamaCppCli
     forced = embedded_client.decode_stats["forced"] - before["forced"]
     assert sampled <= 2 and forced >= 10  # only the first token and the digit are sampled
     assert c.completion_tokens == sampled + forced
+
+
+def test_quantized_copy_is_made_once_and_runs(tmp_path: Path) -> None:
+    client = LlamaCppClient(n_threads=TEST_THREADS, n_ctx=512, quantize="q4_0",
+                            cache_dir=tmp_path, on_truncated="flag")
+    assert client.model_path.parent == tmp_path and client.model_id.endswith("+q4_0")
+    (c,) = client.complete([SCENE], SamplingParams(max_tokens=6))
+    assert c.completion_tokens >= 1
+    client.close()
+    made = client.model_path.stat().st_mtime_ns
+    again = LlamaCppClient(n_threads=TEST_THREADS, n_ctx=512, quantize="q4_0", cache_dir=tmp_path)
+    assert again.model_path == client.model_path and again.model_path.stat().st_mtime_ns == made
+    again.close()
+    assert [p.name for p in tmp_path.iterdir()] == [client.model_path.name]  # no temp files left

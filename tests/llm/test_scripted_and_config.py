@@ -91,6 +91,11 @@ def test_overrides_and_validation() -> None:
     with pytest.raises(LLMConfigError):
         LLMConfig(backend="openai", model_path="x.gguf")
     assert LLMConfig(model_path="/models/qwen2.5-0.5b.gguf").model_id == "qwen2.5-0.5b"
+    assert LLMConfig(quantize="q4_0").model_id == "SmolLM2-135M-Instruct.Q4_1+q4_0"
+    with pytest.raises(LLMConfigError, match="quantize"):
+        LLMConfig(quantize="q2_k")  # type: ignore[arg-type]
+    with pytest.raises(LLMConfigError, match="quantize"):
+        LLMConfig.preset("openai", quantize="q4_0")
 
 
 def test_make_client_scripted_answers_both_reply_formats() -> None:

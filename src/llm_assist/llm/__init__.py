@@ -39,7 +39,13 @@ from llm_assist.llm.grammars import (
     unc_waypoints_grammar,
     unc_waypoints_json_schema,
 )
-from llm_assist.llm.llamacpp_client import LlamaCppClient, embedded_model_path
+from llm_assist.llm.llamacpp_client import (
+    QUANT_TYPES,
+    LlamaCppClient,
+    QuantType,
+    embedded_model_path,
+    quantized_copy,
+)
 from llm_assist.llm.openai_client import OpenAIClient, RetryPolicy, ServerKind
 from llm_assist.llm.redact import RedactingFilter, install_redacting_filter, redact
 from llm_assist.llm.scripted import Rule, ScriptedClient, ScriptedReply
@@ -55,6 +61,7 @@ from llm_assist.llm.types import (
 __all__ = [
     "CACHE_MODES",
     "PRESETS",
+    "QUANT_TYPES",
     "BaseLLMClient",
     "CacheMissError",
     "CacheMode",
@@ -80,6 +87,7 @@ __all__ = [
     "LlamaCppClient",
     "OpenAIClient",
     "OutputConstraint",
+    "QuantType",
     "RawCompletion",
     "RedactingFilter",
     "ResponseCache",
@@ -96,6 +104,7 @@ __all__ = [
     "install_redacting_filter",
     "make_client",
     "par_reply_grammar",
+    "quantized_copy",
     "redact",
     "request_key",
     "unc_waypoints_grammar",

@@ -18,6 +18,7 @@ from typing import Any, Literal, TypeAlias
 from llm_assist.llm.cache import CACHE_MODES, CacheMode, CachingClient
 from llm_assist.llm.client import LLMClient, TruncationPolicy
 from llm_assist.llm.errors import LLMConfigError
+from llm_assist.llm.llamacpp_client import QUANT_TYPES, QuantType
 from llm_assist.llm.openai_client import SERVER_KINDS, NMode, ServerKind
 from llm_assist.llm.types import LLMRequest
 
@@ -59,6 +60,8 @@ class LLMConfig:
         n_threads: CPU threads for the in-process model; ``None``: all cores, at most 4.
         n_batch: Prompt-evaluation batch of the in-process model [tokens].
         cache_system_prompt: Keep the KV state of the system prompt between calls.
+        quantize: Run a re-quantised copy of the GGUF (``"q4_0"`` fastest, ``"q8_0"`` near
+            lossless); ``None`` runs the file as is (llamacpp only).
         on_truncated: ``"raise"`` or ``"flag"`` a completion that hit ``max_tokens``.
         cache_mode: ``"off"``, ``"record"`` or ``"replay"``.
         cache_path: SQLite file of the response cache (required unless ``cache_mode="off"``).
@@ -79,6 +82,7 @@ class LLMConfig:
     n_threads: int | None = None
     n_batch: int = 512
     cache_system_prompt: bool = True
+    quantize: QuantType | None = None
     on_truncated: TruncationPolicy = "raise"
     cache_mode: CacheMode = "off"
     cache_path: str | None = None
@@ -118,6 +122,9 @@ class LLMConfig:
             raise LLMConfigError(f"cache_mode={self.cache_mode!r} needs cache_path")
         if self.model_path is not None and self.backend != "llamacpp":
             raise LLMConfigError("model_path only applies to backend='llamacpp'")
+        if self.quantize is not None and (self.quantize not in QUANT_TYPES
+                                          or self.backend != "llamacpp"):
+            raise LLMConfigError(f"quantize must be one of {QUANT_TYPES} (llamacpp only)")
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> LLMConfig:
@@ -161,10 +168,11 @@ class LLMConfig:
     @property
     def model_id(self) -> str:
         """The id used in cache keys: the model name (a GGUF's file stem if a path is given)."""
+        suffix = f"+{self.quantize}" if self.quantize else ""
         if self.backend == "llamacpp" and self.model_path is not None:
             name = self.model_path.replace("\\", "/").rsplit("/", 1)[-1]
-            return name.removesuffix(".gguf")
-        return self.model
+            return name.removesuffix(".gguf") + suffix
+        return self.model + suffix
 
 
 PRESETS: Mapping[str, LLMConfig] = MappingProxyType({
@@ -260,5 +268,6 @@ def _make_backend(config: LLMConfig) -> LLMClient:
     return LlamaCppClient(
         model_path=config.model_path, model_id=config.model_id, n_ctx=config.n_ctx,
         n_threads=config.n_threads, n_batch=config.n_batch,
-        cache_system_prompt=config.cache_system_prompt, on_truncated=config.on_truncated,
+        cache_system_prompt=config.cache_system_prompt, quantize=config.quantize,
+        on_truncated=config.on_truncated,
     )

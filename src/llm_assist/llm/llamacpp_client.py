@@ -38,7 +38,7 @@ from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeAlias
 
 import numpy as np
 
@@ -58,7 +58,16 @@ from llm_assist.llm.types import (
     SamplingParams,
 )
 
-__all__ = ["EMBEDDED_MODEL_PACKAGE", "LlamaCppClient", "default_n_threads", "embedded_model_path"]
+__all__ = [
+    "EMBEDDED_MODEL_PACKAGE",
+    "QUANT_TYPES",
+    "LlamaCppClient",
+    "QuantType",
+    "default_cache_dir",
+    "default_n_threads",
+    "embedded_model_path",
+    "quantized_copy",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -68,6 +77,13 @@ _INSTALL_HINT = "pip install 'llm-assist[local]' (with the CMAKE_ARGS from the M
 # llama-cpp-python's sampling defaults, kept so in-process and llama_cpp.server replies match.
 _TOP_K = 40
 _MIN_P = 0.05
+
+#: Re-quantisations the client can make of a GGUF. The embedded file is Q4_1, for which llama.cpp
+#: has no fast batched CPU kernel: Q4_0 evaluates prompts about 2x and generates about 1.3x
+#: faster (a little precision lost); Q8_0 evaluates prompts about 1.8x faster (near lossless).
+QuantType: TypeAlias = Literal["q4_0", "q8_0"]
+QUANT_TYPES: tuple[QuantType, ...] = ("q4_0", "q8_0")
+_FTYPE_NAMES = {"q4_0": "LLAMA_FTYPE_MOSTLY_Q4_0", "q8_0": "LLAMA_FTYPE_MOSTLY_Q8_0"}
 
 
 def embedded_model_path() -> Path:
@@ -93,6 +109,50 @@ def embedded_model_path() -> Path:
             f"no .gguf file inside the installed {EMBEDDED_MODEL_PACKAGE} package"
         )
     return (preferred or candidates)[0]
+
+
+def default_cache_dir() -> Path:
+    """Where re-quantised models go: ``$XDG_CACHE_HOME/llm_assist/gguf`` (``~/.cache`` default)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "llm_assist" / "gguf"
+
+
+def quantized_copy(src: Path, quant: QuantType, cache_dir: Path | None = None,
+                   n_threads: int = 1) -> Path:
+    """A re-quantised copy of ``src`` (made once, then reused while newer than ``src``).
+
+    The file is written under a temporary name and renamed into place, so concurrent workers
+    at worst both convert and one rename wins.
+
+    Raises:
+        LLMConfigError: Unknown type, or llama.cpp could not convert the file.
+    """
+    if quant not in QUANT_TYPES:
+        raise LLMConfigError(f"quantize must be one of {QUANT_TYPES}, got {quant!r}")
+    lc = _import_llama_cpp()
+    out_dir = cache_dir or default_cache_dir()
+    dst = out_dir / f"{src.name.removesuffix('.gguf')}.{quant}.gguf"
+    if dst.is_file() and dst.stat().st_mtime >= src.stat().st_mtime:
+        return dst
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f"{dst.name}.{os.getpid()}.tmp")
+    params = lc.llama_model_quantize_default_params()
+    params.ftype = getattr(lc, _FTYPE_NAMES[quant])
+    params.allow_requantize = True
+    params.nthread = n_threads
+    llama_log = logging.getLogger("llama-cpp-python")  # llama.cpp's C log goes through it
+    level = llama_log.level
+    llama_log.setLevel(logging.ERROR)
+    try:
+        rc = lc.llama_model_quantize(str(src).encode(), str(tmp).encode(), ctypes.byref(params))
+    finally:
+        llama_log.setLevel(level)
+    if rc != 0 or not tmp.is_file():
+        tmp.unlink(missing_ok=True)
+        raise LLMConfigError(f"llama.cpp could not convert {src.name} to {quant} (code {rc})")
+    os.replace(tmp, dst)
+    _log.info("re-quantised %s to %s", src.name, dst)
+    return dst
 
 
 def default_n_threads() -> int:
@@ -286,6 +346,9 @@ class LlamaCppClient(BaseLLMClient):
         cache_system_prompt: Keep the state after each system prompt (see module docstring).
         max_cached_prompts: How many system-prompt states to keep (LRU).
         jump_forward: Append text a grammar forces without sampling it (see module docstring).
+        quantize: Run a re-quantised copy (:data:`QuantType`) for speed; ``None`` runs the file
+            as is. The model id then gets a ``+q4_0``-style suffix.
+        cache_dir: Where re-quantised copies go (default :func:`default_cache_dir`).
         on_truncated: Truncation policy (see :class:`BaseLLMClient`).
 
     Raises:
@@ -297,14 +360,19 @@ class LlamaCppClient(BaseLLMClient):
                  model_id: str | None = None, n_ctx: int = 4096, n_threads: int | None = None,
                  n_batch: int = 512, cache_system_prompt: bool = True,
                  max_cached_prompts: int = 4, jump_forward: bool = True,
+                 quantize: QuantType | None = None, cache_dir: str | os.PathLike[str] | None = None,
                  on_truncated: TruncationPolicy = "raise") -> None:
         path = embedded_model_path() if model_path is None else Path(model_path)
-        super().__init__(model_id or path.name.removesuffix(".gguf"), on_truncated)
         if not path.is_file():
             raise LLMConfigError(f"GGUF model file not found: {path}")
+        default_id = path.name.removesuffix(".gguf") + (f"+{quantize}" if quantize else "")
+        super().__init__(model_id or default_id, on_truncated)
         self._lc = _import_llama_cpp()
-        self.model_path = path
         self.n_threads = n_threads or default_n_threads()
+        if quantize is not None:
+            path = quantized_copy(path, quantize, Path(cache_dir) if cache_dir else None,
+                                  self.n_threads)
+        self.model_path = path
         self.cache_system_prompt = cache_system_prompt
         self.jump_forward = jump_forward
         self._jump: _JumpTables | None = None
