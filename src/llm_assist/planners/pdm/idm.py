@@ -125,13 +125,17 @@ def idm_step(
     if clamp_desired_gap:
         s_star = np.maximum(s_star, 0.0)
     gap = np.maximum(lead_progress_m - progress_m - lead_rear_length_m, min_gap_m)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ratio = v / target_velocity_mps
-        # v0 = 0 (the reference divides by zero): standing still is the free-road equilibrium
-        # (ratio 1), any motion brakes fully.
-        ratio = np.where(target_velocity_mps > 0, ratio, np.where(v == 0, 1.0, np.inf))
-        dv = accel_max_mps2 * (1.0 - ratio**exponent - (s_star / gap) ** 2)
-    dv = np.clip(dv, -decel_max_mps2, accel_max_mps2)
+    if np.all(target_velocity_mps > 0):
+        free = (v / target_velocity_mps) ** exponent
+    else:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            # v0 = 0 (the reference divides by zero): standing still is the free-road
+            # equilibrium (ratio 1), any motion brakes fully.
+            ratio = np.where(target_velocity_mps > 0, v / target_velocity_mps,
+                             np.where(v == 0, 1.0, np.inf))
+            free = ratio**exponent
+    dv = accel_max_mps2 * (1.0 - free - (s_star / gap) ** 2)
+    dv = np.minimum(np.maximum(dv, -decel_max_mps2), accel_max_mps2)
     new_v = v + dt_s * dv
     if clamp_velocity:
         new_v = np.maximum(new_v, 0.0)
