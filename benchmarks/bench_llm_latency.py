@@ -11,8 +11,9 @@ description: ~1.5k prompt tokens in all, ~100 reply tokens. Measured on ``--thre
 
 Each is run unconstrained (``max_tokens=100``) and with the PAR grammar (where text the grammar
 forces is appended without sampling: ``sampled`` counts the tokens that were sampled). The target is <= 3 s
-for a cached query. On shared virtual machines the hypervisor may steal CPU time; the script
-prints the steal fraction seen during the run (from /proc/stat) next to the numbers.
+for a cached query. On a machine shared with other busy processes wall times inflate (llama.cpp's
+spinning threads stall when they lose their core), so the script also prints the CPU time of
+each call and how much CPU other processes and the hypervisor took during the run.
 
 Run: ``python benchmarks/bench_llm_latency.py [--threads 2] [--repeats 3] [--quantize q4_0]``.
 """
@@ -113,17 +114,19 @@ class Run:
     completion_tokens: int
     evaluated_tokens: int
     sampled_tokens: int
+    cpu_s: float
 
 
 def timed(client: LlamaCppClient, system: str, user: str, params: SamplingParams,
           constraint: OutputConstraint | None) -> Run:
     before = client.prefix_stats["prompt_tokens_evaluated"]
     sampled = client.decode_stats["sampled"]
+    cpu = time.process_time()
     (c,) = client.complete([ChatMessage.system(system), ChatMessage.user(user)], params,
                            constraint)
     return Run(c.latency_s, c.prompt_tokens, c.completion_tokens,
                client.prefix_stats["prompt_tokens_evaluated"] - before,
-               client.decode_stats["sampled"] - sampled)
+               client.decode_stats["sampled"] - sampled, time.process_time() - cpu)
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,13 +189,13 @@ def main() -> int:
     ]
     rows: list[tuple[str, str, Run]] = []
     print(f"{'reply':<12} {'case':<9} {'latency_s':>9} {'prompt':>7} {'evaluated':>9} "
-          f"{'reply_tok':>9} {'sampled':>7}", flush=True)
+          f"{'reply_tok':>9} {'sampled':>7} {'cpu_s':>6}", flush=True)
 
     def record(name: str, case: str, run: Run) -> None:
         rows.append((name, case, run))
         print(f"{name:<12} {case:<9} {run.latency_s:>9.2f} {run.prompt_tokens:>7} "
-              f"{run.evaluated_tokens:>9} {run.completion_tokens:>9} {run.sampled_tokens:>7}",
-              flush=True)
+              f"{run.evaluated_tokens:>9} {run.completion_tokens:>9} {run.sampled_tokens:>7} "
+              f"{run.cpu_s:>6.2f}", flush=True)
 
     for m, (name, params, constraint) in enumerate(modes):
         main_sys = system_prompt(f"main {m}", args.system_tokens, client)
