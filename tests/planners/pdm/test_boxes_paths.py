@@ -11,10 +11,8 @@ from llm_assist.core.vehicle import PACIFICA
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
     box_corners_from_rear_axle,
-    box_distance,
     box_distance_scalar,
     boxes_intersect,
-    close_pairs,
     overlapping_aabb_pairs,
     segment_intersects_box,
 )
@@ -49,7 +47,6 @@ def test_box_predicates_equal_shapely() -> None:
     np.testing.assert_array_equal(boxes_intersect(ca, cb), want_hit)
     want_d = shapely.distance(sa, sb)
     np.testing.assert_allclose(a.distance(b), want_d, atol=1e-12)
-    np.testing.assert_allclose(box_distance(ca, cb), want_d, atol=1e-12)
     scalar = [box_distance_scalar(pa[i, 0], pa[i, 1], np.cos(pa[i, 2]), np.sin(pa[i, 2]),
                                   la[i] / 2, wa[i] / 2, pb[i, 0], pb[i, 1], np.cos(pb[i, 2]),
                                   np.sin(pb[i, 2]), lb[i] / 2, wb[i] / 2) for i in range(300)]
@@ -72,10 +69,7 @@ def test_broad_phases_find_every_overlap() -> None:
     i, j = overlapping_aabb_pairs(a, layer_a, b, layer_b)
     got = set(zip(i.tolist(), j.tolist(), strict=True))
     assert set(zip(*np.nonzero(truth), strict=True)) <= got
-    ci, cj = close_pairs(pa[:, :2], np.hypot(2.588, 1.1485), layer_a, pb[:, :2],
-                         np.hypot(lb, wb) / 2, layer_b)
-    assert set(zip(*np.nonzero(truth), strict=True)) <= set(zip(ci.tolist(), cj.tolist(),
-                                                                 strict=True))
+
 
 
 def _wiggly_path(seed: int, duplicates: bool = True) -> PDMPath:

@@ -82,8 +82,9 @@ def test_buffer_leak_flag_changes_only_leads_of_later_proposals() -> None:
     assert a.scores.total.shape == b.scores.total.shape
 
 
-def test_scalar_extension_equals_vectorised_stepping() -> None:
+def test_scalar_extension_equals_vectorised_stepping(monkeypatch: pytest.MonkeyPatch) -> None:
     from llm_assist.planners.pdm import planner as planner_module
+    from llm_assist.planners.pdm import proposals as proposals_module
 
     captured = {}
     original = planner_module.ProposalGenerator
@@ -99,6 +100,7 @@ def test_scalar_extension_equals_vectorised_stepping() -> None:
         _planner().evaluate(inp)
     finally:
         planner_module.ProposalGenerator = original
+    monkeypatch.setattr(proposals_module, "SCALAR_LEAD_ROWS", 0)  # numpy lead search for g2
     for best in (0, 4, 12):
         g1 = original(*captured["args"])
         g1.rollout()
@@ -226,3 +228,26 @@ def test_paper_sweep_8505_proposals() -> None:
     r = evaluate_sweep(pl, planner_input(ego_state(60.0), traffic(50, 60.0, seed=1)))
     assert len(r.scores.total) == 8505 and 0 <= r.best_index < 8505
     assert np.all(np.isfinite(r.trajectory.states))
+
+
+@pytest.mark.parametrize("leak", [True, False])
+def test_scalar_and_vectorised_lead_search_agree(leak: bool, monkeypatch: pytest.MonkeyPatch
+                                                 ) -> None:
+    from llm_assist.planners.pdm import proposals as proposals_module
+
+    cfg = FAITHFUL.with_quirks(lead_buffer_leak=leak)
+    road = straight_road(signalised=True)
+    objs = traffic(40, 170.0, seed=11, n_cones=5)
+    inp = planner_input(ego_state(170.0), objs, {"c0": TrafficLightStatus.RED})
+
+    def run() -> np.ndarray:
+        pl = PDMClosedPlanner(cfg)
+        pl.initialize(road.initialization())
+        r = pl.evaluate(inp)
+        return np.concatenate([r.simulated.ravel(), r.scores.total])
+
+    monkeypatch.setattr(proposals_module, "SCALAR_LEAD_ROWS", 64)
+    scalar = run()
+    monkeypatch.setattr(proposals_module, "SCALAR_LEAD_ROWS", 0)
+    vector = run()
+    np.testing.assert_allclose(scalar, vector, atol=1e-8)

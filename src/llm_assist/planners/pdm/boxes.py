@@ -4,11 +4,13 @@ Every ego pose and every tracked object is an oriented rectangle, so the shapely
 PDM-Closed evaluates on them (``intersects``, polygon ``distance``, bumper-segment
 ``intersects``) reduce to closed-form tests that numpy evaluates over whole batches:
 
-* :func:`boxes_intersect` - separating-axis test (touching counts as intersecting, as shapely);
-* :func:`box_distance` - 0 if the boxes intersect, else the smallest vertex-to-edge distance;
-* :func:`segment_intersects_box` - separating-axis test of a segment against a box;
-* :func:`close_pairs` - broad phase: index pairs whose bounding circles overlap, grouped by a
-  integer "layer" (the forecast time) without forming the full cross product.
+* :class:`OrientedBoxes` - batches of rectangles as centre, axis and half sizes, with the
+  separating-axis test (touching counts as intersecting, as shapely) and the box distance (0 if
+  the boxes intersect, else the smallest corner-to-box distance); :func:`box_distance_scalar`
+  is the same distance in plain floats;
+* :func:`boxes_intersect`, :func:`segment_intersects_box` - separating-axis tests on corners;
+* :func:`overlapping_aabb_pairs` - broad phase: index pairs of boxes on the same integer "layer"
+  (the forecast time) whose bounds overlap, found with a uniform grid.
 
 Corners are ``(..., 4, 2)`` in the order FL, RL, RR, FR (``BoxCorner``).
 """
@@ -27,12 +29,9 @@ IntArray = npt.NDArray[np.intp]
 __all__ = [
     "OrientedBoxes",
     "box_corners_from_rear_axle",
-    "box_distance",
     "box_distance_scalar",
     "boxes_intersect",
-    "close_pairs",
     "overlapping_aabb_pairs",
-    "point_segment_distance",
     "segment_intersects_box",
 ]
 
@@ -199,85 +198,6 @@ def segment_intersects_box(p0: FloatArray, p1: FloatArray, box: FloatArray) -> B
     for i, j in ((0, 1), (1, 2)):
         sep |= _separated_on(box[..., j, :] - box[..., i, :], seg, box)
     return ~sep
-
-
-def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance from points ``p`` to segments ``a -> b`` (all ``(..., 2)``, broadcast)."""
-    ab = b - a
-    ap = p - a
-    denom = np.sum(ab * ab, -1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.where(denom > 0, np.sum(ap * ab, -1) / denom, 0.0)
-    t = np.clip(t, 0.0, 1.0)
-    q = a + t[..., None] * ab
-    return np.sqrt(np.sum((p - q) ** 2, -1))
-
-
-def box_distance(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Euclidean distance between boxes ``(..., 4, 2)`` (0 where they intersect)."""
-    a, b = np.broadcast_arrays(a, b)
-    nxt = [1, 2, 3, 0]
-    # Vertices of one box against the 4 edges of the other, both ways: (..., 4 vertices, 4 edges).
-    d1 = point_segment_distance(a[..., :, None, :], b[..., None, :, :], b[..., None, nxt, :])
-    d2 = point_segment_distance(b[..., :, None, :], a[..., None, :, :], a[..., None, nxt, :])
-    dist = np.minimum(d1.min((-1, -2)), d2.min((-1, -2)))
-    return np.where(boxes_intersect(a, b), 0.0, dist)
-
-
-def close_pairs(
-    xy_a: FloatArray,
-    radius_a: FloatArray | float,
-    layer_a: npt.NDArray[np.integer],
-    xy_b: FloatArray,
-    radius_b: FloatArray,
-    layer_b: npt.NDArray[np.integer],
-) -> tuple[IntArray, IntArray]:
-    """Index pairs ``(i, j)`` with ``layer_a[i] == layer_b[j]`` and overlapping bounding circles.
-
-    A sort-and-sweep along x: both sets are keyed by ``x + layer * stride`` with a stride wider
-    than the scene, so a window search in the sorted ``b`` keys only meets the same layer. The
-    result is conservative (circles), never misses a touching pair, and costs
-    ``O((A + B) log B + pairs)`` instead of ``O(A B)``.
-
-    Args:
-        xy_a: ``(A, 2)`` centres.
-        radius_a: ``(A,)`` or scalar bounding radii.
-        layer_a: ``(A,)`` integer layers (e.g. forecast map index).
-        xy_b: ``(B, 2)`` centres.
-        radius_b: ``(B,)`` bounding radii.
-        layer_b: ``(B,)`` integer layers.
-
-    Returns:
-        ``(i, j)`` index arrays, ordered by ``i`` then by ``b``'s x.
-    """
-    empty = np.zeros(0, np.intp)
-    if len(xy_a) == 0 or len(xy_b) == 0:
-        return empty, empty
-    ra = np.broadcast_to(np.asarray(radius_a, np.float64), (len(xy_a),))
-    rb = np.asarray(radius_b, np.float64)
-    x0 = min(xy_a[:, 0].min(), xy_b[:, 0].min())
-    span = max(xy_a[:, 0].max(), xy_b[:, 0].max()) - x0
-    reach = float(ra.max() + rb.max()) + 1.0
-    stride = span + 4.0 * reach
-    key_b = (xy_b[:, 0] - x0) + layer_b * stride
-    order = np.argsort(key_b, kind="stable")
-    kb = key_b[order]
-    key_a = (xy_a[:, 0] - x0) + layer_a * stride
-    lo = np.searchsorted(kb, key_a - reach, side="left")
-    hi = np.searchsorted(kb, key_a + reach, side="right")
-    counts = hi - lo
-    total = int(counts.sum())
-    if total == 0:
-        return empty, empty
-    i = np.repeat(np.arange(len(xy_a)), counts)
-    # Position within each window: running index minus the window's start offset.
-    starts = np.cumsum(counts) - counts
-    j_sorted = lo[i] + (np.arange(total) - starts[i])
-    j = order[j_sorted]
-    keep = layer_a[i] == layer_b[j]
-    d2 = np.sum((xy_a[i] - xy_b[j]) ** 2, -1)
-    keep &= d2 <= (ra[i] + rb[j]) ** 2 + 1e-9
-    return i[keep], j[keep]
 
 
 def overlapping_aabb_pairs(

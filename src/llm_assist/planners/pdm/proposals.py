@@ -119,6 +119,13 @@ class Rollout:
     num_steps: int
 
 
+SCALAR_LEAD_ROWS = 4
+"""Up to this many proposals the lead search runs in plain floats (numpy above; measured
+break-even: plain floats cost ~50 us per proposal, numpy ~0.4 ms per step)."""
+
+_FREE, _BOX, _RED = 0, 1, 2  # lead kinds of the scalar search
+
+
 @dataclass(eq=False)
 class _PathLeads:
     """Lead candidates of one path at one step (boxes first, then red lights)."""
@@ -126,6 +133,13 @@ class _PathLeads:
     box_idx: IntArray  # (C,) index into the forecast boxes, -1 for red lights
     red_idx: IntArray  # (C,) index into the red lights, -1 for boxes (may be empty: no lights)
     progress: FloatArray  # (C,) projection of the candidate's centroid on the path
+    _lists: tuple[list[float], list[int]] | None = None
+
+    def lists(self) -> tuple[list[float], list[int]]:
+        """``(progress, box_idx)`` as Python lists (cached)."""
+        if self._lists is None:
+            self._lists = (self.progress.tolist(), self.box_idx.tolist())
+        return self._lists
 
 
 @dataclass(eq=False)
@@ -261,51 +275,92 @@ class ProposalGenerator:
 
     def _lead_one(self, p: int, t: int, x_e: float) -> tuple[float, float, float]:
         """Lead (progress, speed, rear length) of one proposal on path ``p`` at step ``t``."""
+        kind, x, v = self._lead_scalar(p, t, x_e)
+        if kind == _FREE:
+            return x, 0.0, self.vehicle.half_length_m
+        return x, v if kind == _BOX else 0.0, 0.0
+
+    @cached_property
+    def _objects(self) -> tuple[list[float], ...]:
+        """Per-box data as Python lists for the scalar lead search."""
         fc = self.forecast
+        return tuple(a.tolist() for a in (
+            fc.centers[:, 0], fc.centers[:, 1], fc.dxy[:, 0], fc.dxy[:, 1], fc.cos_h, fc.sin_h,
+            fc.half_lengths, fc.half_widths, fc.radii, np.where(fc.is_agent, fc.speeds, 0.0),
+            fc.headings))
+
+    def _lead_scalar(self, p: int, t: int, x_e: float) -> tuple[int, float, float]:
+        """Nearest object ahead in plain floats: ``(kind, lead progress, lead speed)``.
+
+        ``kind`` is ``_FREE`` (nothing ahead; progress = path length), ``_BOX`` (an object;
+        speed = its speed along the ego heading, 0 for static objects) or ``_RED`` (a red light,
+        which writes no speed). Follows :meth:`_update_leads` exactly.
+        """
         veh = self.vehicle
         cand = self._lead_candidates(p, t)
-        ahead = [i for i, s in enumerate(cand.progress.tolist()) if s > x_e]
+        prog, boxes = cand.lists()
+        ahead = [i for i, s in enumerate(prog) if s > x_e]
         if not ahead:
-            return float(self._path_len[p]), 0.0, veh.half_length_m
+            return _FREE, float(self._path_len[p]), 0.0
+        cx_l, cy_l, dx_l, dy_l, cos_l, sin_l, hl_l, hw_l, r_l, sp_l, hd_l = self._objects
         ex, ey, eh = self.proposals.paths[p].interpolate_one(x_e)
         ec, es = math.cos(eh), math.sin(eh)
         cx, cy = ex + veh.rear_axle_to_center_m * ec, ey + veh.rear_axle_to_center_m * es
-        t_s = float(fc.sample_time_s(t))
-        boxes = cand.box_idx.tolist()
+        t_s = float(self.forecast.sample_time_s(t))
         # Centre-distance bounds prune boxes that cannot be the nearest.
         near: list[tuple[int, float, float, float]] = []
         upper = math.inf
         for i in ahead:
             b = boxes[i]
             if b >= 0:
-                ox = float(fc.centers[b, 0] + t_s * fc.dxy[b, 0])
-                oy = float(fc.centers[b, 1] + t_s * fc.dxy[b, 1])
+                ox, oy = cx_l[b] + t_s * dx_l[b], cy_l[b] + t_s * dy_l[b]
                 cd = math.hypot(ox - cx, oy - cy)
                 upper = min(upper, cd)
                 near.append((i, cd, ox, oy))
         dist: dict[int, float] = {}
         for i, cd, ox, oy in near:
             b = boxes[i]
-            if cd - self._ego_radius - float(fc.radii[b]) <= upper + 1e-9:
-                dist[i] = box_distance_scalar(
-                    cx, cy, ec, es, veh.half_length_m, veh.half_width_m, ox, oy,
-                    float(fc.cos_h[b]), float(fc.sin_h[b]), float(fc.half_lengths[b]),
-                    float(fc.half_widths[b]))
+            if cd - self._ego_radius - r_l[b] <= upper + 1e-9:
+                dist[i] = box_distance_scalar(cx, cy, ec, es, veh.half_length_m,
+                                              veh.half_width_m, ox, oy, cos_l[b], sin_l[b],
+                                              hl_l[b], hw_l[b])
         reds = [i for i in ahead if boxes[i] < 0]
         if reds:
             _, ego_c = box_corners_from_rear_axle(np.array([ex, ey, eh]),
                                                   veh.rear_axle_to_center_m, veh.half_length_m,
                                                   veh.half_width_m)
-            polys = fc.red_light_polygons[cand.red_idx[reds]]
+            polys = self.forecast.red_light_polygons[cand.red_idx[reds]]
             for i, d in zip(reds, shapely.distance(shapely.Polygon(ego_c), polys).tolist(),
                             strict=True):
                 dist[i] = d
         best = min(sorted(dist), key=dist.__getitem__)  # first minimum in candidate order
         b = boxes[best]
-        speed = 0.0
-        if b >= 0 and fc.is_agent[b]:
-            speed = float(fc.speeds[b]) * math.cos(float(fc.headings[b]) - eh)
-        return x_e + dist[best], speed, 0.0
+        if b < 0:
+            return _RED, x_e + dist[best], 0.0
+        return _BOX, x_e + dist[best], sp_l[b] * math.cos(hd_l[b] - eh)
+
+    def _update_leads_scalar(self, t: int, rows: slice, lat_local: IntArray) -> None:
+        """:meth:`_update_leads` for a few rows, in plain floats (cheaper than numpy there)."""
+        start = rows.start or 0
+        x_e = self._x[t - 1, rows].tolist()
+        lat = self._lat[rows].tolist()
+        groups = lat_local.tolist()
+        leak = self.quirks.lead_buffer_leak
+        half = self.vehicle.half_length_m
+        vec = [0.0, 0.0, 0.0]
+        prev_group = None
+        for j, (x, p, g) in enumerate(zip(x_e, lat, groups, strict=True)):
+            if not leak or g != prev_group:
+                vec = [0.0, 0.0, 0.0]  # a fresh shared vector per path (per row without leak)
+                prev_group = g
+            kind, lx, lv = self._lead_scalar(p, t, x)
+            vec[0] = lx
+            if kind == _BOX:
+                vec[1] = lv
+            elif kind == _FREE:
+                vec[2] = half
+            r = start + j
+            self._lx[t, r], self._lv[t, r], self._lr[t, r] = vec
 
     # --------------------------------------------------------------------------- stepping
     def _step(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray) -> None:
@@ -482,6 +537,9 @@ class ProposalGenerator:
     def _update_leads(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray
                       ) -> None:
         """Lead states at step ``t`` for ``rows`` (spec §4.4)."""
+        if len(lat_local) <= SCALAR_LEAD_ROWS:
+            self._update_leads_scalar(t, rows, lat_local)
+            return
         fc = self.forecast
         veh = self.vehicle
         x_e = self._x[t - 1, rows]

@@ -10,7 +10,7 @@ drivable-area map, route lanes, centerline, map). It evaluates
 
 and aggregates ``score = prod(multiplicative) * (5 progress + 5 ttc + 2 comfort) / 12``.
 
-Collision and TTC checks are vectorised: a broad phase over bounding circles, exact box tests,
+Collision and TTC checks are vectorised: a grid broad phase over box bounds, exact box tests,
 and the reference's per-track ignore lists reduced to one rule. A track that an ego polygon
 overlaps is classified at its *first* overlap (in time, then projection order); an at-fault first
 overlap scores, any other puts the track on the proposal's ignore list. Later overlaps of the same
