@@ -8,7 +8,9 @@ call and LLM time per step, beside PDM-Closed.
 ``--llm scripted`` answers every PAR query with a fixed reply, by default a cycle of three
 plausible edits (slower, wider offsets, more cautious following) so the loop and the choice are
 exercised; ``--llm embedded`` runs the in-process SmolLM2-135M model (slow on CPU: use few
-scenarios and iterations).
+scenarios and iterations). ``--preset improved`` adds the stuck / brake triggers and the joint
+comparison. "llm ms/step" is LLM latency for the LLM planners and the whole search loop
+(PDM evaluations included) for search_assist.
 """
 
 from __future__ import annotations
@@ -53,23 +55,29 @@ def truncate(sc: Scenario, iterations: int | None) -> Scenario:
                                           status=sc.traffic_lights.status[:n]))
 
 
-def build(name: str, llm: str, max_queries: int) -> Planner:
+THREADS: dict[str, int | None] = {"n": None}
+
+
+def build(name: str, llm: str, max_queries: int, preset: str | None) -> Planner:
     cfg: dict[str, Any] = {"max_queries": max_queries}
     if name == "pdm_closed":
         return PDMClosedPlanner()
     if name == "search_assist":
-        return make_search(config=cfg)
+        return make_search(preset=preset or "paper", config=cfg)
+    maker = make_par if name == "llm_assist_par" else make_unc
     if llm == "scripted":
         client = ScriptedClient.cycling(SCRIPTED_PAR if name == "llm_assist_par"
                                         else [SCRIPTED_UNC])
-        maker = make_par if name == "llm_assist_par" else make_unc
-        return maker(llm=client, preset="paper", config=cfg)
-    maker = make_par if name == "llm_assist_par" else make_unc
-    return maker(llm=LLMConfig.preset(llm), config=cfg)
+        return maker(llm=client, preset=preset or "paper", config=cfg)
+    llm_cfg = LLMConfig.preset(llm)
+    if THREADS["n"] is not None and llm_cfg.backend == "llamacpp":
+        llm_cfg = llm_cfg.replace(n_threads=THREADS["n"])
+    return maker(llm=llm_cfg, preset=preset, config=cfg)
 
 
-def run_one(name: str, sc: Scenario, llm: str, max_queries: int) -> dict[str, Any]:
-    planner = build(name, llm, max_queries)
+def run_one(name: str, sc: Scenario, llm: str, max_queries: int,
+            preset: str | None = None) -> dict[str, Any]:
+    planner = build(name, llm, max_queries, preset)
     t0 = time.perf_counter()
     result = run_simulation(sc, planner, mode="nonreactive")
     wall = time.perf_counter() - t0
@@ -104,7 +112,10 @@ def main() -> None:
     ap.add_argument("--llm", default="scripted")
     ap.add_argument("--max-queries", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preset", default=None, help="AssistConfig preset (paper / improved / ...)")
+    ap.add_argument("--threads", type=int, default=None, help="CPU threads of a local model")
     args = ap.parse_args()
+    THREADS["n"] = args.threads
     known = set(builtin_types.GENERATORS)
     if args.types == "all":
         types = [t for t in (*SCENARIO_TYPES, *HARD_TYPES) if t in known]
@@ -120,7 +131,7 @@ def main() -> None:
         for i in range(args.per_type):
             sc = truncate(generate_scenario(stype, i, args.seed), args.iterations)
             for name in planners:
-                row = run_one(name, sc, args.llm, args.max_queries)
+                row = run_one(name, sc, args.llm, args.max_queries, args.preset)
                 rows.append(row)
                 print(f"{stype:58s} {name:15s} score {row['score']:.3f} calls "
                       f"{row['calls']:3d}/{row['steps']} queries {row['queries']:3d} chosen "

@@ -190,7 +190,7 @@ def diagnosis(outcome: PDMOutcome) -> str:
     bad = [f"{k}={v:.2f}" for k, v in m.items() if v < 1.0]
     text = (f"best proposal {outcome.scores.best_index} scores "
             f"{outcome.scores.best_score:.2f}")
-    text += "; low sub-scores: " + ", ".join(bad) if bad else "; no sub-score below 1"
+    text += ("; low sub-scores: " + ", ".join(bad)) if bad else "; no sub-score below 1"
     if outcome.scores.emergency_brake:
         text += "; the emergency brake fired"
     return text
