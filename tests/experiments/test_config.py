@@ -162,3 +162,28 @@ def test_scenario_set_names_default_and_must_be_unique(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="names must be unique"):
         ExperimentConfig("x", (PlannerSpec("idm"),),
                          scenarios=(ScenarioSetSpec(), ScenarioSetSpec()))
+
+
+def test_llm_configs_share_the_cache_and_check_keys(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from llm_assist.experiments.config import LLMSpec
+    from llm_assist.experiments.runner import llm_configs
+    from llm_assist.experiments.store import ResultsStore
+
+    cfg = ExperimentConfig("x", (PlannerSpec("llm_assist_par", label="PAR"),
+                                 PlannerSpec("llm_assist_unc", label="GPT", llm="openai"),
+                                 PlannerSpec("pdm_closed")),
+                           llm=LLMSpec(preset="embedded"))
+    store = ResultsStore.create_or_open(tmp_path / "res", cfg)
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    with pytest.raises(ConfigError, match="OPENAI_API_KEY"):
+        llm_configs(cfg, store, workers=2)
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test-not-a-real-key")
+    got = llm_configs(cfg, store, workers=2)
+    assert set(got) == {None, "openai"}  # PDM-Closed needs none
+    assert got[None].backend == "llamacpp" and got["openai"].backend == "openai"
+    assert got[None].cache_path == got["openai"].cache_path == str(store.default_cache_path)
+    assert got[None].n_threads is not None and got[None].n_threads >= 1
+    replay = cfg.replace(llm=LLMSpec(preset="embedded", cache_mode="replay"))
+    monkeypatch.delenv("OPENAI_API_KEY")
+    assert llm_configs(replay, store, workers=1)["openai"].cache_mode == "replay"  # no key needed

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from llm_assist.experiments.config import ExperimentConfig
 
 __all__ = ["register"]
 
@@ -17,16 +20,16 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def _resolve_config(spec: str):  # type: ignore[no-untyped-def]
-    """A preset name or a config file -> (config, preset or None)."""
+def _resolve_config(spec: str) -> ExperimentConfig:
+    """The config a ``--config`` value names: a preset or a file."""
     from llm_assist.experiments.config import load_config
     from llm_assist.experiments.presets import PRESETS
 
     if spec in PRESETS:
-        return PRESETS[spec].config, PRESETS[spec]
+        return PRESETS[spec].config
     p = Path(spec)
     if p.suffix.lower() in (".toml", ".yaml", ".yml", ".json") or p.exists():
-        return load_config(p), None
+        return load_config(p)
     raise typer.BadParameter(f"{spec!r} is neither a config file nor a preset "
                              f"({', '.join(PRESETS)})", param_hint="--config")
 
@@ -90,8 +93,8 @@ def benchmark(
         raise _fail("--config and --out are required (see --list for presets)")
     console = Console()
     try:
-        cfg, _ = _resolve_config(config)
-        changes: dict[str, object] = {}
+        cfg = _resolve_config(config)
+        changes: dict[str, Any] = {}
         if llm is not None:
             changes["llm"] = LLMSpec(preset=llm, overrides={}, cache_mode=cfg.llm.cache_mode,
                                      cache_path=cfg.llm.cache_path)
@@ -106,7 +109,7 @@ def benchmark(
 
             sets = []
             for s in cfg.scenarios:
-                kw: dict[str, object] = {}
+                kw: dict[str, Any] = {}
                 if per_type is not None:
                     kw["per_type"] = per_type
                 if limit is not None:

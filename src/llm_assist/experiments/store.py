@@ -167,8 +167,13 @@ class ResultsStore:
         return store
 
     def _write_metadata(self, config: ExperimentConfig) -> None:
+        """Write ``experiment.json``; versions of earlier runs that differ are kept."""
         path = self.root / _META
         old = self.metadata() if path.exists() else {}
+        versions = package_versions()
+        history = list(old.get("earlier_versions", []))
+        if old.get("versions") and old["versions"] != versions and old["versions"] not in history:
+            history.append(old["versions"])
         meta = {
             "format": "llm-assist-results",
             "version": 1,
@@ -177,10 +182,8 @@ class ResultsStore:
             "config": config.to_dict(),
             "created": old.get("created", _now_iso()),
             "updated": _now_iso(),
-            "versions": package_versions(),
-            "previous_versions": (old.get("previous_versions", []) + [old["versions"]]
-                                  if old.get("versions") and old["versions"]
-                                  != package_versions() else old.get("previous_versions", [])),
+            "versions": versions,
+            "earlier_versions": history,
         }
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps(meta, indent=2, sort_keys=True), encoding="utf-8")

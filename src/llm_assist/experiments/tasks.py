@@ -199,7 +199,10 @@ def expand_tasks(config: ExperimentConfig, scenarios: Iterable[ScenarioRef], *,
                  llm_configs: dict[str | None, Any] | None = None,
                  history_dir: str | Path | None = None,
                  log_dir: str | Path | None = None) -> list[Task]:
-    """Every task of an experiment, in a stable order (planner, mode, scenario, seed).
+    """Every task of an experiment, in a stable order: scenario, mode, planner, seed.
+
+    Scenario-major order keeps the planners of a scenario together, so a partial run already
+    holds complete paired comparisons and the ETA mixes slow and fast planners.
 
     Args:
         config: The experiment.
@@ -211,11 +214,11 @@ def expand_tasks(config: ExperimentConfig, scenarios: Iterable[ScenarioRef], *,
     refs = list(scenarios)
     llm_configs = llm_configs or {}
     tasks = []
-    for planner in config.planners:
-        llm = llm_configs.get(planner.llm) if uses_llm(planner) else None
-        seeds: tuple[int | None, ...] = config.seeds if planner.is_seeded else (None,)
+    for ref in refs:
         for mode in config.modes:
-            for ref in refs:
+            for planner in config.planners:
+                llm = llm_configs.get(planner.llm) if uses_llm(planner) else None
+                seeds: tuple[int | None, ...] = config.seeds if planner.is_seeded else (None,)
                 for seed in seeds:
                     t = Task(config.name, planner, mode, ref, seed, llm, config.timeout_s)
                     tid = t.task_id
