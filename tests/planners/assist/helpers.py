@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -152,9 +153,10 @@ class RaisingClient(BaseLLMClient):
     """Raises the given error on every call (or only with a constraint)."""
 
     def __init__(self, error: LLMError, only_with_constraint: bool = False,
-                 reply: str = "") -> None:
+                 reply: str = "", delay_s: float = 0.0) -> None:
         super().__init__("raising")
         self.error = error
+        self.delay_s = delay_s
         self.only_with_constraint = only_with_constraint
         self.reply = reply
         self.requests: list[LLMRequest] = []
@@ -163,6 +165,7 @@ class RaisingClient(BaseLLMClient):
         self.requests.append(request)
         if self.only_with_constraint and request.constraint is None:
             return [RawCompletion(self.reply, "stop")] * request.n
+        time.sleep(self.delay_s)
         raise self.error
 
 

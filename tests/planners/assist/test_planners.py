@@ -176,7 +176,7 @@ def test_select_rule() -> None:
 
 @pytest.mark.parametrize("stop", [True, False])
 def test_backend_timeout_pdm_stands(scenario: Scenario, stop: bool) -> None:
-    client = RaisingClient(LLMTimeoutError("too slow"))
+    client = RaisingClient(LLMTimeoutError("too slow"), delay_s=0.02)
     pdm = FakePDM(lambda a, pi: 0.5)
     p = par(client, pdm, scenario, stop_on_backend_error=stop)
     pi = planner_input(scenario, 4)
@@ -187,6 +187,8 @@ def test_backend_timeout_pdm_stands(scenario: Scenario, stop: bool) -> None:
     assert call["stop_reason"] == ("backend_error" if stop else "budget")
     assert "LLMTimeoutError" in call["queries"][0]["backend_error"]
     assert call["candidates"][1]["error"].startswith("LLMTimeoutError")
+    # A failed request still costs its wall time.
+    assert call["llm_time_s"] >= 0.02 * len(client.requests)
 
 
 def test_missing_backend_never_stops(scenario: Scenario) -> None:

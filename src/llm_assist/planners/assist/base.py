@@ -165,17 +165,23 @@ class QueryOutcome:
     candidate: Candidate | None = None
     query: QueryRecord | None = None
     stop: bool = False
+    llm_time_s: float | None = None  # None: the query's latency (0 for a shared batch request)
 
 
 @dataclass
 class Asked:
-    """One reply of a request, or why there is none (``fatal``: stop querying this step)."""
+    """One reply of a request, or why there is none (``fatal``: stop querying this step).
+
+    ``wall_s`` is the request's wall time, recorded for failed requests too (a timeout costs
+    its full timeout).
+    """
 
     text: str | None
     completion: Completion | None
     error: str | None
     fatal: bool
     constrained: bool
+    wall_s: float = 0.0
 
 
 def score_rows(scores: ProposalScores) -> list[ProposalRow]:
@@ -290,9 +296,18 @@ class AssistPlannerBase(Planner):
         client = self.client
         if client is None:
             return [Asked(None, None, f"backend unavailable: {self._client_error}", True,
-                           False)] * n
+                          False) for _ in range(n)]
         if not self._grammar_supported:
             constraint = None
+        t0 = time.perf_counter()
+        out = self._request(client, messages, iteration, query, constraint, n)
+        wall = time.perf_counter() - t0
+        for a in out:
+            a.wall_s = wall
+        return out
+
+    def _request(self, client: LLMClient, messages: Sequence[ChatMessage], iteration: int,
+                 query: int, constraint: OutputConstraint | None, n: int) -> list[Asked]:
         for _ in range(2):  # the second pass only after an unsupported constraint
             params = self._sampling(iteration, query, constraint)
             try:
@@ -306,17 +321,19 @@ class AssistPlannerBase(Planner):
                 # Parse what arrived: a block closed before the cut-off still counts.
                 out = [Asked(c.text, c, None, False, constraint is not None)
                        for c in exc.completions]
-                return out + [Asked(None, None, "truncated", False, False)] * (n - len(out))
+                return out + [Asked(None, None, "truncated", False, False)
+                              for _ in range(n - len(out))]
             except LLMReplyError as exc:
                 return [Asked(None, None, f"{type(exc).__name__}: {exc}", False,
-                               constraint is not None)] * n
+                              constraint is not None) for _ in range(n)]
             except LLMError as exc:
                 return [Asked(None, None, f"{type(exc).__name__}: {exc}", True,
-                               constraint is not None)] * n
+                              constraint is not None) for _ in range(n)]
             except Exception as exc:  # a backend bug must not stop the simulation either
                 _log.exception("%s: LLM client raised unexpectedly", self.name)
-                return [Asked(None, None, f"{type(exc).__name__}: {exc}", True, False)] * n
-        return [Asked(None, None, "no attempt made", True, False)] * n
+                return [Asked(None, None, f"{type(exc).__name__}: {exc}", True, False)
+                        for _ in range(n)]
+        return [Asked(None, None, "no attempt made", True, False) for _ in range(n)]
 
     def _ask_one(self, messages: Sequence[ChatMessage], iteration: int, query: int,
                  constraint: OutputConstraint | None) -> Asked:
@@ -333,7 +350,7 @@ class AssistPlannerBase(Planner):
             index=index, prompt_hash=prompt_hash(full),
             prompt=tuple(m.to_dict() for m in new), reply=asked.text,
             finish_reason=None if c is None else c.finish_reason,
-            latency_s=0.0 if c is None else c.latency_s,
+            latency_s=asked.wall_s if c is None else c.latency_s,
             prompt_tokens=0 if c is None else c.prompt_tokens,
             completion_tokens=0 if c is None else c.completion_tokens,
             model_id="" if c is None else c.model_id, cached=False if c is None else c.cached,
@@ -350,10 +367,12 @@ class AssistPlannerBase(Planner):
         queries: list[QueryRecord] = []
         stop_reason = "budget"
         t0 = time.perf_counter()
+        llm_time = 0.0
         for q in range(self.config.max_queries):
             out = propose(q, len(candidates))
             if out.query is not None:
                 queries.append(out.query)
+                llm_time += out.query.latency_s if out.llm_time_s is None else out.llm_time_s
             if out.candidate is not None:
                 candidates.append(out.candidate)
                 if not out.candidate.ok:
@@ -367,7 +386,8 @@ class AssistPlannerBase(Planner):
         if self.config.comparison == "joint" and len(candidates) > 1:
             candidates = self._joint(planner_input, decision, candidates)
         chosen = candidates[select(candidates)]
-        llm_time = sum(r.latency_s for r in queries) if queries else time.perf_counter() - t0
+        if not queries:  # search-assist: the whole loop (PDM evaluations included)
+            llm_time = time.perf_counter() - t0
         record = CallRecord(
             planner=self.name, step=planner_input.iteration, time_us=planner_input.now_us,
             trigger=tuple(decision.to_list()), system_prompt_hash=system_hash,

@@ -214,7 +214,8 @@ class LLMAssistPAR(ParameterSearchMixin):
                                  error=asked.error)
                 rec = self._query_record(q, messages, sent, asked, None, index)
                 pending = []
-                return QueryOutcome(cand, rec, stop=asked.fatal and cfg.stop_on_backend_error)
+                return QueryOutcome(cand, rec, stop=asked.fatal and cfg.stop_on_backend_error,
+                                    llm_time_s=0.0 if cfg.batch_queries and q else None)
             parsed = parse_par_reply(asked.text, cfg.parse)
             if parsed.ok:
                 cand = self.evaluate_args(planner_input, decision, parsed.values, index, q,
@@ -233,7 +234,7 @@ class LLMAssistPAR(ParameterSearchMixin):
                                   table=table)
                 pending = [ChatMessage.assistant(asked.text), ChatMessage.user(fb)]
                 messages.extend(pending)
-            return QueryOutcome(cand, rec)
+            return QueryOutcome(cand, rec, llm_time_s=0.0 if cfg.batch_queries and q else None)
 
         chosen = self._run_loop(planner_input, decision, cand0, propose, system.sha256)
         return chosen.trajectory if chosen.trajectory is not None else outcome0.trajectory
