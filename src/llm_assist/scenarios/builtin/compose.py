@@ -74,6 +74,7 @@ class Spec:
         ego_driver: The expert's behaviour.
         ego_holds: Scripted stops of the expert.
         ego_stop_signs: Stop signs on the expert's path ``(s_m, dwell_s)``.
+        ego_speed_scale: ``(time_s, factor)`` knots scaling the expert's desired speed.
         vehicles: Other driven vehicles.
         fixed: Pedestrians and static objects.
         light_ids: Signalised connector ids (columns of ``light_status``).
@@ -90,6 +91,7 @@ class Spec:
     ego_driver: Driver = CAREFUL
     ego_holds: tuple[Hold, ...] = ()
     ego_stop_signs: tuple[tuple[float, float], ...] = ()
+    ego_speed_scale: tuple[tuple[float, float], ...] = ()
     vehicles: list[Vehicle] = field(default_factory=list)
     fixed: list[FixedObject] = field(default_factory=list)
     light_ids: tuple[str, ...] = ()
@@ -342,7 +344,7 @@ def ego_vehicle(spec: Spec) -> Vehicle:
         v_mps=spec.ego_v_mps, driver=spec.ego_driver,
         light_stops=light_stops(spec.map, spec.ego.path, lanes), stop_signs=spec.ego_stop_signs,
         holds=spec.ego_holds, essential=True, center_offset_m=PACIFICA.rear_axle_to_center_m,
-        lanes=tuple(lanes),
+        lanes=tuple(lanes), speed_scale=spec.ego_speed_scale,
     )
 
 

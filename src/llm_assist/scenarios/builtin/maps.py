@@ -253,7 +253,7 @@ vertex."""
 
 
 def _single_polygon(geom: shapely.Geometry) -> shapely.Polygon:
-    geom = shapely.simplify(geom, SIMPLIFY_M, preserve_topology=True)
+    geom = shapely.simplify(geom, SIMPLIFY_M, preserve_topology=False)
     if not shapely.is_valid(geom):
         geom = shapely.make_valid(geom)
     if isinstance(geom, shapely.Polygon):

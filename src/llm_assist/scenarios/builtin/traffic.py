@@ -126,6 +126,8 @@ class Vehicle:
             (the ego's rear axle to centre, 0 for everything else).
         yield_to_pedestrians: Stops for pedestrians on its path.
         lanes: Lanes and connectors the path runs through (for conflicts).
+        speed_scale: ``(time_s, factor)`` knots scaling the desired speed over time (linear in
+            between, held outside; none: 1).
     """
 
     token: str
@@ -149,6 +151,7 @@ class Vehicle:
     center_offset_m: float = 0.0
     yield_to_pedestrians: bool = True
     lanes: tuple[str, ...] = ()
+    speed_scale: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -484,6 +487,12 @@ def simulate(
     lat_margin = np.array([veh.driver.lateral_margin_m for veh in vehicles])
     spawn_t = np.array([veh.spawn_s for veh in vehicles])
     ignore_conf = np.array([veh.ignore_conflicts for veh in vehicles])
+    times = np.arange(t_n) * dt_s
+    scale = np.ones((t_n, d_n))
+    for i, veh in enumerate(vehicles):
+        if veh.speed_scale:
+            knots = sorted(veh.speed_scale)
+            scale[:, i] = np.interp(times, [k[0] for k in knots], [k[1] for k in knots])
     prio_class = np.array([veh.priority for veh in vehicles])
 
     # Objects seen by the leader search: D vehicles, then F fixed objects (rows filled per step).
@@ -655,7 +664,7 @@ def simulate(
         # ------------------------------------------------------------ IDM and integration
         # Desired speed previewed 1 s ahead, so slowing for a bend or a lower limit starts in
         # time; above it, close the excess within about half a second.
-        v_des = np.maximum(packed.at(packed.vdes, s_c + v), 0.1)
+        v_des = np.maximum(packed.at(packed.vdes, s_c + v) * scale[t], 0.1)
         free = 1.0 - (np.maximum(v, 0.0) / v_des) ** delta
         free = np.where(v > v_des, np.minimum(free, -2.0 * (v - v_des) / acc_max), free)
         a_cmd = np.minimum(np.maximum(acc_max * (free - interaction), -brake), acc_max)
@@ -699,12 +708,24 @@ def _leaders(
     overlaps the vehicle's width there (plus a margin, larger for pedestrians).
     """
     d_n = len(centre)
-    rel0 = o_xy[None, :, :] - centre[:, None, :]
+    ar = np.arange(d_n)
+    kw_all = np.minimum(((s_c[:, None] + win[None, :]) * (1.0 / PATH_STEP_M) + 0.5).astype(np.int64),
+                        packed.xy.shape[1] - 1)
+    w_all = packed.xy[ar[:, None], kw_all]  # (D, W, 2) corridor samples ahead
+    lo = w_all.min(axis=1)
+    hi = w_all.max(axis=1)
+    # Broad phase: objects near the corridor's bounding box, not far behind, not oncoming.
+    reach = (width / 2 + lat_margin + 1.0)[:, None] + (0.5 * np.maximum(o_len, o_wid)
+                                                         + o_extra)[None, :]
+    ox, oy = o_xy[:, 0][None, :], o_xy[:, 1][None, :]
+    cand = ((ox > lo[:, :1] - reach) & (ox < hi[:, :1] + reach)
+            & (oy > lo[:, 1:] - reach) & (oy < hi[:, 1:] + reach)
+            & o_alive[None, :] & alive[:, None])
+    cand[ar, ar] = False
     ch, sh = np.cos(hdg), np.sin(hdg)
-    fwd = rel0[..., 0] * ch[:, None] + rel0[..., 1] * sh[:, None]
-    dist2 = rel0[..., 0] ** 2 + rel0[..., 1] ** 2
-    cand = (dist2 < (LOOKAHEAD_M + 8.0) ** 2) & (fwd > -8.0) & o_alive[None, :] & alive[:, None]
-    cand[np.arange(d_n), np.arange(d_n)] = False
+    rel_x = ox - centre[:, :1]
+    rel_y = oy - centre[:, 1:]
+    cand &= rel_x * ch[:, None] + rel_y * sh[:, None] > -8.0
     o_ch, o_sh = np.cos(o_h), np.sin(o_h)
     oncoming = ((ch[:, None] * o_ch[None, :] + sh[:, None] * o_sh[None, :]) < -0.5) \
         & is_vehicle[None, :]
@@ -712,13 +733,11 @@ def _leaders(
     pi, pm = np.nonzero(cand)
     if not len(pi):
         return pi, np.zeros(0), np.zeros(0)
-    kw = np.minimum(((s_c[pi, None] + win[None, :]) * (1.0 / PATH_STEP_M) + 0.5).astype(np.int64),
-                    packed.xy.shape[1] - 1)
-    wxy = packed.xy[pi[:, None], kw]  # (P, W, 2)
-    r = o_xy[pm][:, None, :] - wxy
+    r = o_xy[pm][:, None, :] - w_all[pi]
     d2 = r[..., 0] ** 2 + r[..., 1] ** 2
     kmin = np.argmin(d2, axis=1)
     rows = np.arange(len(pi))
+    kw = kw_all[pi]
     rr = r[rows, kmin]
     hw = packed.heading[pi, kw[rows, kmin]]
     tx, ty = np.cos(hw), np.sin(hw)
