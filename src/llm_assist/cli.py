@@ -24,6 +24,7 @@ _COMMAND_MODULES = (
     "llm_assist.sim.cli",
     "llm_assist.metrics.cli",
     "llm_assist.llm.cli",
+    "llm_assist.planners.assist.cli",
     "llm_assist.experiments.cli",
     "llm_assist.viz.cli",
     "llm_assist.demo",

@@ -138,6 +138,19 @@ def animate_history(
     (driven,) = ax.plot([], [], color=COLORS["ego"], linewidth=1.4, zorder=7, label="driven")
     (planned,) = ax.plot([], [], color="#c2185b", linewidth=1.2, zorder=7.5, label="planned")
     texts: list[Any] = []
+    # LLM-Assist runs: the LLM's reasoning beside the scene at the steps where it was called.
+    from llm_assist.planners.assist.reasoning_log import reasoning_panel
+
+    panel = reasoning_panel(history)
+    reason_txt = None
+    if any(panel):
+        fig.set_size_inches(width_in + 4.0, height_in)
+        fig.subplots_adjust(right=0.64)
+        side = fig.add_axes((0.66, 0.04, 0.33, 0.88))
+        side.axis("off")
+        side.set_title("LLM reasoning", fontsize=8, loc="left")
+        reason_txt = side.text(0.0, 1.0, "", va="top", ha="left", family="monospace",
+                               fontsize=6, wrap=True, transform=side.transAxes)
     title = ax.set_title("", fontsize=9, loc="left")
     ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     h = history
@@ -179,6 +192,8 @@ def animate_history(
         err = f"  |  stopped: {h.error}" if h.error and i == h.num_samples - 1 else ""
         title.set_text(f"{h.scenario_token}  ·  {h.planner_name} ({h.mode})  ·  "
                        f"t = {(int(h.time_us[i]) - t0) / 1e6:5.1f} s  ·  {speed:4.1f} m/s{err}")
+        if reason_txt is not None:
+            reason_txt.set_text(panel[i] if i < len(panel) and panel[i] else "")
         return [ego_patch, driven, planned, objects, tl_lines, title, *texts]
 
     anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
