@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections import Counter
 from pathlib import Path as FsPath
@@ -94,7 +95,8 @@ def generate_cmd(
     types: Annotated[str | None, typer.Option(help="Comma-separated types (default: all).")] = None,
     hard: Annotated[bool, typer.Option("--hard/--no-hard", help="Include the hard set.")] = True,
     hard_per_type: Annotated[int | None, typer.Option(help="Scenarios per hard type.", min=0)] = None,
-    workers: Annotated[int, typer.Option(help="Worker processes.", min=1)] = 1,
+    workers: Annotated[int | None, typer.Option(
+        help="Worker processes (default: one per CPU, at most 8).", min=1)] = None,
 ) -> None:
     """Generate the built-in suite into a folder (deterministic per seed)."""
     from llm_assist.scenarios.builtin.suite import GenerationError, suite_plan, write_suite
@@ -106,14 +108,15 @@ def generate_cmd(
         raise _fail(str(exc)) from None
     if out.exists() and not out.is_dir():
         raise _fail(f"{out} exists and is not a folder")
+    n_workers = workers or min(os.cpu_count() or 1, 8)
     t0 = time.perf_counter()
     try:
-        paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, workers)
+        paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, n_workers)
     except (GenerationError, OSError) as exc:
         raise _fail(str(exc), 1) from None
     dt = time.perf_counter() - t0
     typer.echo(f"wrote {len(paths)} scenarios ({len({t for t, _ in plan})} types) to {out} "
-               f"in {dt:.1f} s ({dt / max(len(paths), 1):.3f} s per scenario, {workers} workers)")
+               f"in {dt:.1f} s ({dt / max(len(paths), 1):.3f} s per scenario, {n_workers} workers)")
 
 
 def _resolve(ident: str, scenarios: str, seed: int | None) -> Scenario:

@@ -858,7 +858,7 @@ def _cruise(rng: np.random.Generator, limit: float, lo: float, hi: float) -> tup
 
 @_register("hard_cones_intruding_lane", hard=True)
 def hard_cones_intruding_lane(rng: np.random.Generator) -> Spec:
-    """Cones intrude from one side past the centre of the ego lane, starting 16-24 m ahead: the
+    """Cones intrude from one side past the centre of the ego lane, starting 11-17 m ahead: the
     centerline and both default +-1 m offsets are blocked, so a planner that keeps to them
     stops (and fails to progress); passing needs a larger lateral offset into the free
     neighbour lane, which the expert takes right away."""
@@ -872,7 +872,7 @@ def hard_cones_intruding_lane(rng: np.random.Generator) -> Spec:
     drv, v0 = _cruise(rng, limit, 0.6, 0.75)
     s0 = 25.0
     s_it0 = s0 + v0 * T0_S  # rear axle at iteration 0
-    zone0 = s_it0 + FRONT_M + float(rng.uniform(16.0, 24.0))
+    zone0 = s_it0 + FRONT_M + float(rng.uniform(11.0, 17.0))
     zone_len = float(rng.uniform(22.0, 40.0))
     depth = float(rng.uniform(1.8, 2.3))
     centre_lat = -(ego_idx + 0.5) * w
