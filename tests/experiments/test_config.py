@@ -187,3 +187,14 @@ def test_llm_configs_share_the_cache_and_check_keys(tmp_path: Path,
     replay = cfg.replace(llm=LLMSpec(preset="embedded", cache_mode="replay"))
     monkeypatch.delenv("OPENAI_API_KEY")
     assert llm_configs(replay, store, workers=1)["openai"].cache_mode == "replay"  # no key needed
+
+
+def test_relative_paths_in_a_file_are_relative_to_the_file(tmp_path: Path) -> None:
+    sub = tmp_path / "exp"
+    sub.mkdir()
+    (sub / "exp.toml").write_text('name = "r"\n[[planners]]\nname = "idm"\n[llm]\n'
+                                  'cache_path = "cache/llm.sqlite"\n'
+                                  '[[scenarios]]\nkind = "folder"\npath = "../scenarios"\n')
+    cfg = load_config(sub / "exp.toml")
+    assert cfg.scenarios[0].path == str((tmp_path / "scenarios").resolve())
+    assert cfg.llm.cache_path == str((sub / "cache" / "llm.sqlite").resolve())

@@ -84,3 +84,25 @@ def test_report_opens_in_headless_chromium(results: Path, tmp_path: Path) -> Non
     assert len(colours) > 20  # text, table rules and charts, not a blank page
     hist = img.histogram()
     assert max(hist) / sum(hist) < 0.97
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("save_histories", [True, False])
+def test_case_animations_from_saved_or_resimulated_histories(tmp_path: Path,
+                                                             save_histories: bool) -> None:
+    pytest.importorskip("llm_assist.viz.animate")
+    from llm_assist.experiments.config import ExperimentConfig, LLMSpec, ScenarioSetSpec
+    from llm_assist.experiments.report import _animate_pair
+    from tests.experiments.conftest import write_tiny_suite
+
+    folder = write_tiny_suite(tmp_path / "suite", 1, num_iterations=10)
+    cfg = ExperimentConfig(
+        "anim", planners=(PlannerSpec("idm", label="IDM"), PlannerSpec("log_replay")),
+        modes=("nonreactive",), scenarios=(ScenarioSetSpec(kind="folder", path=str(folder)),),
+        llm=LLMSpec(preset="scripted", cache_mode="off"), save_histories=save_histories)
+    run_experiment(cfg, tmp_path / "res", workers=1, progress=False)
+    store = ResultsStore.open_existing(tmp_path / "res")
+    rows = store.read_table().to_pylist()
+    assert (store.history_path(rows[0]["task_id"]) is not None) == save_histories
+    gifs = _animate_pair(cfg, store, rows, tmp_path / "out", "case")
+    assert len(gifs) == 2 and all(g.read_bytes()[:6] in (b"GIF89a", b"GIF87a") for g in gifs)

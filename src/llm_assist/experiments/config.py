@@ -151,7 +151,8 @@ class ScenarioSetSpec:
     Attributes:
         kind: ``"builtin"`` (generated on the fly, cached) or ``"folder"``.
         name: Id of the set in results; default ``builtin`` / the folder's name.
-        path: Folder (or single file) of ``*.scn.npz`` scenario files (``kind="folder"``).
+        path: Folder (or single file) of ``*.scn.npz`` scenario files (``kind="folder"``); in
+            a config file, relative to the file.
         types: Keep only these scenario types (empty: all).
         per_type: Built-in: scenarios per type (``None``: the suite's default); folder: keep the
             first ``per_type`` scenarios of each type (by token).
@@ -484,7 +485,27 @@ def load_config(path: str | os.PathLike[str]) -> ExperimentConfig:
         raise ConfigError(f"{p}: syntax error: {exc}") from None
     if not isinstance(data, Mapping):
         raise ConfigError(f"{p}: expected a table of settings at the top level")
+    data = _relative_to(dict(data), p.parent)
     try:
         return config_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+
+
+def _relative_to(data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """Resolve the relative paths of a config file against the file's folder."""
+    def fix(value: Any) -> Any:
+        if isinstance(value, str) and value and not Path(value).expanduser().is_absolute():
+            return str(base / value)
+        return value
+
+    sets = data.get("scenarios")
+    if isinstance(sets, Mapping):
+        sets = [sets]
+    if isinstance(sets, list):
+        data["scenarios"] = [dict(s, path=fix(s["path"])) if isinstance(s, Mapping) and "path"
+                             in s else s for s in sets]
+    llm = data.get("llm")
+    if isinstance(llm, Mapping) and "cache_path" in llm:
+        data["llm"] = dict(llm, cache_path=fix(llm["cache_path"]))
+    return data

@@ -73,7 +73,11 @@ def run_scenario_task(task: Task) -> ScenarioRow:
                         t0, host, pid, **common)
         stage = "evaluating"
         t_ev = time.perf_counter()
-        ev = adapters.evaluate(history, scenario)
+        try:
+            ev = adapters.evaluate(history, scenario)
+        except Exception as exc:  # keep the run's accounting; only the metrics are missing
+            return _row(task, "error", f"evaluating: {type(exc).__name__}: {exc}", runtime,
+                        started, t0, host, pid, **common)
         eval_time = time.perf_counter() - t_ev
         runtime = _with(runtime, eval_time_s=eval_time)
         return _row(task, "ok", None, runtime, started, t0, host, pid, score=ev.score,
