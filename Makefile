@@ -5,7 +5,7 @@ PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-EXTRAS ?= dev,local,openai,ray,commonroad
+EXTRAS ?= dev,local,openai,commonroad
 
 # llama.cpp's default GGML_NATIVE=ON build crashes (SIGSEGV in the AMX matmul kernel) on these
 # x86-64 machines; a portable AVX2 build works.
