@@ -16,6 +16,7 @@ import base64
 import datetime as _dt
 import html
 import json
+import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +32,8 @@ from llm_assist.experiments.rows import PAPER_COLUMNS
 from llm_assist.experiments.store import ResultsStore
 
 __all__ = ["Comparison", "ReportFiles", "pick_comparison", "scenario_deltas", "write_report"]
+
+_log = logging.getLogger(__name__)
 
 _CSS = """
 body{font:14px/1.45 system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#1d232b;
@@ -311,7 +314,8 @@ def _animate_pair(config: ExperimentConfig, store: ResultsStore, rows: Sequence[
                 history, _ = adapters.simulate(scenario, planner, task.mode)
             if adapters.animate_history(history, scenario, gif):
                 gifs.append(gif)
-        except Exception:  # an animation is a nicety; the report must still be written
+        except Exception as exc:  # an animation is a nicety; the report must still be written
+            _log.warning("no animation for %s: %s: %s", r["task_id"], type(exc).__name__, exc)
             continue
     return gifs
 
