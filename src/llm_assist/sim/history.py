@@ -39,7 +39,9 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType
+from llm_assist.world.container import npy_bytes, pack, read_array, write_atomic
 from llm_assist.world.scenario import Observation, Tracks, TrafficLights
+from llm_assist.world.serialize import FieldError, as_str_list
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -94,7 +96,6 @@ class SimulationHistory:
 HISTORY_FORMAT = "llm-assist-history"
 HISTORY_VERSION = 1
 HISTORY_SUFFIX = ".hist.npz"
-_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _HISTORY_ARRAYS: dict[str, tuple[type, int]] = {
     "time_us": (np.int64, 1),
     "ego_states": (np.float64, 2),
@@ -176,24 +177,14 @@ def history_to_bytes(history: SimulationHistory, scenario: Any = None) -> bytes:
         "trajectory_time_us": np.ascontiguousarray(traj_time, np.int64),
         "trajectory_states": np.ascontiguousarray(traj_states, np.float64),
     }
-    buf = io.BytesIO()
     text = json.dumps(header, separators=(",", ":"), sort_keys=True, allow_nan=False)
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-        def put(name: str, data: bytes) -> None:
-            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            zf.writestr(info, data)
+    members = {"history.json": text.encode()}
+    members.update({f"{name}.npy": npy_bytes(arr) for name, arr in arrays.items()})
+    if scenario is not None:
+        from llm_assist.world.files import scenario_to_bytes
 
-        put("history.json", text.encode())
-        for name, arr in arrays.items():
-            ab = io.BytesIO()
-            np.lib.format.write_array(ab, arr, allow_pickle=False)
-            put(f"{name}.npy", ab.getvalue())
-        if scenario is not None:
-            from llm_assist.world.files import scenario_to_bytes
-
-            put("scenario.scn.npz", scenario_to_bytes(scenario))
-    return buf.getvalue()
+        members["scenario.scn.npz"] = scenario_to_bytes(scenario)
+    return pack(members)
 
 
 def save_history(history: SimulationHistory, path: str | FsPath, *, scenario: Any = None
@@ -210,77 +201,45 @@ def save_history(history: SimulationHistory, path: str | FsPath, *, scenario: An
         from llm_assist.sim.observers import history_file_name
 
         p = p / history_file_name(history.scenario_token)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_bytes(history_to_bytes(history, scenario))
-    tmp.replace(p)
-    return p
-
-
-def _read_history_array(zf: zipfile.ZipFile, name: str) -> np.ndarray:
-    dtype, ndim = _HISTORY_ARRAYS[name]
-    try:
-        raw = zf.read(f"{name}.npy")
-    except KeyError:
-        raise _FieldProblem(name, "missing array") from None
-    try:
-        arr = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
-    except (ValueError, EOFError) as exc:
-        raise _FieldProblem(name, f"unreadable array ({exc})") from None
-    if arr.ndim != ndim or arr.dtype != dtype:
-        raise _FieldProblem(name, f"expected {ndim}-d {np.dtype(dtype)}, got {arr.shape} {arr.dtype}")
-    return arr
-
-
-class _FieldProblem(ValueError):
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(message)
-        self.field = field
-        self.message = message
-
-
-def _str_list(v: Any, where: str) -> tuple[str, ...]:
-    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
-        raise _FieldProblem(where, "expected a list of strings")
-    return tuple(v)
+    return write_atomic(p, history_to_bytes(history, scenario))
 
 
 def _history_from_parts(header: Any, arrays: dict[str, np.ndarray]) -> SimulationHistory:
     if not isinstance(header, dict):
-        raise _FieldProblem("history.json", "expected an object")
+        raise FieldError("history.json", "expected an object")
     if header.get("format") != HISTORY_FORMAT:
-        raise _FieldProblem("format", f"expected {HISTORY_FORMAT!r}, got {header.get('format')!r}")
+        raise FieldError("format", f"expected {HISTORY_FORMAT!r}, got {header.get('format')!r}")
     if header.get("version") != HISTORY_VERSION:
-        raise _FieldProblem("version", f"unsupported version {header.get('version')!r} "
+        raise FieldError("version", f"unsupported version {header.get('version')!r} "
                                        f"(this reader: {HISTORY_VERSION})")
     strings = {}
     for key in ("scenario_token", "scenario_type", "planner_name", "mode"):
         v = header.get(key)
         if not isinstance(v, str):
-            raise _FieldProblem(key, "expected a string")
+            raise FieldError(key, "expected a string")
         strings[key] = v
     error = header.get("error")
     if error is not None and not isinstance(error, str):
-        raise _FieldProblem("error", "expected a string or null")
+        raise FieldError("error", "expected a string or null")
     metadata = header.get("metadata", {})
     if not isinstance(metadata, dict):
-        raise _FieldProblem("metadata", "expected an object")
+        raise FieldError("metadata", "expected an object")
     tracks_h = header.get("tracks")
     if not isinstance(tracks_h, dict):
-        raise _FieldProblem("tracks", "expected an object")
-    tokens = _str_list(tracks_h.get("tokens"), "tracks.tokens")
+        raise FieldError("tracks", "expected an object")
+    tokens = as_str_list(tracks_h.get("tokens"), "tracks.tokens")
     try:
-        types = np.array([ObjectType.parse(t) for t in _str_list(tracks_h.get("types"),
+        types = np.array([ObjectType.parse(t) for t in as_str_list(tracks_h.get("types"),
                                                                  "tracks.types")], np.int8)
     except ValueError as exc:
-        raise _FieldProblem("tracks.types", str(exc)) from None
+        raise FieldError("tracks.types", str(exc)) from None
     lights_h = header.get("traffic_lights")
     if not isinstance(lights_h, dict):
-        raise _FieldProblem("traffic_lights", "expected an object")
-    tl_ids = _str_list(lights_h.get("connector_ids"), "traffic_lights.connector_ids")
+        raise FieldError("traffic_lights", "expected an object")
+    tl_ids = as_str_list(lights_h.get("connector_ids"), "traffic_lights.connector_ids")
     reports = header.get("planner_reports", [])
     if not isinstance(reports, list) or not all(isinstance(r, dict) for r in reports):
-        raise _FieldProblem("planner_reports", "expected a list of objects")
+        raise FieldError("planner_reports", "expected a list of objects")
 
     t = arrays["time_us"]
     n = len(t)
@@ -294,23 +253,23 @@ def _history_from_parts(header: Any, arrays: dict[str, np.ndarray]) -> Simulatio
     }
     for name, shape in checks.items():
         if arrays[name].shape != shape:
-            raise _FieldProblem(name, f"expected shape {shape}, got {arrays[name].shape}")
+            raise FieldError(name, f"expected shape {shape}, got {arrays[name].shape}")
     if types.shape != (len(tokens),):
-        raise _FieldProblem("tracks.types", "one type per token expected")
+        raise FieldError("tracks.types", "one type per token expected")
     if reports and len(reports) != n:
-        raise _FieldProblem("planner_reports", f"expected {n} entries, got {len(reports)}")
+        raise FieldError("planner_reports", f"expected {n} entries, got {len(reports)}")
     offsets = arrays["trajectory_offsets"]
     ts, tt = arrays["trajectory_states"], arrays["trajectory_time_us"]
     if ts.ndim != 2 or ts.shape[1] != len(EgoIndex) or len(tt) != len(ts):
-        raise _FieldProblem("trajectory_states", "expected (K, 11) states with K timestamps")
+        raise FieldError("trajectory_states", "expected (K, 11) states with K timestamps")
     if offsets[0] != 0 or offsets[-1] != len(ts) or np.any(np.diff(offsets) < 0):
-        raise _FieldProblem("trajectory_offsets", "offsets must rise from 0 to the state count")
+        raise FieldError("trajectory_offsets", "offsets must rise from 0 to the state count")
     if not np.all(np.isfinite(arrays["ego_states"])):
-        raise _FieldProblem("ego_states", "non-finite value")
+        raise FieldError("ego_states", "non-finite value")
     try:
         track_obj = Tracks(tokens, types, arrays["track_states"], arrays["track_valid"])
     except ValueError as exc:
-        raise _FieldProblem("tracks", str(exc)) from None
+        raise FieldError("tracks", str(exc)) from None
     bounds = offsets.tolist()
     return SimulationHistory(
         scenario_token=strings["scenario_token"],
@@ -351,12 +310,12 @@ def load_history(path: str | FsPath) -> SimulationHistory:
             try:
                 header = json.loads(zf.read("history.json"))
             except KeyError:
-                raise _FieldProblem("history.json", "missing from the archive") from None
+                raise FieldError("history.json", "missing from the archive") from None
             except ValueError as exc:
-                raise _FieldProblem("history.json", f"invalid JSON ({exc})") from None
-            arrays = {k: _read_history_array(zf, k) for k in _HISTORY_ARRAYS}
+                raise FieldError("history.json", f"invalid JSON ({exc})") from None
+            arrays = {k: read_array(zf, k, *_HISTORY_ARRAYS[k]) for k in _HISTORY_ARRAYS}
         return _history_from_parts(header, arrays)
-    except _FieldProblem as exc:
+    except FieldError as exc:
         raise HistoryFileError(name, exc.field, exc.message) from None
     except Exception as exc:  # zlib errors on truncated members and the like
         raise HistoryFileError(name, "<archive>", f"corrupt archive ({type(exc).__name__}: {exc})"

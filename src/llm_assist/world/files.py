@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.vehicle import VehicleParameters
+from llm_assist.world.container import npy_bytes, pack, read_array, write_atomic
 from llm_assist.world.scenario import Scenario, Tracks, TrafficLights
 from llm_assist.world.serialize import (
     FieldError,
@@ -42,7 +43,6 @@ from llm_assist.world.serialize import (
 FORMAT_NAME = "llm-assist-scenario"
 FORMAT_VERSION = 1
 SUFFIX = ".scn.npz"
-_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 _ARRAYS: dict[str, tuple[type, int]] = {
     "time_us": (np.int64, 1),
@@ -108,19 +108,10 @@ def _scenario_arrays(s: Scenario) -> dict[str, np.ndarray]:
 
 def scenario_to_bytes(s: Scenario) -> bytes:
     """Serialise a scenario to the bytes of a scenario file (deterministic)."""
-    buf = io.BytesIO()
     header = json.dumps(scenario_to_header(s), separators=(",", ":"), allow_nan=False)
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-        info = zipfile.ZipInfo("scenario.json", date_time=_ZIP_DATE)
-        info.compress_type = zipfile.ZIP_DEFLATED
-        zf.writestr(info, header.encode())
-        for name, arr in _scenario_arrays(s).items():
-            ab = io.BytesIO()
-            np.lib.format.write_array(ab, arr, allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            zf.writestr(info, ab.getvalue())
-    return buf.getvalue()
+    members = {"scenario.json": header.encode()}
+    members.update({f"{name}.npy": npy_bytes(arr) for name, arr in _scenario_arrays(s).items()})
+    return pack(members)
 
 
 def save_scenario(s: Scenario, path: str | FsPath) -> FsPath:
@@ -128,31 +119,10 @@ def save_scenario(s: Scenario, path: str | FsPath) -> FsPath:
     p = FsPath(path)
     if p.is_dir():
         p = p / f"{s.token}{SUFFIX}"
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_bytes(scenario_to_bytes(s))
-    tmp.replace(p)
-    return p
+    return write_atomic(p, scenario_to_bytes(s))
 
 
 # ------------------------------------------------------------------------------------- reading
-def _read_array(zf: zipfile.ZipFile, name: str) -> np.ndarray:
-    dtype, ndim = _ARRAYS[name]
-    try:
-        raw = zf.read(f"{name}.npy")
-    except KeyError:
-        raise FieldError(name, "missing array") from None
-    try:
-        arr = np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
-    except (ValueError, EOFError) as exc:
-        raise FieldError(name, f"unreadable array ({exc})") from None
-    if arr.ndim != ndim:
-        raise FieldError(name, f"expected {ndim} dimensions, got shape {arr.shape}")
-    if arr.dtype != dtype:
-        raise FieldError(name, f"expected dtype {np.dtype(dtype)}, got {arr.dtype}")
-    return arr
-
-
 def scenario_from_header(header: Any, arrays: dict[str, np.ndarray]) -> Scenario:
     """Build a scenario from a parsed header and its arrays; raises ``FieldError``."""
     fmt = req(header, "format", "")
@@ -249,7 +219,7 @@ def scenario_from_bytes(data: bytes, name: str = "<bytes>") -> Scenario:
                 raise FieldError("scenario.json", "missing from the archive") from None
             except json.JSONDecodeError as exc:
                 raise FieldError("scenario.json", f"invalid JSON ({exc})") from None
-            arrays = {n: _read_array(zf, n) for n in _ARRAYS}
+            arrays = {n: read_array(zf, n, *_ARRAYS[n]) for n in _ARRAYS}
         return scenario_from_header(header, arrays)
     except FieldError as exc:
         raise ScenarioFileError(name, exc.field, exc.message) from None
