@@ -313,10 +313,10 @@ def signal_plan(
         rel = tau - starts[k]
         green = (rel >= 0) & (rel < ph.green_s)
         yellow = (rel >= ph.green_s) & (rel < ph.green_s + YELLOW_S)
-        cols = [j for j, mv in enumerate(movement_of) if mv in ph.movements]
-        if cols:
-            status[np.ix_(green, cols)] = GREEN
-            status[np.ix_(yellow, cols)] = YELLOW
+        cols = np.array([j for j, mv in enumerate(movement_of) if mv in ph.movements], np.intp)
+        if cols.size:
+            status[np.ix_(np.flatnonzero(green), cols)] = GREEN
+            status[np.ix_(np.flatnonzero(yellow), cols)] = YELLOW
     return tuple(ids), status
 
 
