@@ -163,7 +163,7 @@ path = "{folder}"
 def test_cli_benchmark_then_report(short_folder: Path, tmp_path: Path) -> None:
     import typer
 
-    from llm_assist.experiments.cli import register
+    from llm_assist.cli.experiments import register
 
     app = typer.Typer()
     register(app)
@@ -210,6 +210,6 @@ def test_table_spec_and_reference_render(short_folder: Path, tmp_path: Path) -> 
     cfg = _config(short_folder, (PlannerSpec(CV, label="CV"),), modes=("nonreactive",),
                   table=TableSpec("CV only", "Method"))
     run_experiment(cfg, tmp_path / "res", workers=1, progress=False)
-    from llm_assist.experiments.cli import print_results
+    from llm_assist.cli.experiments import print_results
 
     print_results(tmp_path / "res")

@@ -9,7 +9,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from llm_assist.scenarios.importers.cli import register_import
+from llm_assist.cli.importers import register_import
 from llm_assist.world.files import load_folder
 from tests.importers import nuplan_fixtures as fx
 from tests.support.paths import shared_data_dir

@@ -8,7 +8,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from llm_assist.llm import cli as llm_cli
+from llm_assist.cli import llm as llm_cli
 from tests.llm.conftest import TEST_THREADS, needs_llama
 
 main = typer.Typer()

@@ -121,7 +121,7 @@ def test_make_client_record_and_replay(tmp_path: Path) -> None:
 
 
 def test_import_is_light() -> None:
-    code = ("import sys, llm_assist.llm, llm_assist.llm.cli; "
+    code = ("import sys, llm_assist.llm, llm_assist.cli.llm; "
             "print(sorted(m for m in ('openai', 'llama_cpp') if m in sys.modules))")
     src = str(Path(__file__).resolve().parents[2] / "src")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -12,6 +12,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from llm_assist.cli.metrics import register
 from llm_assist.core.indices import EgoIndex, ObjectType
 from llm_assist.metrics import (
     CLOSED_LOOP,
@@ -23,7 +24,6 @@ from llm_assist.metrics import (
     registry,
     scenario_score,
 )
-from llm_assist.metrics.cli import register
 from llm_assist.metrics.export import write_results
 from llm_assist.metrics.tables import PAPER_COLUMNS, scenario_rows, summary_markdown, summary_rows
 from llm_assist.world import files

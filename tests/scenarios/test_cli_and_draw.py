@@ -11,8 +11,8 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from llm_assist.cli.scenarios import register
 from llm_assist.scenarios import builtin_suite_dir, generate_scenario
-from llm_assist.scenarios.cli import register
 from llm_assist.viz import draw_ego, draw_map, draw_objects, draw_path, plot_scenario
 from llm_assist.world.files import load_folder, save_scenario
 from llm_assist.world.scenario import Observation

@@ -10,9 +10,9 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from llm_assist.cli import sim as cli
 from llm_assist.planners import registry
 from llm_assist.planners.baselines import ConstantVelocityPlanner
-from llm_assist.sim import cli
 from llm_assist.sim.history import load_history
 from llm_assist.sim.planner import PlannerInput, Trajectory
 from llm_assist.world.files import save_scenario

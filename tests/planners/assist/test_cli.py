@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 from typer.testing import CliRunner
 
-from llm_assist.planners.assist.cli import register
+from llm_assist.cli.assist import register
 
 
 def _app() -> typer.Typer:

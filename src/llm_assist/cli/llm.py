@@ -86,3 +86,8 @@ def check(
     typer.echo(f"tokens:    prompt {reply.prompt_tokens}, completion {reply.completion_tokens}")
     typer.echo(f"finish:    {reply.finish_reason}")
     typer.echo(f"reply:\n{reply.text}")
+
+
+def register(root: typer.Typer) -> None:
+    """Add the ``llm`` command group to the root CLI."""
+    root.add_typer(app, name="llm")

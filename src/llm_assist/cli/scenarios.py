@@ -27,7 +27,7 @@ BUILTIN = "builtin"
 
 def register(root: typer.Typer) -> None:
     """Mount the ``scenarios`` sub-app (with ``import`` from the importers) on the root CLI."""
-    from llm_assist.scenarios.importers.cli import register_import
+    from llm_assist.cli.importers import register_import
 
     if not any(c.name == "import" for c in app.registered_commands):
         register_import(app)

@@ -67,7 +67,7 @@ def demo(
     """Run the main job and print the paper-style table (Score, Collisions, TTC, ... x100)."""
     from rich.console import Console
 
-    from llm_assist.experiments.cli import print_results
+    from llm_assist.cli.experiments import print_results
     from llm_assist.experiments.runner import run_experiment
 
     console = Console()
