@@ -243,3 +243,25 @@ def test_nuscenes_ego_is_logged_at_the_rear_axle() -> None:
     assert turning.sum() > 20
     ratio = np.median(e[turning, EgoIndex.VELOCITY_Y] / e[turning, EgoIndex.ANGULAR_VELOCITY])
     assert abs(ratio) < 0.3  # vs about -1.46 m had the centre been moved back to a rear axle
+
+
+def test_descriptions_with_defaultdicts_import(tmp_path: Path) -> None:
+    """Real ScenarioNet files (the Waymo converter's) hold defaultdicts; they load as data."""
+    import collections
+
+    d = _tiny_description()
+    d["map_features"] = collections.defaultdict(dict, d["map_features"])
+    d["metadata"] = collections.defaultdict(list, d["metadata"])
+    d["dynamic_map_states"] = collections.defaultdict(None)
+    path = tmp_path / "dd.pkl.gz"
+    path.write_bytes(gzip.compress(pickle.dumps(d, protocol=4)))
+    (s,) = import_scenarionet_file(path)
+    assert s.metadata["scenario_id"] == "tiny" and "a" in s.map.lanes
+
+
+def test_pickle_bomb_file_is_a_named_import_error(tmp_path: Path) -> None:
+    path = tmp_path / "bomb.pkl"
+    path.write_bytes(b"cbuiltins\nbytearray\nJ\x00\x2f\x68\x59\x85R.")  # bytearray(1.5e9)
+    with pytest.raises(ScenarioImportError) as err:
+        import_scenarionet_file(path)
+    assert "bomb.pkl" in str(err.value) and "max_call_bytes" in str(err.value)

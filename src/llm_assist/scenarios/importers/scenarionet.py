@@ -53,7 +53,11 @@ from llm_assist.scenarios.importers.lanegraph import (
     build_lane_graph,
     infer_connectivity,
 )
-from llm_assist.scenarios.importers.pickle_safe import UnsafePickleError, safe_load_file
+from llm_assist.scenarios.importers.pickle_safe import (
+    PickleSizeError,
+    UnsafePickleError,
+    safe_load_file,
+)
 from llm_assist.scenarios.importers.route import route_or_nearest
 from llm_assist.scenarios.importers.windows import DEFAULT_WINDOW, WindowConfig, plan_windows
 from llm_assist.world.map import Area, Layer
@@ -179,8 +183,12 @@ def load_description(path: str | FsPath) -> dict[str, Any]:
     except UnsafePickleError as exc:
         raise ScenarioImportError(str(p), f"unsafe pickle: {exc.module}.{exc.name} is not allowed"
                                   ) from None
+    except PickleSizeError as exc:
+        raise ScenarioImportError(str(p), f"pickle too large: {exc.what} needs {exc.requested}, "
+                                          f"over PickleLimits.{exc.limit} = {exc.allowed}"
+                                  ) from None
     except (pickle.UnpicklingError, EOFError, OSError, ValueError, TypeError, AttributeError,
-            IndexError, MemoryError) as exc:
+            IndexError, MemoryError, OverflowError, RecursionError) as exc:
         raise ScenarioImportError(str(p), f"not a readable pickle ({type(exc).__name__}: {exc})"
                                   ) from None
     if not isinstance(data, dict):
