@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal
 
+import numpy as np
+
 from llm_assist.planners.assist.params import (
     IDM_KEYS,
     PAR_SPECS,
@@ -175,13 +177,61 @@ _DEFAULT_LIMITS = ParseLimits()
 
 # --------------------------------------------------------------------------- text extraction
 
-_FENCE_RE = re.compile(r"```[ \t]*([A-Za-z0-9_+.-]*)[^\n`]*\n(.*?)(```|\Z)", re.S)
+_LANG_RE = re.compile(r"[ \t]*([A-Za-z0-9_+.-]*)")
 _REASON_RE = re.compile(r"reasoning\**\s*:\**\s*(.+)", re.I)
 _ASSIGN_LINE_RE = re.compile(
     r"^[ \t]*(?:new_args[ \t]*\[[ \t]*['\"]([A-Za-z_]\w*)['\"][ \t]*\]|([A-Za-z_]\w*))[ \t]*=(?!=)"
 )
 _PY_LANGS = frozenset({"", "python", "py", "python3", "py3"})
 _MAX_REASON_CHARS = 500
+_MAX_INT_DIGITS = 10  # as in the PAR walker: an integer literal above 10**9 is absurd here
+
+
+_Fence = tuple[str, int, int, int, int, bool]
+"""A fenced block: (language tag, block start, body start, body end, block end, unterminated).
+Plain tuples: a hostile reply may hold thousands of fences."""
+
+
+def _fences(text: str) -> list[_Fence]:
+    """Every ```lang ... ``` block, in order; the last may run unterminated to the end.
+
+    A hand-written scan rather than a regex: each character is looked at a bounded number of
+    times, so a hostile reply (a fence followed by 20k spaces, thousands of backticks) costs
+    linear time. An opening fence needs a newline after its header and no backtick in it.
+    """
+    out: list[_Fence] = []
+    pos = 0
+    newline = -1  # the next newline at or after the current fence (cached: keeps the scan linear)
+    while True:
+        i = text.find("```", pos)
+        if i < 0:
+            return out
+        if newline < i + 3:
+            newline = text.find("\n", i + 3)
+        if newline < 0:
+            return out
+        if text.find("`", i + 3, newline) >= 0:
+            pos = i + 1  # not an opening fence here; a later backtick may start one
+            continue
+        lang_match = _LANG_RE.match(text, i + 3, newline)
+        lang = lang_match.group(1) if lang_match else ""
+        close = text.find("```", newline + 1)
+        if close < 0:
+            out.append((lang, i, newline + 1, len(text), len(text), True))
+            return out
+        out.append((lang, i, newline + 1, close, close + 3, False))
+        pos = close + 3
+
+
+def _outside_fences(text: str, fences: list[_Fence]) -> str:
+    """The reply with every fenced block replaced by a space."""
+    parts: list[str] = []
+    pos = 0
+    for fence in fences:
+        parts.append(text[pos:fence[1]])
+        pos = fence[4]
+    parts.append(text[pos:])
+    return " ".join(parts)
 
 
 def extract_reasoning(text: str) -> str:
@@ -195,15 +245,27 @@ def extract_reasoning(text: str) -> str:
     return line[:_MAX_REASON_CHARS]
 
 
+_BRACKET_STEP = np.zeros(128, np.int64)  # ASCII code -> +1 opener, -1 closer, 0 otherwise
+_BRACKET_STEP[[ord(c) for c in "([{"]] = 1
+_BRACKET_STEP[[ord(c) for c in ")]}"]] = -1
+
+
+def _bracket_depths(text: str) -> np.ndarray:
+    """(n,) int64: bracket nesting after each character (openers +1, closers -1, unclamped).
+
+    Vectorised so that hostile replies of thousands of brackets cost C time, not a Python loop.
+    """
+    codes = np.frombuffer(text.encode("utf-32-le", "surrogatepass"), np.uint32)
+    return np.cumsum(_BRACKET_STEP[np.minimum(codes, 127)])
+
+
 def _max_depth(text: str) -> int:
-    depth = best = 0
-    for ch in text:
-        if ch in "([{":
-            depth += 1
-            best = max(best, depth)
-        elif ch in ")]}":
-            depth = max(0, depth - 1)
-    return best
+    """Deepest bracket nesting; a stray closer at depth 0 is ignored (the walk is clamped at 0)."""
+    if not text:
+        return 0
+    depth = _bracket_depths(text)
+    clamped = depth - np.minimum(np.minimum.accumulate(depth), 0)  # reflected at 0
+    return int(clamped.max())
 
 
 def _check_size(text: str, limits: ParseLimits, what: str) -> None:
@@ -307,7 +369,11 @@ def _literal(node: ast.expr, limits: ParseLimits, *, nested_ok: bool = False) ->
 def _as_float(name: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise _Reject("bad_value", f"{name}: expected a number, got {v!r}")
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:  # an integer too large for a float (a 400-digit JSON number)
+        raise _Reject("out_of_range", f"{name}: an integer with {len(str(abs(v)))} digits is "
+                                      "out of range") from None
     if not math.isfinite(x):
         raise _Reject("not_finite", f"{name}: {x} is not a finite number")
     return x
@@ -323,10 +389,9 @@ def _validate(spec: ParamSpec, raw: _Lit) -> ParValue:
         if isinstance(raw, bool):
             return raw
         x = _as_float(name, raw)
-        if not spec.in_range(x):
-            raise _Reject("out_of_range", f"{name}: {x} is outside {spec.range_text} "
-                                          "(use 0.0 or 1.0)")
-        return x >= 0.5
+        if x not in (0.0, 1.0):
+            raise _Reject("out_of_range", f"{name}: {x} is not a flag (use True/False, 0 or 1)")
+        return x == 1.0
     values = raw if isinstance(raw, tuple) else (raw,)
     floats = tuple(_as_float(name, v) for v in values)
     if not floats:
@@ -396,14 +461,13 @@ def _dict_items(node: ast.expr) -> list[tuple[str, ast.expr]]:
     return items
 
 
-def _find_par_block(text: str) -> tuple[str, bool, bool] | None:
+def _find_par_block(text: str, fences: list[_Fence]) -> tuple[str, bool, bool] | None:
     """(code, fenced, unterminated) of the last python code block, else bare assignment lines."""
-    blocks = [(m.group(2), m.group(3) == "") for m in _FENCE_RE.finditer(text)
-              if m.group(1).lower() in _PY_LANGS]
+    blocks = [f for f in fences if f[0].lower() in _PY_LANGS]
     if blocks:
-        code, unterminated = blocks[-1]
-        return code, True, unterminated
-    lines = [ln for ln in text.splitlines() if _ASSIGN_LINE_RE.match(ln)]
+        _lang, _start, body_start, body_end, _end, unterminated = blocks[-1]
+        return text[body_start:body_end], True, unterminated
+    lines = [ln for ln in text.splitlines() if "=" in ln and _ASSIGN_LINE_RE.match(ln)]
     lines = [ln for ln in lines if _line_name(ln) in PAR_SPECS or _line_name(ln) == "new_args"]
     if lines:
         return "\n".join(ln.strip() for ln in lines), False, False
@@ -444,7 +508,8 @@ def _parse_par(text: object, limits: ParseLimits,
     if len(text) > limits.max_reply_chars:
         return ParseError("too_long", f"the reply has {len(text)} characters, the limit is "
                                       f"{limits.max_reply_chars}")
-    found = _find_par_block(text)
+    fences = _fences(text)
+    found = _find_par_block(text, fences)
     if found is None:
         return ParseError("no_code_block", "no ```python code block with parameter assignments "
                                            "was found")
@@ -462,7 +527,7 @@ def _parse_par(text: object, limits: ParseLimits,
     _check_policy_lengths(values)
     reasoning = extract_reasoning(text)
     if not reasoning:
-        outside = _FENCE_RE.sub(" ", text).strip() if fenced else ""
+        outside = _outside_fences(text, fences).strip() if fenced else ""
         reasoning = " ".join(outside.split())[:_MAX_REASON_CHARS]
     return ParReply(MappingProxyType(values), reasoning, code, fenced)
 
@@ -480,28 +545,30 @@ def _check_policy_lengths(values: Mapping[str, ParValue]) -> None:
 
 # --------------------------------------------------------------------------- UNC
 
-_TRAJ_LABEL_RE = re.compile(r"trajectory[^:\n\[]{0,40}:", re.I)
+# Case-insensitive by classes: faster than re.I on long replies with no label in them.
+_TRAJ_LABEL_RE = re.compile(r"[Tt][Rr][Aa][Jj][Ee][Cc][Tt][Oo][Rr][Yy][^:\n\[]{0,40}:")
 
 
-def _bracketed(text: str, start: int, max_chars: int) -> tuple[str, bool] | None:
+_MAX_LABELS_TRIED = 8  # the last few "Trajectory:" labels; bounds the work on a hostile reply
+
+
+def _bracketed(text: str, start: int, depth: np.ndarray,
+               max_chars: int) -> tuple[str, bool] | None:
     """The balanced ``[...]`` beginning at the first '[' at or after ``start``.
 
-    Returns (substring, closed); ``None`` if no '[' follows within a few characters.
+    ``depth`` is :func:`_bracket_depths` of ``text``; any closer closes the innermost open
+    bracket (a mismatch of kinds is the literal parser's to reject). Returns (substring, closed),
+    the substring cut at ``max_chars + 1`` characters; ``None`` if no '[' follows within a few
+    characters.
     """
     i = text.find("[", start, start + 80)
     if i < 0:
         return None
-    depth = 0
-    end = min(len(text), i + max_chars + 1)
-    for j in range(i, end):
-        ch = text[j]
-        if ch in "([{":
-            depth += 1
-        elif ch in ")]}":
-            depth -= 1
-            if depth == 0:
-                return text[i:j + 1], True
-    return text[i:end], False
+    window = depth[i:i + max_chars + 1]
+    back = np.flatnonzero(window < depth[i])  # depth steps by one: the first drop is the closer
+    if back.size == 0:
+        return text[i:i + max_chars + 1], False
+    return text[i:i + int(back[0]) + 1], True
 
 
 def _waypoints(raw: Any, limits: UncLimits, what: str) -> tuple[tuple[float, float], ...]:
@@ -532,6 +599,13 @@ def _json_reject_constant(name: str) -> float:
     raise _Reject("not_finite", f"{name} is not a finite number")
 
 
+def _json_int(digits: str) -> int:
+    # Bounded before conversion: a 5000-digit number would otherwise hit Python's int limit.
+    if len(digits.lstrip("-")) > _MAX_INT_DIGITS:
+        raise _Reject("out_of_range", f"an integer with {len(digits)} digits is out of range")
+    return int(digits)
+
+
 def _parse_unc_json(text: str, limits: UncLimits, plimits: ParseLimits) -> UncReply | None:
     i = text.find("{")
     j = text.rfind("}")
@@ -540,7 +614,7 @@ def _parse_unc_json(text: str, limits: UncLimits, plimits: ParseLimits) -> UncRe
     blob = text[i:j + 1]
     _check_size(blob, plimits, "the JSON object")
     try:
-        data = json.loads(blob, parse_constant=_json_reject_constant)
+        data = json.loads(blob, parse_constant=_json_reject_constant, parse_int=_json_int)
     except _Reject:
         raise
     except (ValueError, RecursionError, MemoryError):
@@ -585,9 +659,10 @@ def _parse_unc(text: object, limits: UncLimits, plimits: ParseLimits) -> UncRepl
         return ParseError("too_long", f"the reply has {len(text)} characters, the limit is "
                                       f"{plimits.max_reply_chars}")
     last_error: ParseError | None = None
-    labels = list(_TRAJ_LABEL_RE.finditer(text))
+    labels = list(_TRAJ_LABEL_RE.finditer(text))[-_MAX_LABELS_TRIED:]
+    depth = _bracket_depths(text) if labels else np.zeros(0, np.int64)
     for m in reversed(labels):
-        found = _bracketed(text, m.end(), plimits.max_code_chars)
+        found = _bracketed(text, m.end(), depth, plimits.max_code_chars)
         if found is None:
             continue
         blob, closed = found
