@@ -100,6 +100,20 @@ def test_formats_bold_the_best_and_group_by_challenge() -> None:
     Console(width=200, record=True).print(t.to_rich())
 
 
+def test_best_is_bolded_only_where_rows_cover_the_same_scenarios() -> None:
+    """A planner run on fewer (easier) scenarios must not look best by its mean."""
+    recs = [_rec("A", "s0", 0.5), _rec("A", "s1", 0.9), _rec("B", "s1", 0.95)]
+    t = tables.build_table(recs, n_boot=0, ci=False)
+    assert not t.paired("nonreactive")
+    md = t.to_markdown(ci=False)
+    assert "95.00" in md and "**95.00**" not in md and "**70.00**" not in md
+    assert "rows cover different scenarios" in md
+    assert r"\textbf{95.00}" not in t.to_latex() and "<b>" not in t.to_html()
+    paired = tables.build_table(recs + [_rec("B", "s0", 0.1)], n_boot=0, ci=False)
+    assert paired.paired("nonreactive")
+    assert "**70.00**" in paired.to_markdown(ci=False)
+
+
 def test_per_type_and_runtime_tables() -> None:
     recs = [_rec("A", "s0", 1.0, stype="x"), _rec("A", "s1", 0.5, stype="y"),
             _rec("A", "s2", 0.0, stype="y")]

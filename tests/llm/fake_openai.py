@@ -21,7 +21,8 @@ class Behaviour:
 
     Attributes:
         kind: ``ok`` (a reply), ``status`` (an HTTP error), ``sleep`` (stall, then ok),
-            ``raw`` (a 200 with this body), ``drop`` (close the socket without answering).
+            ``raw`` (a 200 with this body), ``drop`` (close the socket without answering),
+            ``drip`` (a normal reply sent one byte every ``delay_s``, status line included).
         text: Reply text for ``ok``/``sleep``.
         finish_reason: Finish reason for ``ok``/``sleep``.
         status: HTTP status for ``status``.
@@ -120,6 +121,20 @@ class FakeOpenAIServer:
         if beh.kind == "drop":
             h.close_connection = True
             h.connection.close()
+            return
+        if beh.kind == "drip":
+            doc = json.dumps(chat_completion(str(body.get("model", "fake")), [beh.text],
+                                             "stop")).encode()
+            wire = (b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
+                    + f"Content-Length: {len(doc)}\r\n\r\n".encode() + doc)
+            try:
+                for i in range(len(wire)):
+                    h.wfile.write(wire[i:i + 1])
+                    h.wfile.flush()
+                    time.sleep(beh.delay_s)
+            except (BrokenPipeError, ConnectionResetError, OSError):
+                pass  # the client gave up, as it should
+            h.close_connection = True
             return
         if beh.kind == "sleep":
             time.sleep(beh.delay_s)

@@ -79,8 +79,32 @@ def test_timeout_is_typed_and_prompt(fake_server: FakeOpenAIServer) -> None:
     t0 = time.monotonic()
     with pytest.raises(LLMTimeoutError):
         client.complete(MSGS, SamplingParams(timeout_s=0.3))
-    assert time.monotonic() - t0 < 2.0
-    assert len(fake_server.requests) == 2  # first try + one retry
+    assert time.monotonic() - t0 < 1.0
+    # The timeout bounds the whole request: the first try used it all, so no retry.
+    assert len(fake_server.requests) == 1
+
+
+def test_dripping_server_cannot_outlast_the_timeout(fake_server: FakeOpenAIServer) -> None:
+    """A server sending one byte per 0.2 s resets every read timeout; the deadline holds."""
+    fake_server.default = Behaviour("drip", delay_s=0.2)
+    client = make(fake_server)
+    t0 = time.monotonic()
+    with pytest.raises(LLMTimeoutError, match="whole-request"):
+        client.complete(MSGS, SamplingParams(timeout_s=1.0))
+    assert time.monotonic() - t0 < 1.5
+    # The client keeps working after abandoning the stalled connection.
+    fake_server.default = Behaviour(text="again")
+    assert client.complete(MSGS, SamplingParams(timeout_s=2.0))[0].text == "again"
+
+
+def test_retries_stay_within_the_timeout(fake_server: FakeOpenAIServer) -> None:
+    fake_server.default = Behaviour("status", status=503)
+    client = make(fake_server, retry=RetryPolicy(max_retries=50, base_s=0.2, max_s=0.2))
+    t0 = time.monotonic()
+    with pytest.raises(LLMServerError):
+        client.complete(MSGS, SamplingParams(timeout_s=0.8))
+    assert time.monotonic() - t0 < 1.2
+    assert 2 <= len(fake_server.requests) < 10
 
 
 def test_connection_refused_is_typed() -> None:
@@ -141,6 +165,13 @@ def test_malformed_body_is_server_error(fake_server: FakeOpenAIServer) -> None:
     with pytest.raises(LLMServerError):
         make(fake_server).complete(MSGS)
     fake_server.default = Behaviour("raw", body='{"id": "x", "choices": []}')
+    with pytest.raises(LLMServerError):
+        make(fake_server).complete(MSGS)
+
+
+@pytest.mark.parametrize("body", ["<html>502 bad gateway</html>", '{"choices": [', "\x00\xff"])
+def test_garbage_200_body_is_server_error(fake_server: FakeOpenAIServer, body: str) -> None:
+    fake_server.default = Behaviour("raw", body=body)
     with pytest.raises(LLMServerError):
         make(fake_server).complete(MSGS)
 

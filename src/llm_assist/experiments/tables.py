@@ -92,6 +92,8 @@ class TableRow:
         n_failed: Failed runs (counted as 0).
         dangerous: Scenarios with a dangerous driving event (mean over seeds).
         delta: Paired score difference to the baseline x100, or ``None``.
+        scenarios: The ``(set, token)`` keys of its scenarios (rows are only compared, and the
+            best bolded, where they cover the same scenarios).
     """
 
     label: str
@@ -102,6 +104,7 @@ class TableRow:
     n_failed: int
     dangerous: float
     delta: Cell | None = None
+    scenarios: frozenset[tuple[str, str]] = frozenset()
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,8 +138,16 @@ class ResultTable:
         """Rows of one challenge."""
         return [r for r in self.rows if r.mode == mode]
 
+    def paired(self, mode: str) -> bool:
+        """Whether the rows of one challenge cover the same scenarios (and are several)."""
+        group = self.group(mode)
+        return len(group) > 1 and len({r.scenarios for r in group}) == 1
+
     def _best(self, mode: str) -> dict[str, float]:
-        best = {}
+        """Best value per column, only where the rows are paired (else nothing is bolded)."""
+        best: dict[str, float] = {}
+        if not self.paired(mode):
+            return best
         for _, key in self.columns:
             vals = [r.cells[key].mean for r in self.group(mode) if not math.isnan(r.cells[key].mean)]
             if vals:
@@ -158,8 +169,7 @@ class ResultTable:
         for _, key in self.columns:
             c = r.cells[key]
             t = c.text(ci=ci and key == "score")  # intervals on the score only: stays readable
-            if not math.isnan(c.mean) and round(c.mean, 2) == best.get(key) and len(
-                self.group(r.mode)) > 1:
+            if not math.isnan(c.mean) and round(c.mean, 2) == best.get(key):
                 t = f"{bold[0]}{t}{bold[1]}"
             out.append(t)
         if self.baseline is not None:
@@ -193,6 +203,11 @@ class ResultTable:
             notes.append(f"Δ: paired difference of the score to {self.baseline} (same scenarios).")
         notes.append("Dangerous: scenarios with a collision, TTC, drivable, comfort or direction "
                      "failure (the paper's dangerous driving events).")
+        unpaired = [CHALLENGE_NAMES.get(m, m) for m in self.modes
+                    if len(self.group(m)) > 1 and not self.paired(m)]
+        if unpaired:
+            notes.append("No best value marked in " + ", ".join(unpaired)
+                         + ": its rows cover different scenarios.")
         return notes + list(self.notes)
 
     def to_html(self, *, ci: bool = True) -> str:
@@ -234,7 +249,7 @@ class ResultTable:
                 for _, key in self.columns:
                     c = r.cells[key]
                     t = c.text()
-                    if round(c.mean, 2) == best.get(key) and len(group) > 1:
+                    if not math.isnan(c.mean) and round(c.mean, 2) == best.get(key):
                         t = rf"\textbf{{{t}}}"
                     vals.append(t)
                 lines.append(f"{first} & {r.label} & " + " & ".join(vals) + r" \\")
@@ -387,7 +402,8 @@ def build_table(records: Iterable[Mapping[str, Any]], *, title: str = "",
             rows.append(TableRow(
                 label=lab, mode=mode, cells=cells, n_scenarios=len(scen), n_seeds=len(seeds),
                 n_failed=sum(r["status"] != "ok" for r in group),
-                dangerous=float(np.nansum(np.nanmean(dm, axis=1))), delta=delta))
+                dangerous=float(np.nansum(np.nanmean(dm, axis=1))), delta=delta,
+                scenarios=frozenset(scen)))
     return ResultTable(title, row_header, tuple(columns), tuple(rows), baseline, plain)
 
 

@@ -197,7 +197,8 @@ PRESETS: Mapping[str, LLMConfig] = MappingProxyType({
 })
 
 
-# The paper's default PAR parameters, in the grammar's format.
+# PDM-Closed's configured defaults (``PDMParams()``: +-1 m offsets, accel_max 1.5, brake on), in
+# the grammar's format, so "keep the defaults" is a true no-op (a test pins them to PDMParams).
 _DEFAULT_PAR_REPLY = (
     "Reasoning: the scene looks safe, so I keep the default parameters.\n"
     "```python\n"
@@ -206,9 +207,9 @@ _DEFAULT_PAR_REPLY = (
     "fallback_target_velocity = 15.0\n"
     "min_gap_to_lead_agent = 1.0\n"
     "headway_time = 1.5\n"
-    "accel_max = 5.0\n"
+    "accel_max = 1.5\n"
     "decel_max = 3.0\n"
-    "emergency_brake = False\n"
+    "emergency_brake = True\n"
     "```"
 )
 _DEFAULT_UNC_REPLY = (

@@ -3,14 +3,19 @@
 Built on the official ``openai`` SDK, imported lazily so ``import llm_assist.llm`` stays light.
 The SDK's own retries are disabled; this module retries 429 / 5xx / timeouts / dropped
 connections itself with jittered exponential backoff and maps every failure to a typed
-:class:`LLMError`. The API key is read from the environment variable named in the settings and
+:class:`LLMError`. ``SamplingParams.timeout_s`` bounds the *whole* request, retries and backoff
+included: an HTTP read timeout alone restarts with every byte, so a server that drips one byte
+at a time would hold a caller indefinitely. Each attempt runs on a helper thread that the caller
+waits for until the deadline; a late attempt's connections are closed, which ends it. The API key is read from the environment variable named in the settings and
 handed to the SDK; this object never keeps it.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import random
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -153,6 +158,7 @@ class OpenAIClient(BaseLLMClient):
             api_key=key or _NO_KEY, base_url=base_url, max_retries=0, timeout=60.0
         )
         self._openai = openai_mod
+        self._sdk_lock = threading.Lock()
 
     # -- request building ---------------------------------------------------------------------
 
@@ -210,16 +216,17 @@ class OpenAIClient(BaseLLMClient):
     def _complete(self, request: LLMRequest) -> list[RawCompletion]:
         self._constraint_kwargs(request.constraint)  # an unsupported constraint fails before I/O
         n, seed = request.n, request.params.seed
+        deadline = time.monotonic() + request.params.timeout_s
         out: list[RawCompletion] = []
         if n > 1 and self._native_n_ok:
             try:
-                out = self._call_with_retries(request, n, seed)
+                out = self._call_with_retries(request, n, seed, deadline)
             except LLMBadRequestError:
                 if self.n_mode == "native":
                     raise
                 # Blame n > 1 only if a single-choice request succeeds; any other cause of the
                 # 400 raises again right here.
-                out = self._call_with_retries(request, 1, seed)
+                out = self._call_with_retries(request, 1, seed, deadline)
                 _log.info("server rejected n=%d; falling back to sequential requests", n)
                 self._native_n_ok = False
             else:
@@ -230,30 +237,69 @@ class OpenAIClient(BaseLLMClient):
         while len(out) < n:
             i = len(out)
             # Distinct seeds, otherwise a seeded server returns n identical samples.
-            out.extend(self._call_with_retries(request, 1, None if seed is None else seed + i))
+            out.extend(self._call_with_retries(request, 1, None if seed is None else seed + i,
+                                               deadline))
         return out[:n]
 
-    def _call_with_retries(self, request: LLMRequest, n: int,
-                           seed: int | None) -> list[RawCompletion]:
+    def _call_with_retries(self, request: LLMRequest, n: int, seed: int | None,
+                           deadline: float) -> list[RawCompletion]:
         kwargs = self._request_kwargs(request, n, seed)
         attempt = 0
         while True:
             try:
-                return self._call_once(kwargs)
+                return self._call_once(kwargs, deadline)
             except LLMError as exc:
                 if not exc.retryable or attempt >= self.retry.max_retries:
                     raise
                 retry_after = exc.retry_after_s if isinstance(exc, LLMRateLimitError) else None
                 delay = self.retry.delay_s(attempt, self._rng, retry_after)
+                if time.monotonic() + delay >= deadline:
+                    raise  # no time left for another attempt within the request's timeout
                 _log.warning("llm %s (attempt %d/%d); retrying in %.2fs", type(exc).__name__,
                              attempt + 1, self.retry.max_retries + 1, delay)
                 self._sleep(delay)
                 attempt += 1
 
-    def _call_once(self, kwargs: dict[str, Any]) -> list[RawCompletion]:
+    def _call_once(self, kwargs: dict[str, Any], deadline: float) -> list[RawCompletion]:
+        """One attempt, abandoned (its connections closed) when ``deadline`` passes."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise LLMTimeoutError(f"request timed out after {kwargs['timeout']}s")
+        sdk = self._sdk
+        box: dict[str, Any] = {}
+
+        def attempt() -> None:
+            try:
+                box["out"] = self._attempt(sdk, {**kwargs, "timeout": remaining})
+            except BaseException as exc:  # handed to the caller's thread
+                box["exc"] = exc
+
+        worker = threading.Thread(target=attempt, name="openai-request", daemon=True)
+        worker.start()
+        worker.join(remaining)
+        if worker.is_alive():
+            self._reset_sdk(sdk)
+            raise LLMTimeoutError(f"request timed out after {kwargs['timeout']}s "
+                                  "(whole-request deadline)")
+        if "exc" in box:
+            raise box["exc"]
+        out: list[RawCompletion] = box["out"]
+        return out
+
+    def _reset_sdk(self, stale: openai.OpenAI) -> None:
+        """Close a client whose request overran (ending it) and continue on a fresh pool."""
+        with self._sdk_lock:
+            if self._sdk is stale:
+                self._sdk = stale.copy(http_client=self._openai.DefaultHttpxClient())
+        try:
+            stale.close()
+        except Exception:  # closing a pool in use may complain; the attempt ends either way
+            _log.debug("closing an overrun HTTP client failed", exc_info=True)
+
+    def _attempt(self, sdk: openai.OpenAI, kwargs: dict[str, Any]) -> list[RawCompletion]:
         oa = self._openai
         try:
-            resp = self._sdk.chat.completions.create(**kwargs)
+            resp = sdk.chat.completions.create(**kwargs)
         except oa.APITimeoutError as exc:  # subclass of APIConnectionError: test it first
             raise LLMTimeoutError(f"request timed out after {kwargs['timeout']}s") from exc
         except oa.APIConnectionError as exc:
@@ -269,6 +315,8 @@ class OpenAIClient(BaseLLMClient):
             raise LLMBadRequestError(msg, status) from exc
         except oa.OpenAIError as exc:  # e.g. a body the SDK cannot validate
             raise LLMServerError(redact(f"bad response: {exc}")) from exc
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:  # a 200 with a garbage body
+            raise LLMServerError(f"response body is not JSON: {exc}") from None
         return _parse_choices(resp)
 
     def close(self) -> None:

@@ -35,6 +35,7 @@ from llm_assist.llm.errors import (
     LLMTruncatedError,
 )
 from llm_assist.llm.types import ChatMessage, Completion, OutputConstraint, SamplingParams
+from llm_assist.planners.assist.breaker import CircuitBreaker
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.params import ParValue
 from llm_assist.planners.assist.pdm_view import PDMOutcome, ProposalScores
@@ -229,8 +230,10 @@ class AssistPlannerBase(Planner):
         self._report: dict[str, Any] = {}
         self._scenario_key: str | None = None
         self._scenario_count = 0
+        self.breaker = CircuitBreaker(self.config.breaker_failures,
+                                      self.config.breaker_cooldown_steps, self.name)
         self.stats = {"steps": 0, "calls": 0, "queries": 0, "llm_time_s": 0.0,
-                      "failed_queries": 0, "chosen_llm": 0}
+                      "failed_queries": 0, "chosen_llm": 0, "breaker_skips": 0}
 
     # ------------------------------------------------------------------------ lifecycle
     def set_scenario_key(self, key: str) -> None:
@@ -304,7 +307,16 @@ class AssistPlannerBase(Planner):
         wall = time.perf_counter() - t0
         for a in out:
             a.wall_s = wall
+        self.breaker.record(any(a.fatal for a in out))
         return out
+
+    def llm_blocked(self) -> bool:
+        """Whether the circuit breaker is open: this triggered step drives on PDM alone."""
+        if self.breaker.allows():
+            return False
+        self.stats["breaker_skips"] += 1
+        self._report["llm_skipped"] = "circuit breaker open"
+        return True
 
     def _request(self, client: LLMClient, messages: Sequence[ChatMessage], iteration: int,
                  query: int, constraint: OutputConstraint | None, n: int) -> list[Asked]:
@@ -436,6 +448,7 @@ class AssistPlannerBase(Planner):
     def _base_report(self, outcome: PDMOutcome | None, decision: TriggerDecision,
                      pdm_report: Mapping[str, Any] | None) -> None:
         self.stats["steps"] += 1
+        self.breaker.tick()
         rep: dict[str, Any] = {
             "trigger": decision.to_list(),
             "llm_called": decision.fired,
@@ -457,5 +470,6 @@ class AssistPlannerBase(Planner):
             "steps": int(s["steps"]), "calls": calls, "call_rate": calls / steps,
             "queries": int(s["queries"]), "queries_per_call": s["queries"] / calls if calls else 0.0,
             "failed_queries": int(s["failed_queries"]), "chosen_llm": int(s["chosen_llm"]),
+            "breaker_skips": int(s["breaker_skips"]),
             "llm_time_s": float(s["llm_time_s"]), "llm_time_per_step_s": s["llm_time_s"] / steps,
         }

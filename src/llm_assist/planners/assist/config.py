@@ -74,6 +74,9 @@ class AssistConfig:
         include_diagnosis: Add a line naming PDM's failing sub-scores.
         batch_queries: Ask for all queries in one request (``n = max_queries``, no feedback).
         stop_on_backend_error: Stop querying at this step after a timeout / connection error.
+        breaker_failures: Consecutive failed requests (backend faults) after which the planner
+            stops asking for ``breaker_cooldown_steps`` steps (0: never; see :mod:`breaker`).
+        breaker_cooldown_steps: Steps the open breaker skips the LLM (PDM-Closed drives).
         prompt_path: A user system-prompt file (None: the built-in one).
         log_dir: Write one reasoning JSONL per scenario here (None: only in reports).
         search: Parameter source of the search-assist control.
@@ -104,6 +107,8 @@ class AssistConfig:
     include_diagnosis: bool = False
     batch_queries: bool = False
     stop_on_backend_error: bool = True
+    breaker_failures: int = 3
+    breaker_cooldown_steps: int = 150
     prompt_path: str | None = None
     log_dir: str | None = None
     search: SearchMode = "random"
@@ -135,6 +140,9 @@ class AssistConfig:
             raise AssistConfigError(f"comparison must be 'own' or 'joint', got {self.comparison!r}")
         if self.search not in ("random", "schedule"):
             raise AssistConfigError(f"search must be 'random' or 'schedule', got {self.search!r}")
+        if not 0 <= self.breaker_failures <= 100 or self.breaker_cooldown_steps < 1:
+            raise AssistConfigError("need breaker_failures in [0, 100] and "
+                                    "breaker_cooldown_steps >= 1")
         for name, cls in _NESTED.items():
             if not isinstance(getattr(self, name), cls):
                 raise AssistConfigError(f"{name} must be a {cls.__name__}")

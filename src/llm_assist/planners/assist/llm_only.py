@@ -70,6 +70,8 @@ class LLMOnlyPlanner(AssistPlannerBase):
                                                 cfg.fit.horizon_s)
         cand0 = Candidate(0, "fallback", fallback, 0.0, None, {}, False, False,
                           error="constant-velocity fallback")
+        if self.llm_blocked():
+            return fallback
         desc = describe_scene(planner_input, self.initialization.map,
                               self.initialization.route_roadblock_ids, cfg.scene, self.namer)
         assert self._system is not None

@@ -184,7 +184,7 @@ class LLMAssistPAR(ParameterSearchMixin):
     def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
         """PDM's trajectory, or the best LLM-parameterised one when triggered."""
         outcome0, decision, cand0 = self.pdm_step(planner_input)
-        if not decision.fired:
+        if not decision.fired or self.llm_blocked():
             return outcome0.trajectory
         cfg = self.config
         desc = describe_scene(planner_input, self.initialization.map,

@@ -96,7 +96,7 @@ class LLMAssistUNC(AssistPlannerBase):
         outcome0 = self.pdm.plan(planner_input)
         decision = self.trigger.decide(planner_input, outcome0)
         self._base_report(outcome0, decision, self.pdm.report())
-        if not decision.fired:
+        if not decision.fired or self.llm_blocked():
             return outcome0.trajectory
         cfg = self.config
         cand0 = outcome_candidate(0, "pdm", outcome0, decision, self, outcome0.scores.best_score)
