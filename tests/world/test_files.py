@@ -117,3 +117,68 @@ def test_folder_reports_bad_and_keeps_good(tmp_path: Path) -> None:
     report = files.load_folder(tmp_path)
     assert sorted(s.token for s in report.scenarios) == ["ok-0", "ok-1", "ok-2"]
     assert sorted(Path(e.path).name for e in report.errors) == ["broken.scn.npz", "gz.scn.npz"]
+
+
+def _set_array(target: str, index: tuple[int, ...], value: float):  # type: ignore[no-untyped-def]
+    def edit(name: str, arr: np.ndarray) -> np.ndarray:
+        if name == target:
+            arr = arr.copy()
+            arr[index] = value
+        return arr
+
+    return edit
+
+
+def _set_header(*path_and_value):  # type: ignore[no-untyped-def]
+    *path, value = path_and_value
+
+    def edit(h: dict) -> None:  # type: ignore[type-arg]
+        for key in path[:-1]:
+            h = h[key]
+        h[path[-1]] = value
+
+    return edit
+
+
+@pytest.mark.parametrize("edit_header,edit_arrays,field,needle", [
+    # Coordinates that are finite but overflow every squared distance downstream.
+    (_set_header("map", "lanes", 0, "baseline", 3, 1, 1e200), None, "map.lanes[0].baseline[3]",
+     "outside"),
+    (_set_header("map", "roadblocks", 0, "polygon", 1, [1e308, 0.0]), None,
+     "map.roadblocks[0].polygon[1]", "outside"),
+    (_set_header("map", "lanes", 0, "left_boundary", 0, [0.0, -1e250]), None,
+     "map.lanes[0].left_boundary[0]", "outside"),
+    (_set_header("mission_goal", 0, 1e300), None, "mission_goal[0, X]", "outside"),
+    (None, _set_array("ego_states", (7, 1), 1e200), "ego_states[7, Y]", "outside"),
+    (None, _set_array("ego_states", (9, 3), -5e3), "ego_states[9, VELOCITY_X]", "outside"),
+    (None, _set_array("track_states", (12, 0, 0), 1e300), "track_states[12, 0, X]", "outside"),
+    (None, _set_array("track_states", (12, 0, 3), -4.0), "track_states[12, 0, LENGTH]",
+     "outside"),
+    # Mission, map attributes, lights and vehicle.
+    (_set_header("route_roadblock_ids", []), None, "route_roadblock_ids", "empty route"),
+    (_set_header("map", "lanes", 0, "speed_limit_mps", -5.0), None,
+     "map.lanes[0].speed_limit_mps", "-5"),
+    (_set_header("map", "lanes", 0, "speed_limit_mps", 1e300), None,
+     "map.lanes[0].speed_limit_mps", "outside"),
+    (None, _set_array("traffic_light_status", (30, 0), 9), "traffic_light_status[30, 'c0']",
+     "unknown status code 9"),
+    (_set_header("vehicle", "width_m", -2.0), None, "vehicle.width_m", "outside"),
+    (_set_header("vehicle", "wheel_base_m", 1e200), None, "vehicle.wheel_base_m", "outside"),
+])
+def test_values_that_would_crash_a_run_are_rejected_on_load(edit_header, edit_arrays, field: str,
+                                                            needle: str) -> None:
+    data = files.scenario_to_bytes(simple_scenario())
+    err = _error(_rewrite(data, edit_header=edit_header, edit_arrays=edit_arrays))
+    assert err.field == field and needle in err.message, str(err)
+
+
+def test_invalid_track_states_are_not_range_checked() -> None:
+    """Samples where a track is not observed hold no state: any value there is ignored."""
+    s = simple_scenario()
+    data = files.scenario_to_bytes(s)
+    invalid = np.argwhere(~s.tracks.valid)
+    assert len(invalid)
+    t, n = (int(i) for i in invalid[0])
+    back = files.scenario_from_bytes(_rewrite(data, edit_arrays=_set_array(
+        "track_states", (t, n, 0), 1e300)), "ok.scn.npz")
+    assert back.tracks.num_tracks == s.tracks.num_tracks

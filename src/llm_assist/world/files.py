@@ -18,8 +18,9 @@ from __future__ import annotations
 import io
 import json
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from enum import IntEnum
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -28,6 +29,12 @@ import numpy.typing as npt
 
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.vehicle import VehicleParameters
+from llm_assist.world.bounds import (
+    AGENT_STATE_BOUNDS,
+    EGO_STATE_BOUNDS,
+    VEHICLE_DIMENSION_RANGE_M,
+    first_out_of_range,
+)
 from llm_assist.world.container import npy_bytes, pack, read_array, write_atomic
 from llm_assist.world.scenario import Scenario, Tracks, TrafficLights
 from llm_assist.world.serialize import (
@@ -123,6 +130,35 @@ def save_scenario(s: Scenario, path: str | FsPath) -> FsPath:
 
 
 # ------------------------------------------------------------------------------------- reading
+_VEHICLE_FIELDS = ("width_m", "front_length_m", "rear_length_m", "wheel_base_m",
+                   "cog_position_from_rear_axle_m", "height_m")
+
+
+def _vehicle(vd: Any) -> VehicleParameters:
+    lo, hi = VEHICLE_DIMENSION_RANGE_M
+    values: dict[str, float] = {}
+    for k in _VEHICLE_FIELDS:
+        v = as_float(req(vd, k, "vehicle"), f"vehicle.{k}")
+        assert v is not None
+        if not lo < v <= hi:
+            raise FieldError(f"vehicle.{k}", f"{v:g} m outside ({lo:g}, {hi:g}]")
+        values[k] = v
+    try:
+        return VehicleParameters(**values, name=as_str(vd.get("name", "vehicle"), "vehicle.name"))
+    except ValueError as exc:
+        raise FieldError("vehicle", str(exc)) from None
+
+
+def _check_states(values: np.ndarray, bounds: Mapping[Any, tuple[float, float]], name: str,
+                  index: type[IntEnum]) -> None:
+    """Raise ``FieldError("<name>[<row...>, <COLUMN>]")`` for the first value out of range."""
+    bad = first_out_of_range(values, bounds)
+    if bad is not None:
+        rows, col, value, (lo, hi) = bad
+        where = ", ".join([*(str(r) for r in rows), index(col).name])
+        raise FieldError(f"{name}[{where}]", f"{value:g} outside [{lo:g}, {hi:g}]")
+
+
 def scenario_from_header(header: Any, arrays: dict[str, np.ndarray]) -> Scenario:
     """Build a scenario from a parsed header and its arrays; raises ``FieldError``."""
     fmt = req(header, "format", "")
@@ -135,19 +171,13 @@ def scenario_from_header(header: Any, arrays: dict[str, np.ndarray]) -> Scenario
     num_history = req(header, "num_history", "")
     if isinstance(num_history, bool) or not isinstance(num_history, int) or num_history < 0:
         raise FieldError("num_history", "expected a non-negative integer")
-    vd = req(header, "vehicle", "")
-    vehicle = VehicleParameters(
-        **{
-            k: as_float(req(vd, k, "vehicle"), f"vehicle.{k}")
-            for k in ("width_m", "front_length_m", "rear_length_m", "wheel_base_m",
-                      "cog_position_from_rear_axle_m", "height_m")
-        },  # type: ignore[arg-type]
-        name=as_str(vd.get("name", "vehicle"), "vehicle.name"),
-    )
+    vehicle = _vehicle(req(header, "vehicle", ""))
     goal = req(header, "mission_goal", "")
     if not isinstance(goal, list) or len(goal) != 3:
         raise FieldError("mission_goal", "expected [x, y, heading]")
     mission_goal = np.array([as_float(g, f"mission_goal[{i}]") for i, g in enumerate(goal)])
+    _check_states(mission_goal[None, :], {k: EGO_STATE_BOUNDS[k] for k in EgoIndex if k < 3},
+                  "mission_goal", EgoIndex)
     td = req(header, "tracks", "")
     tokens = as_str_list(req(td, "tokens", "tracks"), "tracks.tokens")
     type_names = as_str_list(req(td, "types", "tracks"), "tracks.types")
@@ -170,6 +200,7 @@ def scenario_from_header(header: Any, arrays: dict[str, np.ndarray]) -> Scenario
         raise FieldError("ego_states", f"expected shape ({t}, {len(EgoIndex)}), got {ego.shape}")
     if not np.all(np.isfinite(ego)):
         raise FieldError("ego_states", "non-finite value")
+    _check_states(ego, EGO_STATE_BOUNDS, "ego_states", EgoIndex)
     states, valid = arrays["track_states"], arrays["track_valid"]
     if states.shape != (t, len(tokens), len(AgentIndex)):
         raise FieldError("track_states", f"expected shape ({t}, {len(tokens)}, 7), got {states.shape}")
@@ -177,15 +208,23 @@ def scenario_from_header(header: Any, arrays: dict[str, np.ndarray]) -> Scenario
         raise FieldError("track_valid", f"expected shape ({t}, {len(tokens)}), got {valid.shape}")
     if not np.all(np.isfinite(states[valid])):
         raise FieldError("track_states", "non-finite value in a valid state")
+    _check_states(np.where(valid[..., None], states, 0.0), AGENT_STATE_BOUNDS, "track_states",
+                  AgentIndex)
     tl = arrays["traffic_light_status"]
     if tl.shape != (t, len(tl_ids)):
         raise FieldError("traffic_light_status", f"expected shape ({t}, {len(tl_ids)}), got {tl.shape}")
     if tl.size and (tl.min() < 0 or tl.max() > max(TrafficLightStatus)):
-        raise FieldError("traffic_light_status", "unknown status code")
+        bad = tuple(int(i) for i in np.argwhere((tl < 0) | (tl > max(TrafficLightStatus)))[0])
+        raise FieldError(f"traffic_light_status[{bad[0]}, {tl_ids[bad[1]]!r}]",
+                         f"unknown status code {int(tl[bad])} (known: "
+                         f"{', '.join(f'{int(x)} {x.name}' for x in TrafficLightStatus)})")
     for cid in tl_ids:
         if cid not in scn_map.lanes:
             raise FieldError("traffic_lights.connector_ids", f"unknown lane connector {cid!r}")
     route = as_str_list(req(header, "route_roadblock_ids", ""), "route_roadblock_ids")
+    if not route:
+        raise FieldError("route_roadblock_ids", "empty route (a scenario needs the roadblocks "
+                                                "of its mission)")
     for rb in route:
         if rb not in scn_map.roadblocks:
             raise FieldError("route_roadblock_ids", f"unknown roadblock {rb!r}")

@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 
 from llm_assist.core.path import Path
+from llm_assist.world.bounds import MAX_ABS_COORDINATE_M, SPEED_LIMIT_RANGE_MPS
 from llm_assist.world.map import (
     AREA_LAYERS,
     STOP_LINE_TYPES,
@@ -83,6 +84,10 @@ def as_points(v: Any, where: str, *, min_points: int = 1) -> np.ndarray:
         raise FieldError(where, f"needs at least {min_points} points, got {len(arr)}")
     if not np.all(np.isfinite(arr)):
         raise FieldError(where, "non-finite coordinate")
+    if np.any(np.abs(arr) > MAX_ABS_COORDINATE_M):
+        k = int(np.argmax(np.abs(arr).max(axis=1)))
+        raise FieldError(f"{where}[{k}]", f"coordinate {arr[k].tolist()} outside "
+                                          f"±{MAX_ABS_COORDINATE_M:g} m")
     return arr
 
 
@@ -191,6 +196,14 @@ _AREA_KEYS = {
 }
 
 
+def _speed_limit(v: Any, where: str) -> float | None:
+    limit = as_float(v, where, allow_none=True)
+    lo, hi = SPEED_LIMIT_RANGE_MPS
+    if limit is not None and not lo <= limit <= hi:
+        raise FieldError(where, f"speed limit {limit:g} m/s outside [{lo:g}, {hi:g}]")
+    return limit
+
+
 def _lane_from_dict(d: Any, where: str, *, connector: bool) -> Lane:
     baseline = as_points(req(d, "baseline", where), f"{where}.baseline", min_points=2)
     if np.sum(np.hypot(*np.diff(baseline, axis=0).T)) <= 0:
@@ -216,9 +229,7 @@ def _lane_from_dict(d: Any, where: str, *, connector: bool) -> Lane:
         right_boundary=Path(
             as_points(req(d, "right_boundary", where), f"{where}.right_boundary", min_points=2)
         ),
-        speed_limit_mps=as_float(
-            d.get("speed_limit_mps"), f"{where}.speed_limit_mps", allow_none=True
-        ),
+        speed_limit_mps=_speed_limit(d.get("speed_limit_mps"), f"{where}.speed_limit_mps"),
         incoming=as_str_list(d.get("incoming", []), f"{where}.incoming"),
         outgoing=as_str_list(d.get("outgoing", []), f"{where}.outgoing"),
         index=index,
