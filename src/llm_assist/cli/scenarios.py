@@ -51,11 +51,15 @@ def list_cmd(
                                            help="A folder of scenario files, or 'builtin'.")] = BUILTIN,
     per_type: Annotated[int, typer.Option(help="Built-in: scenarios per type.", min=0)] = 20,
     hard_per_type: Annotated[int | None, typer.Option(help="Built-in: per hard type.", min=0)] = None,
+    suite: Annotated[str, typer.Option(help="Built-in suite: easy, val14 or interplan.")] = "easy",
 ) -> None:
     """List the built-in types (with counts) or the scenario files of a folder."""
     from llm_assist.scenarios.builtin import types as gen_types
     from llm_assist.scenarios.builtin.suite import HARD_TYPES, SCENARIO_TYPES
 
+    if scenarios == BUILTIN and suite != "easy":
+        _list_suite(suite, per_type)
+        return
     if scenarios == BUILTIN:
         n_hard = per_type if hard_per_type is None else hard_per_type
         typer.echo(f"{'type':56s} {'count':>5s}  description")
@@ -87,6 +91,21 @@ def list_cmd(
         raise typer.Exit(1)
 
 
+def _list_suite(suite: str, per_type: int) -> None:
+    from llm_assist.scenarios.builtin.suite import _generators, suite_types
+
+    try:
+        names = suite_types(suite)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    gens = _generators(suite)
+    typer.echo(f"{'type':56s} {'count':>5s}  description")
+    for name in names:
+        doc = " ".join((gens[name].__doc__ or "").split()).split(". ")[0].rstrip(".")
+        typer.echo(f"{name:56s} {per_type:5d}  {doc}")
+    typer.echo(f"suite {suite}: {len(names)} types, {len(names) * per_type} scenarios")
+
+
 @app.command("generate")
 def generate_cmd(
     out: Annotated[FsPath, typer.Option("--out", "-o", help="Folder to write *.scn.npz into.")],
@@ -97,13 +116,16 @@ def generate_cmd(
     hard_per_type: Annotated[int | None, typer.Option(help="Scenarios per hard type.", min=0)] = None,
     workers: Annotated[int | None, typer.Option(
         help="Worker processes (default: one per CPU, at most 8).", min=1)] = None,
+    suite: Annotated[str, typer.Option(
+        help="easy (the original generator), val14 (calibrated to nuPlan) or interplan.")
+    ] = "easy",
 ) -> None:
     """Generate the built-in suite into a folder (deterministic per seed)."""
     from llm_assist.scenarios.builtin.suite import GenerationError, suite_plan, write_suite
 
     wanted = _split_types(types)
     try:
-        plan = suite_plan(per_type, wanted, hard, hard_per_type)
+        plan = suite_plan(per_type, wanted, hard, hard_per_type, suite)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     if out.exists() and not out.is_dir():
@@ -111,7 +133,7 @@ def generate_cmd(
     n_workers = workers or min(os.cpu_count() or 1, 8)
     t0 = time.perf_counter()
     try:
-        paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, n_workers)
+        paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, n_workers, suite)
     except (GenerationError, OSError) as exc:
         raise _fail(str(exc), 1) from None
     dt = time.perf_counter() - t0
@@ -119,9 +141,9 @@ def generate_cmd(
                f"in {dt:.1f} s ({dt / max(len(paths), 1):.3f} s per scenario, {n_workers} workers)")
 
 
-def _resolve(ident: str, scenarios: str, seed: int | None) -> Scenario:
+def _resolve(ident: str, scenarios: str, seed: int | None, suite: str = "easy") -> Scenario:
     """A scenario from a file path, a token in a folder, or a built-in token / ``type[:index]``."""
-    from llm_assist.scenarios.builtin.suite import ALL_TYPES, generate_scenario
+    from llm_assist.scenarios.builtin.suite import generate_scenario
 
     path = FsPath(ident)
     if path.suffix == ".npz" or path.is_file():
@@ -144,20 +166,28 @@ def _resolve(ident: str, scenarios: str, seed: int | None) -> Scenario:
                 if s.token == ident:
                     return s
         raise _fail(f"no scenario with token {ident!r} in {folder}")
-    # Built-in: "<type>-<seed>-<index>" or "<type>[:index]".
+    # Built-in: "[<suite>-]<type>-<seed>-<index>" or "<type>[:index]" (with --suite).
+    from llm_assist.scenarios.builtin.suite import SUITES, suite_types
+
+    if suite not in SUITES:
+        raise _fail(f"unknown built-in suite {suite!r}; choose from {', '.join(SUITES)}")
+    for other in SUITES[1:]:
+        if ident.startswith(f"{other}-"):
+            suite, ident = other, ident[len(other) + 1:]
+    known = suite_types(suite)
     name, index, s_seed = ident, 0, 0 if seed is None else seed
     if ":" in ident:
         name, _, idx = ident.partition(":")
         index = _int(idx, ident)
-    elif ident not in ALL_TYPES:
+    elif ident not in known:
         parts = ident.rsplit("-", 2)
-        if len(parts) == 3 and parts[0] in ALL_TYPES:
+        if len(parts) == 3 and parts[0] in known:
             name, s_seed, index = parts[0], _int(parts[1], ident), _int(parts[2], ident)
-    if name not in ALL_TYPES:
+    if name not in known:
         raise _fail(f"unknown scenario {ident!r}: give a file, a built-in token such as "
-                    f"'following_lane_with_lead-0-003' or 'TYPE:INDEX' (types: "
-                    f"{', '.join(ALL_TYPES)})")
-    return generate_scenario(name, index, s_seed)
+                    f"'following_lane_with_lead-0-003' or 'TYPE:INDEX' (suite {suite} types: "
+                    f"{', '.join(known)})")
+    return generate_scenario(name, index, s_seed, suite)
 
 
 def _int(text: str, ident: str) -> int:
@@ -207,9 +237,10 @@ def show_cmd(
     out: Annotated[FsPath | None, typer.Option("--out", "-o", help="Draw it into this PNG.")] = None,
     iteration: Annotated[int, typer.Option(help="Iteration to draw.")] = 0,
     seed: Annotated[int | None, typer.Option(help="Built-in seed for 'TYPE:INDEX'.", min=0)] = None,
+    suite: Annotated[str, typer.Option(help="Built-in suite for 'TYPE:INDEX'.")] = "easy",
 ) -> None:
     """Print a scenario summary; with --out, draw it top-down."""
-    s = _resolve(ident, scenarios, seed)
+    s = _resolve(ident, scenarios, seed, suite)
     typer.echo(summary(s))
     if out is not None:
         if not -s.num_history <= iteration < s.num_iterations:
@@ -218,3 +249,35 @@ def show_cmd(
 
         plot_scenario(s, out, iteration)
         typer.echo(f"drawing        {out}")
+
+
+@app.command("select")
+def select_cmd(
+    run_dir: Annotated[FsPath, typer.Argument(metavar="RUN_DIR",
+                                              help="A results folder of `llm-assist benchmark`.")],
+    hardest: Annotated[int, typer.Option("--hardest", min=1,
+                                         help="How many of the lowest-scoring scenarios.")],
+    planner: Annotated[str, typer.Option("--planner", help="Planner label or registry name.")],
+    out: Annotated[FsPath, typer.Option("--out", "-o", help="Folder to copy them into.")],
+    mode: Annotated[str | None, typer.Option(
+        help="Only this challenge (nonreactive / reactive); default: the mean of both.")] = None,
+    scenarios: Annotated[FsPath | None, typer.Option(
+        "--scenarios", "-s", help="Where the scenario files are now, if they moved.")] = None,
+) -> None:
+    """Build a Test14-hard-style subset: the N scenarios a planner scored lowest on in a run."""
+    from llm_assist.experiments.select import SelectionError, write_selection
+    from llm_assist.experiments.select import hardest as pick
+    from llm_assist.experiments.store import ResultsStore, StoreError
+
+    if mode is not None and mode not in ("nonreactive", "reactive"):
+        raise _fail(f"--mode must be nonreactive or reactive, got {mode!r}")
+    try:
+        rows = ResultsStore.open_existing(run_dir).rows()
+        chosen = pick(rows, planner, hardest, mode=mode)
+        files = write_selection(chosen, out, scenarios=scenarios, planner=planner,
+                                run=str(run_dir))
+    except (SelectionError, StoreError) as exc:
+        raise _fail(str(exc)) from None
+    for c in chosen:
+        typer.echo(f"{c.score * 100:6.1f}  {c.token}")
+    typer.echo(f"wrote {len(files)} scenarios (the {planner} hardest of {run_dir}) to {out}")

@@ -38,7 +38,7 @@ def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None =
     """The files of a built-in (sub)suite, generated into the suite cache on first use.
 
     Args:
-        spec: The set (``subset``, ``types``, ``per_type``, ``seed``).
+        spec: The set (``suite``, ``subset``, ``types``, ``per_type``, ``seed``).
         cache_dir: Cache root (default: the suite's, ``$LLM_ASSIST_CACHE`` or
             ``~/.cache/llm-assist``).
 
@@ -48,18 +48,27 @@ def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None =
     from llm_assist.scenarios.builtin import suite
     from llm_assist.world.files import scenario_files
 
-    standard, hard = tuple(suite.SCENARIO_TYPES), tuple(suite.HARD_TYPES)
-    pool = {"default": standard, "hard": hard, "all": standard + hard}[spec.subset]
-    unknown = [t for t in spec.types if t not in standard + hard]
+    if spec.suite == "easy":
+        standard, hard = tuple(suite.SCENARIO_TYPES), tuple(suite.HARD_TYPES)
+        pool = {"default": standard, "hard": hard, "all": standard + hard}[spec.subset]
+        known = standard + hard
+    else:
+        if spec.subset == "hard":
+            raise ConfigError(f"suite {spec.suite!r} has no hard subset (it is a suite of its "
+                              "own: use subset 'default')")
+        pool = known = tuple(suite.suite_types(spec.suite))
+    unknown = [t for t in spec.types if t not in known]
     if unknown:
-        raise ConfigError(f"unknown built-in scenario type(s) {unknown}; "
-                          f"known: {sorted(standard + hard)}")
+        raise ConfigError(f"unknown built-in scenario type(s) {unknown} in suite "
+                          f"{spec.suite!r}; known: {sorted(known)}")
     types = [t for t in pool if not spec.types or t in spec.types]
     if not types:
         raise ConfigError(f"no built-in types selected (subset={spec.subset!r}, "
                           f"types={list(spec.types)})")
     kwargs: dict[str, Any] = {"types": types, "seed": spec.seed,
                               "workers": max(1, os.cpu_count() or 1)}
+    if spec.suite != "easy":
+        kwargs["suite"] = spec.suite
     if spec.per_type is not None:
         kwargs["per_type"] = spec.per_type
     if cache_dir is not None:
@@ -188,8 +197,13 @@ def evaluate(history: SimulationHistory, scenario: Scenario) -> Evaluation:
         if r.score is not None:
             scores[name] = float(r.score)
         details[name] = {k: _json_value(v) for k, v in r.statistics_by_name().items()}
-    return Evaluation(float(ev.score), scores, {"statistics": details,
-                                                 "score_parts": ev.parts.to_dict()})
+    extra: dict[str, Any] = {"statistics": details, "score_parts": ev.parts.to_dict()}
+    if scenario.metadata.get("interplan"):
+        from llm_assist.metrics.interplan import interplan_metrics
+
+        collision_free = scores.get("no_ego_at_fault_collisions", 1.0) == 1.0
+        extra["interplan"] = interplan_metrics(scenario, history.ego_states, collision_free)
+    return Evaluation(float(ev.score), scores, extra)
 
 
 def _json_value(v: Any) -> Any:

@@ -63,6 +63,9 @@ Backend: TypeAlias = Literal["local", "ray"]
 BACKENDS: tuple[Backend, ...] = ("local", "ray")
 Subset: TypeAlias = Literal["default", "hard", "all"]
 SUBSETS: tuple[Subset, ...] = ("default", "hard", "all")
+BUILTIN_SUITES: tuple[str, ...] = ("easy", "val14", "interplan")
+"""The built-in suites (``scenarios.builtin.suite.SUITES``; repeated here so configs validate
+without importing the generators)."""
 
 DETERMINISTIC_PLANNERS = frozenset({"log_replay", "idm", "constant_velocity", "pdm_closed"})
 """Planners whose result does not depend on the run seed: they run once per scenario."""
@@ -160,6 +163,8 @@ class ScenarioSetSpec:
             ``"all"``.
         seed: Built-in: generator seed.
         limit: Keep at most this many scenarios in total (after the other filters).
+        suite: Built-in: ``easy`` (the original generator), ``val14`` (calibrated to nuPlan's
+            Val14) or ``interplan`` (the interPlan-style long tail; ``subset`` does not apply).
     """
 
     kind: Literal["builtin", "folder"] = "builtin"
@@ -170,6 +175,7 @@ class ScenarioSetSpec:
     subset: Subset = "default"
     seed: int = 0
     limit: int | None = None
+    suite: str = "easy"
 
     def __post_init__(self) -> None:
         if self.kind not in ("builtin", "folder"):
@@ -191,16 +197,27 @@ class ScenarioSetSpec:
                 raise ConfigError(f"scenarios[].{key} must be a positive integer, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ConfigError("scenarios[].seed must be an integer")
+        if self.suite not in BUILTIN_SUITES:
+            raise ConfigError(f"scenarios[].suite must be one of {BUILTIN_SUITES}, "
+                              f"got {self.suite!r}")
+        if self.suite != "easy" and self.kind != "builtin":
+            raise ConfigError("scenarios[]: suite only applies to kind='builtin'")
         if not self.name:
             default = "builtin" if self.kind == "builtin" else Path(str(self.path)).name
+            if self.kind == "builtin" and self.suite != "easy":
+                default = f"builtin-{self.suite}"
             if self.kind == "builtin" and self.subset != "default":
-                default = f"builtin-{self.subset}"
+                default = f"{default}-{self.subset}"
             object.__setattr__(self, "name", default)
 
     def identity(self) -> dict[str, Any]:
-        """The fields that select scenarios (everything; the name labels results)."""
-        return {k: (list(v) if isinstance(v, tuple) else v)
-                for k, v in dataclasses.asdict(self).items()}
+        """The fields that select scenarios (everything; the name labels results). The
+        ``easy`` suite is left out, so results stored before suites existed keep their ids."""
+        out = {k: (list(v) if isinstance(v, tuple) else v)
+               for k, v in dataclasses.asdict(self).items()}
+        if out["suite"] == "easy":
+            del out["suite"]
+        return out
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,6 +26,7 @@ from llm_assist.experiments.config import (
     TableSpec,
 )
 from llm_assist.experiments.presets.base import Preset, ReferenceRow
+from llm_assist.experiments.presets.calibration import CALIBRATION_PRESETS
 
 __all__ = ["PRESETS", "architecture_preset"]
 
@@ -308,6 +309,6 @@ def _smoke() -> Preset:
 PRESETS: Mapping[str, Preset] = MappingProxyType({
     p.name: p for p in (_main(), _proposals(), _queries(), _temperature(), _brake(),
                         architecture_preset(), _llm_only(), _roc(), _hard(), _baselines(),
-                        _smoke())
+                        _smoke(), *CALIBRATION_PRESETS)
 })
 """Every preset by name."""

@@ -1,10 +1,15 @@
 """The built-in procedural scenario suite: public API.
 
-``generate_scenario(type, index, seed)`` is a pure function: its numpy Generator is seeded from
-``(seed, crc32(type), index, attempt)`` (never the global RNG), and a plan the checks reject
-(collision, off-road, situation missing) is redrawn with the next ``attempt``. The same seed
-therefore gives the same scenarios, and byte-identical files, on every run and with any number
-of worker processes.
+``generate_scenario(type, index, seed, suite)`` is a pure function: its numpy Generator is
+seeded from ``(seed, crc32(type), index, attempt)`` (never the global RNG; other suites than
+``easy`` hash ``"suite/type"`` instead), and a plan the checks reject (collision, off-road,
+situation missing) is redrawn with the next ``attempt``. The same seed therefore gives the same
+scenarios, and byte-identical files, on every run and with any number of worker processes.
+
+Suites (``SUITES``): ``easy`` is the original generator, kept unchanged so existing results stay
+reproducible; ``val14`` is the same 14 types with the calibrated behaviours of
+``builtin.calibrated`` (human-like experts, cut-ins, hard braking, jaywalkers, ...);
+``interplan`` is the interPlan-style long tail of ``builtin.calibrated.interplan``.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from llm_assist.scenarios.builtin import types as _types
+from llm_assist.scenarios.builtin.calibrated import interplan as _interplan
+from llm_assist.scenarios.builtin.calibrated import val14 as _val14
 from llm_assist.scenarios.builtin.compose import PlanRejected, realise
 from llm_assist.world.files import SUFFIX, save_scenario, scenario_files
 from llm_assist.world.scenario import Scenario
@@ -56,6 +63,36 @@ HARD_TYPES: tuple[str, ...] = (
 
 ALL_TYPES: tuple[str, ...] = SCENARIO_TYPES + HARD_TYPES
 
+INTERPLAN_TYPES: tuple[str, ...] = tuple(_interplan.GENERATORS)
+"""The interPlan-style long-tail families (suite ``interplan``)."""
+
+SUITES: tuple[str, ...] = ("easy", "val14", "interplan")
+"""Built-in suites: the original generator, the Val14-calibrated one, the interPlan long tail."""
+
+DEFAULT_SUITE = "easy"
+
+SUITE_VERSIONS = {"easy": GENERATOR_VERSION, "val14": "val14-1", "interplan": "interplan-1"}
+"""Generator version per suite (bumped whenever its scenarios change for the same seed)."""
+
+
+def suite_types(suite: str = DEFAULT_SUITE) -> tuple[str, ...]:
+    """Every type a suite can generate (``easy``: the Val14 types and the hard set)."""
+    _check_suite(suite)
+    return {"easy": ALL_TYPES, "val14": SCENARIO_TYPES, "interplan": INTERPLAN_TYPES}[suite]
+
+
+def _check_suite(suite: str) -> None:
+    if suite not in SUITES:
+        raise ValueError(f"unknown built-in suite {suite!r}; choose from {', '.join(SUITES)}")
+
+
+def _generators(suite: str) -> dict[str, _types.Generator]:
+    if suite == "val14":
+        return _val14.GENERATORS
+    if suite == "interplan":
+        return _interplan.GENERATORS
+    return _types.GENERATORS
+
 MAX_ATTEMPTS = 12
 """Plans drawn per scenario before giving up."""
 
@@ -64,81 +101,98 @@ class GenerationError(RuntimeError):
     """No valid scenario could be drawn (a bug in a generator, not bad luck)."""
 
 
-def scenario_token(scenario_type: str, seed: int, index: int) -> str:
-    """Stable unique token ``f"{type}-{seed}-{index:03d}"``."""
-    return f"{scenario_type}-{seed}-{index:03d}"
+def scenario_token(scenario_type: str, seed: int, index: int, suite: str = DEFAULT_SUITE
+                   ) -> str:
+    """Stable unique token ``f"{type}-{seed}-{index:03d}"`` (other suites than ``easy``:
+    prefixed with ``f"{suite}-"``)."""
+    token = f"{scenario_type}-{seed}-{index:03d}"
+    return token if suite == DEFAULT_SUITE else f"{suite}-{token}"
 
 
-def _rng(scenario_type: str, index: int, seed: int, attempt: int) -> np.random.Generator:
-    key = zlib.crc32(scenario_type.encode())
+def _rng(scenario_type: str, index: int, seed: int, attempt: int, suite: str = DEFAULT_SUITE
+         ) -> np.random.Generator:
+    name = scenario_type if suite == DEFAULT_SUITE else f"{suite}/{scenario_type}"
+    key = zlib.crc32(name.encode())
     return np.random.default_rng(np.random.SeedSequence([seed, key, index, attempt]))
 
 
-def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0) -> Scenario:
-    """Generate one built-in scenario (deterministic in ``(scenario_type, index, seed)``).
+def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0,
+                      suite: str = DEFAULT_SUITE) -> Scenario:
+    """Generate one built-in scenario (deterministic in ``(scenario_type, index, seed, suite)``).
 
     Args:
-        scenario_type: One of ``ALL_TYPES``.
+        scenario_type: One of ``suite_types(suite)``.
         index: Index within the type (any non-negative integer).
         seed: Suite seed.
+        suite: One of ``SUITES``.
 
     Raises:
-        ValueError: Unknown type or negative index / seed.
+        ValueError: Unknown suite or type, or negative index / seed.
         GenerationError: Every attempt was rejected.
     """
-    if scenario_type not in _types.GENERATORS:
-        raise ValueError(f"unknown built-in scenario type {scenario_type!r}; "
-                         f"choose from {', '.join(ALL_TYPES)}")
+    _check_suite(suite)
+    generators = _generators(suite)
+    if scenario_type not in generators:
+        raise ValueError(f"unknown built-in scenario type {scenario_type!r} in suite {suite!r}; "
+                         f"choose from {', '.join(suite_types(suite))}")
     if index < 0 or seed < 0:
         raise ValueError("index and seed must be non-negative")
-    gen = _types.GENERATORS[scenario_type]
+    gen = generators[scenario_type]
     reasons: list[str] = []
     for attempt in range(MAX_ATTEMPTS):
-        spec = gen(_rng(scenario_type, index, seed, attempt))
-        metadata = {
+        spec = gen(_rng(scenario_type, index, seed, attempt, suite))
+        metadata: dict[str, object] = {
             "seed": seed,
             "index": index,
             "attempt": attempt,
-            "generator": GENERATOR_VERSION,
-            "hard": scenario_type in HARD_TYPES,
+            "generator": SUITE_VERSIONS[suite],
+            "hard": scenario_type in HARD_TYPES or suite == "interplan",
         }
+        if suite != DEFAULT_SUITE:
+            metadata["suite"] = suite
         try:
-            return realise(spec, token=scenario_token(scenario_type, seed, index),
+            return realise(spec, token=scenario_token(scenario_type, seed, index, suite),
                            scenario_type=scenario_type, metadata=metadata).scenario
         except PlanRejected as exc:
             reasons.append(str(exc))
     raise GenerationError(
-        f"{scenario_type} #{index} (seed {seed}): no valid plan in {MAX_ATTEMPTS} attempts: "
-        + "; ".join(sorted(set(reasons)))
+        f"{scenario_type} #{index} (seed {seed}, suite {suite}): no valid plan in "
+        f"{MAX_ATTEMPTS} attempts: " + "; ".join(sorted(set(reasons)))
     )
 
 
 def suite_plan(
     per_type: int = 20, types: Iterable[str] | None = None, hard: bool = True,
-    hard_per_type: int | None = None,
+    hard_per_type: int | None = None, suite: str = DEFAULT_SUITE,
 ) -> list[tuple[str, int]]:
-    """The ``(type, index)`` pairs a suite holds, in a fixed order."""
+    """The ``(type, index)`` pairs a suite holds, in a fixed order (``hard`` and
+    ``hard_per_type`` only apply to the ``easy`` suite's hard set)."""
     if per_type < 0:
         raise ValueError("per_type must be >= 0")
+    known = suite_types(suite)
     if types is None:
-        chosen = list(SCENARIO_TYPES) + (list(HARD_TYPES) if hard else [])
+        if suite == DEFAULT_SUITE:
+            chosen = list(SCENARIO_TYPES) + (list(HARD_TYPES) if hard else [])
+        else:
+            chosen = list(known)
     else:
         chosen = list(dict.fromkeys(types))
-        unknown = [t for t in chosen if t not in ALL_TYPES]
+        unknown = [t for t in chosen if t not in known]
         if unknown:
-            raise ValueError(f"unknown scenario type(s) {', '.join(unknown)}; "
-                             f"choose from {', '.join(ALL_TYPES)}")
+            raise ValueError(f"unknown scenario type(s) {', '.join(unknown)} in suite {suite!r}; "
+                             f"choose from {', '.join(known)}")
     n_hard = per_type if hard_per_type is None else hard_per_type
-    return [(t, i) for t in chosen for i in range(n_hard if t in HARD_TYPES else per_type)]
+    return [(t, i) for t in chosen
+            for i in range(n_hard if t in HARD_TYPES else per_type)]
 
 
-def _generate_one(job: tuple[str, int, int]) -> Scenario:
-    return generate_scenario(job[0], job[1], job[2])
+def _generate_one(job: tuple[str, int, int, str]) -> Scenario:
+    return generate_scenario(job[0], job[1], job[2], job[3])
 
 
-def _save_one(job: tuple[str, int, int, str]) -> str:
-    scenario = generate_scenario(job[0], job[1], job[2])
-    return str(save_scenario(scenario, FsPath(job[3]) / f"{scenario.token}{SUFFIX}"))
+def _save_one(job: tuple[str, int, int, str, str]) -> str:
+    scenario = generate_scenario(job[0], job[1], job[2], job[3])
+    return str(save_scenario(scenario, FsPath(job[4]) / f"{scenario.token}{SUFFIX}"))
 
 
 def generate_suite(
@@ -148,6 +202,7 @@ def generate_suite(
     hard: bool = True,
     hard_per_type: int | None = None,
     workers: int = 1,
+    suite: str = DEFAULT_SUITE,
 ) -> list[Scenario]:
     """Generate a suite in memory (ordered by type, then index).
 
@@ -159,8 +214,9 @@ def generate_suite(
         hard: Include the hard set when ``types`` is None.
         hard_per_type: Scenarios per hard type (default ``per_type``).
         workers: Worker processes (1: in this process).
+        suite: One of ``SUITES``.
     """
-    jobs = [(t, i, seed) for t, i in suite_plan(per_type, types, hard, hard_per_type)]
+    jobs = [(t, i, seed, suite) for t, i in suite_plan(per_type, types, hard, hard_per_type, suite)]
     if workers <= 1 or len(jobs) < 2:
         return [_generate_one(j) for j in jobs]
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -175,11 +231,13 @@ def write_suite(
     hard: bool = True,
     hard_per_type: int | None = None,
     workers: int = 1,
+    suite: str = DEFAULT_SUITE,
 ) -> list[FsPath]:
     """Generate a suite straight into ``out_dir`` as ``<token>.scn.npz`` files."""
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(t, i, seed, str(out)) for t, i in suite_plan(per_type, types, hard, hard_per_type)]
+    jobs = [(t, i, seed, suite, str(out))
+            for t, i in suite_plan(per_type, types, hard, hard_per_type, suite)]
     if workers <= 1 or len(jobs) < 2:
         return [FsPath(_save_one(j)) for j in jobs]
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -202,22 +260,24 @@ def builtin_suite_dir(
     hard_per_type: int | None = None,
     workers: int = 1,
     cache_root: str | os.PathLike[str] | None = None,
+    suite: str = DEFAULT_SUITE,
 ) -> FsPath:
     """A folder holding the requested suite, generated on first use and reused afterwards.
 
     The folder name encodes the generator version and the arguments; a complete folder is
     marked by a ``COMPLETE`` file listing the tokens, so an interrupted generation is redone.
     """
-    plan = suite_plan(per_type, types, hard, hard_per_type)
-    key = hashlib.sha1(repr((GENERATOR_VERSION, seed, plan)).encode()).hexdigest()[:12]
+    plan = suite_plan(per_type, types, hard, hard_per_type, suite)
+    version = SUITE_VERSIONS[suite]
+    key = hashlib.sha1(repr((version, seed, plan)).encode()).hexdigest()[:12]
     root = FsPath(cache_root) if cache_root is not None else default_cache_root()
-    folder = root / "builtin" / f"{GENERATOR_VERSION}-seed{seed}-n{len(plan)}-{key}"
+    folder = root / "builtin" / f"{version}-seed{seed}-n{len(plan)}-{key}"
     marker = folder / "COMPLETE"
-    expected = sorted(f"{scenario_token(t, seed, i)}{SUFFIX}" for t, i in plan)
+    expected = sorted(f"{scenario_token(t, seed, i, suite)}{SUFFIX}" for t, i in plan)
     if marker.exists():
         present = sorted(p.name for p in scenario_files(folder))
         if present == expected:
             return folder
-    write_suite(folder, per_type, seed, types, hard, hard_per_type, workers)
+    write_suite(folder, per_type, seed, types, hard, hard_per_type, workers, suite)
     marker.write_text("\n".join(expected) + "\n")
     return folder

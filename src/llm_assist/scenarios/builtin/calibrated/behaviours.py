@@ -1,0 +1,322 @@
+"""Human behaviours layered onto a scenario plan: each one a pure function of the plan and an RNG.
+
+The ``easy`` generators (``builtin.types``) describe careful, rule-abiding traffic; nuPlan's logs
+are people. Each behaviour below takes a ``compose.Spec`` and returns a new one, drawing its
+parameters from the distribution its docstring states (uniform unless said otherwise), so the
+calibrated suite is still a pure function of ``(seed, type, index)``. ``compose.realise`` then
+simulates everything together with the expert (which reacts, so it stays collision-free and on
+the road; plans it cannot make safe are redrawn).
+
+Names: ``s`` arc length along the expert's rear-axle path [m], ``t`` seconds from the first
+sample (iteration 0 at ``T0_S`` = 2 s), ``v`` speeds [m/s].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from llm_assist.core.path import Path
+from llm_assist.core.vehicle import PACIFICA
+from llm_assist.scenarios.builtin import shapes, traffic
+from llm_assist.scenarios.builtin.compose import NUM_SAMPLES, T0_S, Ctx, Spec
+from llm_assist.scenarios.builtin.traffic import Driver, Hold, Vehicle, Walk
+from llm_assist.world.map import Map
+
+FRONT_M = PACIFICA.front_length_m
+REAR_M = PACIFICA.rear_length_m
+
+
+@dataclass(frozen=True, slots=True)
+class Range:
+    """A uniform distribution ``U(lo, hi)``."""
+
+    lo: float
+    hi: float
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One sample."""
+        return float(rng.uniform(self.lo, self.hi))
+
+
+# ==================================================================================== experts
+EXPERT_SPEED = Range(0.98, 1.12)
+"""Desired speed of a human expert as a fraction of the limit (PDM-Closed targets at most 1.0)."""
+EXPERT_ACCEL = Range(1.4, 2.0)
+EXPERT_HEADWAY = Range(0.9, 1.5)
+EXPERT_JERK = Range(3.0, 4.5)
+EXPERT_LAT = Range(2.6, 3.4)
+EXPERT_PED_LOOKAHEAD = Range(2.5, 3.5)
+
+
+def human_expert(spec: Spec, rng: np.random.Generator, speed: Range = EXPERT_SPEED) -> Spec:
+    """A human expert: desired speed ``speed`` x limit, accel 1.4-2.0 m/s^2, headway 0.9-1.5 s,
+    jerk 3-4.5 m/s^3, curve lateral acceleration 2.6-3.4 m/s^2, yields 2.5-3.5 s before a
+    pedestrian. Scenario-specific slow experts (factor below 0.9) are sped up by the same ratio
+    but kept under 1.0. The initial speed is scaled with the desired speed when cruising."""
+    old = spec.ego_driver
+    factor = speed.draw(rng)
+    if old.speed_factor < 0.9:  # the type wants a slow expert (crossings, bays, bends)
+        factor = min(old.speed_factor * factor / 0.95, 0.98)
+    drv = replace(
+        old, speed_factor=factor, accel_mps2=max(old.accel_mps2, EXPERT_ACCEL.draw(rng)),
+        headway_s=min(old.headway_s, EXPERT_HEADWAY.draw(rng)),
+        min_gap_m=min(old.min_gap_m, 2.5), jerk_mps3=EXPERT_JERK.draw(rng),
+        lat_accel_mps2=max(old.lat_accel_mps2, EXPERT_LAT.draw(rng)),
+        pedestrian_lookahead_s=min(old.pedestrian_lookahead_s, EXPERT_PED_LOOKAHEAD.draw(rng)),
+        lateral_margin_m=min(old.lateral_margin_m, 0.35),
+    )
+    v0 = spec.ego_v_mps
+    limit0 = float(spec.ego.speed_limit_mps[0])
+    if v0 > 0.8 * old.speed_factor * limit0:  # cruising at its desired speed
+        v0 = v0 * min(factor / old.speed_factor, 1.15)
+    return replace(spec, ego_driver=drv, ego_v_mps=v0,
+                   details={**spec.details, "expert_speed_factor": round(factor, 4)})
+
+
+TRAFFIC_SPEED = Range(1.0, 1.12)
+"""Multiplier on a background driver's desired speed (people drive at or above the limit)."""
+
+
+def human_traffic(spec: Spec, rng: np.random.Generator, speed: Range = TRAFFIC_SPEED,
+                  headway: Range = Range(0.8, 1.0)) -> Spec:
+    """Background drivers (not the scenario's essential actors, not capped ones) drive
+    ``speed`` x faster and keep ``headway`` x their time gap. nuPlan's reactive IDM agents
+    drive at the limit, so logged traffic above it is what separates the two challenges."""
+    out = []
+    for v in spec.vehicles:
+        if v.essential or np.isfinite(v.max_speed_mps) or v.holds:
+            out.append(v)
+            continue
+        k = speed.draw(rng)
+        drv = replace(v.driver, speed_factor=v.driver.speed_factor * k,
+                      headway_s=v.driver.headway_s * headway.draw(rng))
+        out.append(replace(v, driver=drv, v_mps=v.v_mps * k))
+    return replace(spec, vehicles=out)
+
+
+# ============================================================================ lane geometry
+def _siblings(m: Map, lane_id: str, side: int) -> str | None:
+    lane = m.lanes[lane_id]
+    for other in m.lanes.values():
+        if (other.roadblock_id == lane.roadblock_id and not other.is_connector
+                and other.index == lane.index + side):
+            return other.id
+    return None
+
+
+def parallel_lanes(m: Map, lanes: Sequence[str], side: int) -> list[str] | None:
+    """The lane sequence beside ``lanes`` (``side`` -1: left, +1: right) through the same
+    roadblocks, joined by connectors; None where a lane has no such neighbour (intersections,
+    lane drops)."""
+    out: list[str] = []
+    for lane_id in lanes:
+        if m.lanes[lane_id].is_connector:
+            continue
+        sib = _siblings(m, lane_id, side)
+        if sib is None:
+            return None
+        if out:
+            conn = [c for c in m.lanes[out[-1]].outgoing if m.lanes[c].outgoing
+                    and m.lanes[c].outgoing[0] == sib]
+            if not conn:
+                return None
+            out.append(conn[0])
+        out.append(sib)
+    return out or None
+
+
+def _ego_lane_ids(spec: Spec) -> list[str]:
+    """The expert's base lanes up to its first lane change (same roadblock twice = a change)."""
+    m = spec.map
+    seen: set[str] = set()
+    out: list[str] = []
+    for lane_id in spec.ego.lanes:
+        rb = m.lanes[lane_id].roadblock_id
+        if rb in seen:
+            break
+        seen.add(rb)
+        out.append(lane_id)
+    return out
+
+
+def _ego_s_at(spec: Spec, t: float) -> float:
+    """Rough expert rear-axle arc at time ``t`` (constant speed: where a rule-based follower
+    would be; the simulation decides the real one)."""
+    return spec.ego_s_m + max(spec.ego_v_mps, 1.0) * t
+
+
+# ===================================================================================== cut-ins
+CUT_IN_GAP = Range(3.0, 10.0)
+"""Bumper gap to the expert's front when the cut-in vehicle is in the lane [m]."""
+CUT_IN_DV = Range(-1.0, 3.0)
+"""Its speed minus the expert's initial speed [m/s]."""
+CUT_IN_TIME = Range(T0_S + 1.0, T0_S + 8.0)
+CUT_IN_DURATION = Range(2.0, 3.5)
+
+
+def cut_in(spec: Spec, rng: np.random.Generator) -> Spec:
+    """A vehicle from a neighbouring lane (side drawn 50/50 where both exist) changes into the
+    expert's lane in front of it: completes at ``CUT_IN_TIME`` within ``CUT_IN_GAP`` of the
+    expert's front, ``CUT_IN_DV`` faster, over ``CUT_IN_DURATION`` s. No-op on roads without a
+    parallel lane."""
+    m = spec.map
+    lanes = _ego_lane_ids(spec)
+    sides = [k for k in (-1, 1) if parallel_lanes(m, lanes, k)]
+    if not sides:
+        return spec
+    side = int(rng.choice(sides))
+    source = parallel_lanes(m, lanes, side)
+    assert source is not None
+    ctx = Ctx(rng, m)
+    ctx._count = {"cutin": sum(v.token.startswith("cutin_") for v in spec.vehicles)}
+    size = ctx.car_size()
+    v_c = max(spec.ego_v_mps + CUT_IN_DV.draw(rng), 2.0)
+    t_c = CUT_IN_TIME.draw(rng)
+    dur = CUT_IN_DURATION.draw(rng)
+    centre_c = _ego_s_at(spec, t_c) + FRONT_M + CUT_IN_GAP.draw(rng) + size[0] / 2
+    s_start = centre_c - v_c * t_c
+    s1 = centre_c
+    s0 = max(s1 - v_c * dur, s_start + 1.0)
+    if s_start < size[0] or s0 >= s1:
+        return spec
+    limit = float(np.interp(s1, spec.ego.path.s, spec.ego.speed_limit_mps))
+    drv = ctx.driver(speed_factor=max(v_c / max(limit, 1.0), 0.5) * 1.02, headway_s=0.8,
+                     min_gap_m=1.5)
+    veh = ctx.vehicle(source, s_start, v_c, size=size, driver=drv, change=(lanes, s0, s1),
+                      prefix="cutin", essential=True)
+    return replace(spec, vehicles=[*spec.vehicles, veh],
+                   details={**spec.details, "cut_in": {"side": side, "t_s": round(t_c, 2)}})
+
+
+# =============================================================================== hard braking
+HARD_BRAKE_DECEL = Range(3.0, 4.5)
+"""The lead's braking [m/s^2] (nuPlan's comfort bound is 4.05)."""
+HARD_BRAKE_TIME = Range(T0_S + 1.0, T0_S + 9.0)
+HARD_BRAKE_DWELL = Range(0.5, 4.0)
+"""How long it stays stopped (or slowed) before driving on [s]."""
+
+
+def _lead(spec: Spec) -> int | None:
+    """Index of the nearest vehicle starting ahead of the expert on its own lanes."""
+    own = set(spec.ego.lanes)
+    best, best_d = None, np.inf
+    for k, v in enumerate(spec.vehicles):
+        if not own & set(v.lanes) or v.holds or v.ignore_lights:
+            continue
+        xy = v.path.interpolate(v.s_m)[:2]
+        s_on = float(spec.ego.path.project(xy))
+        if np.hypot(*(spec.ego.path.interpolate(s_on)[:2] - xy)) > 1.0:
+            continue
+        d = s_on - spec.ego_s_m
+        if 0.0 < d < best_d:
+            best, best_d = k, d
+    return best
+
+
+def hard_brake(spec: Spec, rng: np.random.Generator) -> Spec:
+    """The expert's lead brakes at ``HARD_BRAKE_DECEL`` to a stop at ``HARD_BRAKE_TIME`` (a
+    scripted hold placed at its stopping distance), waits ``HARD_BRAKE_DWELL``, then goes on.
+    No-op without a lead."""
+    k = _lead(spec)
+    if k is None:
+        return spec
+    v = spec.vehicles[k]
+    t_b = HARD_BRAKE_TIME.draw(rng)
+    decel = HARD_BRAKE_DECEL.draw(rng)
+    v_b = max(v.v_mps, 1.0)
+    s_b = v.s_m + v_b * t_b
+    stop = s_b + v.length_m / 2 + v_b**2 / (2 * decel) + 0.5
+    if stop > v.path.length - 5.0:
+        return spec
+    drv = replace(v.driver, decel_mps2=decel, max_brake_mps2=decel + 0.8, min_gap_m=1.0)
+    lead = replace(v, driver=drv, holds=(Hold(stop, t_b + HARD_BRAKE_DWELL.draw(rng), t_b),),
+                   essential=True)
+    vehicles = list(spec.vehicles)
+    vehicles[k] = lead
+    return replace(spec, vehicles=vehicles,
+                   details={**spec.details, "hard_brake": {"t_s": round(t_b, 2),
+                                                           "decel_mps2": round(decel, 2)}})
+
+
+# ================================================================================= tailgaters
+TAILGATE_HEADWAY = Range(0.5, 0.9)
+
+
+def tailgater(spec: Spec, rng: np.random.Generator) -> Spec:
+    """A vehicle close behind the expert: time gap ``TAILGATE_HEADWAY`` s, desired speed
+    1.05-1.15 x the limit. A planner that brakes earlier than the expert gets rear-ended
+    (not its fault in nuPlan) and is crowded in the reactive challenge."""
+    lanes = _ego_lane_ids(spec)
+    ctx = Ctx(rng, spec.map)
+    ctx._count = {"tail": 0}
+    size = ctx.car_size()
+    hw = TAILGATE_HEADWAY.draw(rng)
+    v0 = spec.ego_v_mps
+    gap = 2.0 + v0 * hw
+    path = spec.ego.path
+    base = ctx.vehicle(lanes, 1.0, size=size)
+    xy = path.interpolate(spec.ego_s_m)[:2]
+    s_here = float(base.path.project(xy))
+    centre = s_here - REAR_M - gap - size[0] / 2
+    if centre < size[0]:
+        return spec
+    drv = ctx.driver(headway_s=hw, min_gap_m=1.5, speed_factor=float(rng.uniform(1.05, 1.15)))
+    veh = replace(base, token="tail_000", s_m=centre, v_mps=v0, driver=drv)
+    return replace(spec, vehicles=[*spec.vehicles, veh])
+
+
+# ================================================================================= jaywalkers
+JAYWALK_SPEED = Range(1.1, 1.9)
+JAYWALK_AHEAD_S = Range(3.0, 6.0)
+"""When the expert would reach the walking line, the walker is this long before it [s]."""
+
+
+def jaywalker(spec: Spec, rng: np.random.Generator, *, kind: str = "pedestrian") -> Spec:
+    """A pedestrian (or cyclist, 3-5 m/s) crosses the road away from any crosswalk, 40-110 m
+    ahead of the expert along its path, from a random side, reaching the expert's lane
+    ``JAYWALK_AHEAD_S`` s before a constant-speed expert would get there. The expert yields."""
+    path = spec.ego.path
+    v_e = max(spec.ego_v_mps, 3.0)
+    d_ahead = float(rng.uniform(40.0, 110.0)) + v_e * T0_S
+    s_x = spec.ego_s_m + d_ahead
+    if s_x > path.length - 20.0:
+        return spec
+    side = float(rng.choice([-1.0, 1.0]))
+    half = float(rng.uniform(5.5, 8.0))
+    start = path.from_frenet(np.array([s_x]), np.array([side * half]))[0, :2]
+    end = path.from_frenet(np.array([s_x + float(rng.uniform(-3.0, 3.0))]),
+                           np.array([-side * half]))[0, :2]
+    speed = JAYWALK_SPEED.draw(rng) if kind == "pedestrian" else float(rng.uniform(3.0, 5.0))
+    t_arrive = d_ahead / v_e
+    t_lane = t_arrive - JAYWALK_AHEAD_S.draw(rng)
+    t_start = t_lane - (half - 2.0) / speed
+    if t_start < 0.5:
+        return spec
+    line = Path(shapes.line(start, end, 0.5))
+    size = (0.6, 0.6) if kind == "pedestrian" else (1.8, 0.7)
+    walk = Walk(line, t_start, speed, size_m=size)
+    ped = traffic.pedestrian(f"jay_{kind[:3]}_000", walk, NUM_SAMPLES)
+    if kind != "pedestrian":
+        from llm_assist.core.indices import ObjectType
+
+        ped = replace(ped, obj_type=ObjectType.BICYCLE)
+    return replace(spec, fixed=[*spec.fixed, ped],
+                   details={**spec.details, "jaywalker": {"kind": kind,
+                                                          "s_m": round(s_x, 2)}})
+
+
+__all__ = [
+    "Driver",
+    "Range",
+    "Vehicle",
+    "cut_in",
+    "hard_brake",
+    "human_expert",
+    "human_traffic",
+    "jaywalker",
+    "parallel_lanes",
+    "tailgater",
+]

@@ -1,0 +1,85 @@
+"""The ``val14`` suite: the 14 Val14 types with human behaviours (``behaviours``) layered on.
+
+Each type starts from the ``easy`` generator's plan (the same map, situation and actors, drawn
+from this suite's own RNG stream) and then applies, in this order, the behaviours of its row in
+``MIX``: always a human expert and human background traffic, and each optional behaviour with
+the probability given there (one Bernoulli draw per scenario). See docs/scenarios.md for the
+table and the distributions of every behaviour's parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+from types import MappingProxyType
+
+import numpy as np
+
+from llm_assist.scenarios.builtin import types as easy
+from llm_assist.scenarios.builtin.calibrated import behaviours as bh
+from llm_assist.scenarios.builtin.compose import Spec
+
+Behaviour = Callable[[Spec, np.random.Generator], Spec]
+
+OPTIONAL: Mapping[str, Behaviour] = MappingProxyType({
+    "cut_in": bh.cut_in,
+    "hard_brake": bh.hard_brake,
+    "tailgater": bh.tailgater,
+    "jaywalker": bh.jaywalker,
+    "cyclist": lambda spec, rng: bh.jaywalker(spec, rng, kind="cyclist"),
+})
+"""The behaviours a type may add, by name (applied in this order)."""
+
+_LEAD = {"cut_in": 0.4, "hard_brake": 0.5, "tailgater": 0.3, "jaywalker": 0.1}
+_ROAD = {"cut_in": 0.3, "hard_brake": 0.3, "tailgater": 0.3, "jaywalker": 0.1}
+_JUNCTION = {"tailgater": 0.3, "jaywalker": 0.2, "cyclist": 0.1}
+
+MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
+    "starting_left_turn": _JUNCTION,
+    "starting_right_turn": _JUNCTION,
+    "starting_straight_traffic_light_intersection_traversal": _JUNCTION,
+    "stationary_in_traffic": {"tailgater": 0.3, "jaywalker": 0.1},
+    "stopping_with_lead": {"cut_in": 0.3, "tailgater": 0.4},
+    "following_lane_with_lead": _LEAD,
+    "behind_long_vehicle": {"cut_in": 0.3, "hard_brake": 0.3, "tailgater": 0.3},
+    "high_magnitude_speed": {"cut_in": 0.5, "hard_brake": 0.3, "tailgater": 0.3},
+    "high_lateral_acceleration": {"tailgater": 0.3},
+    "low_magnitude_speed": {"cut_in": 0.4, "hard_brake": 0.5},
+    "near_multiple_vehicles": {"cut_in": 0.6, "hard_brake": 0.4, "tailgater": 0.3,
+                               "jaywalker": 0.1},
+    "changing_lane": {"hard_brake": 0.3, "tailgater": 0.3},
+    "traversing_pickup_dropoff": {"jaywalker": 0.5, "tailgater": 0.2},
+    "waiting_for_pedestrian_to_cross": {"jaywalker": 0.3, "tailgater": 0.3},
+})
+"""Per type: probability of each optional behaviour (types not listed in a row never get it)."""
+_ = _ROAD  # kept for types added later; documented in docs/scenarios.md
+
+
+def calibrate(spec: Spec, rng: np.random.Generator, mix: Mapping[str, float]) -> Spec:
+    """Apply the human expert, human traffic and the drawn optional behaviours."""
+    spec = bh.human_expert(spec, rng)
+    spec = bh.human_traffic(spec, rng)
+    drawn = {name: bool(rng.uniform() < mix.get(name, 0.0)) for name in OPTIONAL}
+    applied = []
+    for name, behaviour in OPTIONAL.items():
+        if drawn[name]:
+            before = spec
+            spec = behaviour(spec, rng)
+            if spec is not before:
+                applied.append(name)
+    return replace(spec, details={**spec.details, "behaviours": applied})
+
+
+def _make(name: str) -> Callable[[np.random.Generator], Spec]:
+    base = easy.GENERATORS[name]
+    mix = MIX[name]
+
+    def generate(rng: np.random.Generator) -> Spec:
+        return calibrate(base(rng), rng, mix)
+
+    generate.__doc__ = base.__doc__
+    generate.__name__ = name
+    return generate
+
+
+GENERATORS: dict[str, Callable[[np.random.Generator], Spec]] = {name: _make(name) for name in MIX}

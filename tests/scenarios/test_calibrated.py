@@ -1,0 +1,140 @@
+"""The calibrated suites: ``easy`` unchanged, ``val14`` and ``interplan`` experts safe, behaviours
+real, extra metrics that can fail."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from llm_assist.core.indices import EgoIndex
+from llm_assist.metrics.interplan import interplan_metrics
+from llm_assist.scenarios import (
+    INTERPLAN_TYPES,
+    SCENARIO_TYPES,
+    SUITES,
+    generate_scenario,
+    scenario_token,
+    suite_plan,
+    suite_types,
+)
+from llm_assist.scenarios.builtin import situations
+from llm_assist.scenarios.builtin.calibrated import behaviours as bh
+from llm_assist.scenarios.builtin.calibrated.val14 import MIX
+from llm_assist.world.files import scenario_to_bytes
+from tests.scenarios import checks
+
+SEED = 11
+
+
+@pytest.fixture(scope="module")
+def val14() -> list:
+    """One calibrated scenario of every Val14 type."""
+    return [generate_scenario(t, 0, SEED, "val14") for t in SCENARIO_TYPES]
+
+
+@pytest.fixture(scope="module")
+def interplan() -> list:
+    """One scenario of every interPlan family."""
+    return [generate_scenario(t, 0, SEED, "interplan") for t in INTERPLAN_TYPES]
+
+
+def test_suites_and_tokens() -> None:
+    assert SUITES == ("easy", "val14", "interplan")
+    assert set(suite_types("val14")) == set(SCENARIO_TYPES) == set(MIX)
+    assert len(INTERPLAN_TYPES) >= 5
+    assert scenario_token("changing_lane", 3, 4) == "changing_lane-3-004"
+    assert scenario_token("changing_lane", 3, 4, "val14") == "val14-changing_lane-3-004"
+    assert len(suite_plan(2, suite="interplan")) == 2 * len(INTERPLAN_TYPES)
+    with pytest.raises(ValueError, match="unknown built-in suite"):
+        generate_scenario("changing_lane", 0, 0, "nuplan")
+    with pytest.raises(ValueError, match="in suite 'val14'"):
+        suite_plan(1, types=["hard_cones_intruding_lane"], suite="val14")
+
+
+def test_easy_is_the_default_and_unchanged() -> None:
+    a = generate_scenario("following_lane_with_lead", 1, 5)
+    b = generate_scenario("following_lane_with_lead", 1, 5, "easy")
+    assert scenario_to_bytes(a) == scenario_to_bytes(b)
+    assert "suite" not in a.metadata and a.metadata["generator"] == "builtin-1"
+    c = generate_scenario("following_lane_with_lead", 1, 5, "val14")
+    assert c.metadata["suite"] == "val14" and c.token.startswith("val14-")
+    assert scenario_to_bytes(c) != scenario_to_bytes(a)
+
+
+def test_calibrated_is_deterministic() -> None:
+    a = generate_scenario("near_multiple_vehicles", 2, SEED, "val14")
+    b = generate_scenario("near_multiple_vehicles", 2, SEED, "val14")
+    assert scenario_to_bytes(a) == scenario_to_bytes(b)
+
+
+def test_val14_experts_are_safe_and_on_the_road(val14: list) -> None:
+    for s in val14:
+        assert not checks.collisions(s), (s.token, checks.collisions(s)[:3])
+        assert checks.min_clearance(s) > 0.2, s.token
+        assert checks.max_off_drivable(s) < 0.1, s.token
+        assert situations.PREDICATES[s.scenario_type](s), s.token
+        e = s.expert_iterations
+        assert e[:, EgoIndex.ACCELERATION_X].min() > -4.05, s.token
+
+
+def test_val14_experts_drive_like_people(val14: list) -> None:
+    """Desired speeds drawn from ``EXPERT_SPEED`` (slow types: below 0.98), and free-flowing
+    experts actually drive at or above the limit."""
+    for s in val14:
+        f = s.metadata["expert_speed_factor"]
+        assert f <= 0.98 or bh.EXPERT_SPEED.lo <= f <= bh.EXPERT_SPEED.hi, (s.token, f)
+    fast = [s for s in val14 if s.scenario_type == "high_magnitude_speed"]
+    v = fast[0].expert_iterations[:, EgoIndex.VELOCITY_X]
+    limit = situations.speed_limit_at_ego(fast[0])[fast[0].num_history:]
+    assert np.nanmax(v / limit) > 0.97
+
+
+def test_interplan_experts_are_safe_and_pass_their_metric(interplan: list) -> None:
+    for s in interplan:
+        assert not checks.collisions(s), (s.token, checks.collisions(s)[:3])
+        assert checks.max_off_drivable(s) < 0.1, s.token
+        spec = s.metadata["interplan"]
+        got = interplan_metrics(s, s.ego_states[s.num_history:])
+        if "metric" in spec:
+            name = spec["metric"]
+            assert got == {name: 1.0}, (s.token, got)
+            # An ego that never moves fails it, and so does a colliding one.
+            stand = interplan_metrics(s, s.ego_states[s.num_history:s.num_history + 1])
+            assert stand == {name: 0.0}
+            assert interplan_metrics(s, s.ego_states, collision_free=False) == {name: 0.0}
+        else:
+            assert got == {} and spec["variant"] in ("conservative", "assertive", "mixed")
+
+
+def test_cut_in_ends_in_front_of_the_expert() -> None:
+    from llm_assist.scenarios.builtin import types as easy
+
+    done = 0
+    for k in range(6):
+        rng = np.random.default_rng(k)
+        spec = easy.GENERATORS["high_magnitude_speed"](rng)
+        after = bh.cut_in(spec, rng)
+        if after is spec:
+            continue
+        veh = after.vehicles[-1]
+        assert veh.token.startswith("cutin_") and veh.essential
+        ego_lanes = set(spec.ego.lanes)
+        assert set(veh.lanes) & ego_lanes and not set(veh.lanes) <= ego_lanes
+        # Its path ends on the expert's path.
+        end = veh.path.xy[-1]
+        s_on = spec.ego.path.project(end)
+        assert np.hypot(*(spec.ego.path.interpolate(s_on)[:2] - end)) < 0.5
+        done += 1
+    assert done >= 3
+
+
+def test_parallel_lanes_needs_a_neighbour() -> None:
+    from llm_assist.scenarios.builtin import maps
+
+    b = maps.MapBuilder("t")
+    road = maps.add_road(b, "r", maps.straight_ref(200.0), fwd_lanes=[2], bwd_lanes=1,
+                         lane_width_m=3.5, speed_limit_mps=13.0)
+    m = b.build()
+    left, right = road.fwd[0][0], road.fwd[0][1]
+    assert bh.parallel_lanes(m, [right], -1) == [left]
+    assert bh.parallel_lanes(m, [left], -1) is None
