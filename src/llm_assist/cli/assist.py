@@ -8,12 +8,13 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
+
+from llm_assist.core.jsonio import dumps, safe_file_name, to_json_data
 
 __all__ = ["register"]
 
@@ -85,7 +86,7 @@ def parse_cmd(
             typer.echo(f"error: cannot read {reply}: {exc}", err=True)
             raise typer.Exit(2) from None
     res = parse_par_reply(text) if v == "par" else parse_unc_reply(text)
-    typer.echo(json.dumps(res.to_dict(), indent=2))
+    typer.echo(dumps(to_json_data(res.to_dict()), indent=2))
     if not res.ok:
         raise typer.Exit(1)
 
@@ -111,9 +112,7 @@ def reasoning_cmd(
             continue
         records = records_from_reports(history.planner_reports)
         if out is not None:
-            safe = "".join(c if c.isalnum() or c in "-_." else "_"
-                           for c in history.scenario_token)
-            target = write_jsonl(records, out / f"{safe}.jsonl")
+            target = write_jsonl(records, out / f"{safe_file_name(history.scenario_token)}.jsonl")
             typer.echo(f"{path}: {len(records)} LLM calls -> {target}")
             continue
         typer.echo(f"# {path} ({history.planner_name}, {len(records)} LLM calls)")

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-
 import typer
 
+from llm_assist.core.jsonio import dumps, to_json_data
 from llm_assist.llm.config import PRESETS, LLMConfig, make_client
 from llm_assist.llm.errors import LLMError
 from llm_assist.llm.grammars import par_reply_grammar, unc_waypoints_grammar
@@ -79,7 +78,7 @@ def check(
         typer.echo(f"error: {type(exc).__name__}: {exc}", err=True)
         raise typer.Exit(1) from exc
     if as_json:
-        typer.echo(json.dumps({"backend": backend, **reply.to_dict()}))
+        typer.echo(dumps(to_json_data({"backend": backend, **reply.to_dict()})))
         return
     typer.echo(f"backend:   {backend} ({reply.model_id})")
     typer.echo(f"latency:   {reply.latency_s:.3f} s")

@@ -18,6 +18,7 @@ from typing import Any
 
 import typer
 
+from llm_assist.core.jsonio import to_json_data, write_json
 from llm_assist.sim.config import ControllerKind, SimMode, preset
 
 _FILE_FORMAT = "llm-assist-simulation-summary"
@@ -156,7 +157,7 @@ def simulate(
         "mode": sim_mode.value, "controller": ctl.value, "scenarios": scenarios,
         "wall_s": round(time.perf_counter() - start, 3), "runs": rows,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    write_json(out / "summary.json", to_json_data(summary))
     failed = [r for r in rows if not r["ok"]]
     table = Table(title=f"{planner} · {sim_mode.value} · {len(rows)} scenarios")
     for col in ("scenarios", "completed", "failed", "wall [s]"):

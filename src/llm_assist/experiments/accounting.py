@@ -18,12 +18,12 @@ level, or inside ``"pdm"`` / ``"pdm_scores"``); a list ``"scores"`` of proposal 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from llm_assist.core.jsonio import finite_or_none
 from llm_assist.experiments.rows import RuntimeStats
 
 __all__ = ["llm_calls", "llm_log_entries", "predicted_scores", "runtime_stats", "triggers"]
@@ -38,10 +38,8 @@ def _sub(report: Mapping[str, Any], key: str) -> Mapping[str, Any] | None:
 
 
 def _number(v: Any) -> float | None:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return None
-    f = float(v)
-    return f if math.isfinite(f) else None
+    """A finite number from a report value (bools and non-numbers are missing)."""
+    return None if isinstance(v, bool) or not isinstance(v, int | float) else finite_or_none(v)
 
 
 def step_predicted_score(report: Mapping[str, Any]) -> float | None:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from llm_assist.core.jsonio import json_number
 from llm_assist.experiments.config import ConfigError, PlannerSpec, ScenarioSetSpec
 from llm_assist.sim.history import SimulationHistory
 from llm_assist.sim.planner import Planner
@@ -196,7 +197,8 @@ def evaluate(history: SimulationHistory, scenario: Scenario) -> Evaluation:
     for name, r in ev.metrics.items():
         if r.score is not None:
             scores[name] = float(r.score)
-        details[name] = {k: _json_value(v) for k, v in r.statistics_by_name().items()}
+        details[name] = {k: v if v is None or isinstance(v, str) else json_number(v)
+                         for k, v in r.statistics_by_name().items()}
     extra: dict[str, Any] = {"statistics": details, "score_parts": ev.parts.to_dict()}
     if scenario.metadata.get("interplan"):
         from llm_assist.metrics.interplan import interplan_metrics
@@ -204,13 +206,6 @@ def evaluate(history: SimulationHistory, scenario: Scenario) -> Evaluation:
         collision_free = scores.get("no_ego_at_fault_collisions", 1.0) == 1.0
         extra["interplan"] = interplan_metrics(scenario, history.ego_states, collision_free)
     return Evaluation(float(ev.score), scores, extra)
-
-
-def _json_value(v: Any) -> Any:
-    if isinstance(v, bool | int | str) or v is None:
-        return v
-    f = float(v)
-    return f if f == f and abs(f) != float("inf") else str(f)
 
 
 # ------------------------------------------------------------------------------------ histories

@@ -41,6 +41,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeAlias, cast
 
+from llm_assist.core.jsonio import canonical_json, dumps, strict_json_data, to_json_data
+
 __all__ = [
     "BACKENDS",
     "DETERMINISTIC_PLANNERS",
@@ -75,31 +77,12 @@ class ConfigError(ValueError):
     """An invalid experiment configuration; the message names the offending field."""
 
 
-def canonical_json(value: Any) -> str:
-    """Sorted-key, compact JSON: the basis of fingerprints and task ids."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
 def _json_safe(value: Any, where: str) -> Any:
     """A deep copy of ``value`` with tuples as lists; rejects what JSON cannot hold exactly."""
-    if value is None or isinstance(value, bool | str):
-        return value
-    if isinstance(value, int):
-        return int(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}: non-finite number {value!r}")
-        return float(value)
-    if isinstance(value, Mapping):
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise ConfigError(f"{where}: keys must be strings, got {k!r}")
-            out[k] = _json_safe(v, f"{where}.{k}")
-        return out
-    if isinstance(value, list | tuple):
-        return [_json_safe(v, f"{where}[{i}]") for i, v in enumerate(value)]
-    raise ConfigError(f"{where}: {type(value).__name__} is not a JSON value")
+    try:
+        return strict_json_data(value, where)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 # ------------------------------------------------------------------------------------ records
@@ -392,7 +375,7 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict that :func:`config_from_dict` reads back to an equal config."""
         d = dataclasses.asdict(self)
-        return cast(dict[str, Any], json.loads(json.dumps(d, default=list)))
+        return cast(dict[str, Any], json.loads(dumps(to_json_data(d))))
 
 
 # ------------------------------------------------------------------------------------ loading

@@ -8,14 +8,13 @@ job, since they can only be seen from outside the process.)
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import time
 import traceback
-from pathlib import Path
 from typing import Any
 
+from llm_assist.core.jsonio import to_json_data, write_jsonl
 from llm_assist.experiments import accounting, adapters
 from llm_assist.experiments.config import ConfigError
 from llm_assist.experiments.rows import RuntimeStats, ScenarioRow, Status
@@ -116,13 +115,6 @@ def _write_log(task: Task, time_us: Any, reports: list[Any], error: str | None) 
     entries = list(accounting.llm_log_entries(reports, list(time_us)))
     if not entries and error is None:
         return
-    path = Path(task.log_path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        header = {"task_id": task.task_id, "planner": task.planner.label, "mode": task.mode,
-                  "scenario_token": task.scenario.token, "seed": task.seed, "error": error}
-        f.write(json.dumps({"header": header}, default=str) + "\n")
-        for e in entries:
-            f.write(json.dumps(e, default=str) + "\n")
-    os.replace(tmp, path)
+    header = {"task_id": task.task_id, "planner": task.planner.label, "mode": task.mode,
+              "scenario_token": task.scenario.token, "seed": task.seed, "error": error}
+    write_jsonl(task.log_path, [to_json_data({"header": header}), *map(to_json_data, entries)])

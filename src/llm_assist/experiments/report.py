@@ -15,7 +15,6 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import html
-import json
 import logging
 import math
 from collections.abc import Mapping, Sequence
@@ -25,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from llm_assist.core.jsonio import dumps, to_json_data
 from llm_assist.experiments import roc as roc_mod
 from llm_assist.experiments import tables
 from llm_assist.experiments.config import MODES, ExperimentConfig
@@ -474,13 +474,13 @@ def write_report(results: str | Path, out: str | Path, *, candidate: str | None 
     else:
         doc.para("None.")
     doc.heading("Configuration and versions", level=3)
-    cfg_text = json.dumps(meta.get("config", {}), indent=1, sort_keys=True)
+    cfg_text = dumps(to_json_data(meta.get("config", {})), indent=1, sort_keys=True)
     doc.md += ["```json", cfg_text, "```", "", "```json",
-               json.dumps(versions, indent=1, sort_keys=True), "```"]
+               dumps(to_json_data(versions), indent=1, sort_keys=True), "```"]
     doc.html.append("<details><summary>Configuration</summary><pre><code>"
                     + html.escape(cfg_text) + "</code></pre></details>")
     doc.html.append("<details><summary>Versions</summary><pre><code>"
-                    + html.escape(json.dumps(versions, indent=1, sort_keys=True))
+                    + html.escape(dumps(to_json_data(versions), indent=1, sort_keys=True))
                     + "</code></pre></details>")
 
     md_path = outp / "report.md"

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, TypeAlias
 
 import pyarrow as pa
+
+from llm_assist.core.jsonio import dumps, finite_or_none, to_json_data
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -181,7 +182,7 @@ class ScenarioRow:
             "experiment": self.experiment,
             "planner": self.planner,
             "planner_name": self.planner_name,
-            "planner_params": json.dumps(self.planner_params, sort_keys=True),
+            "planner_params": dumps(self.planner_params, sort_keys=True),
             "mode": self.mode,
             "scenario_set": self.scenario_set,
             "scenario_token": self.scenario_token,
@@ -191,16 +192,16 @@ class ScenarioRow:
             "seed": self.seed,
             "status": self.status,
             "error": self.error,
-            "score": _finite_or_none(self.score),
+            "score": finite_or_none(self.score),
         }
         for m in METRIC_COLUMNS:
-            rec[m] = _finite_or_none(self.metrics.get(m))
+            rec[m] = finite_or_none(self.metrics.get(m))
         for f in _RUNTIME_FIELDS:
             rec[f] = getattr(self.runtime, f)
         rec["predicted_scores"] = [float(x) for x in self.predicted_scores]
-        rec["min_predicted_score"] = _finite_or_none(self.min_predicted_score)
-        rec["llm_triggers"] = json.dumps(dict(self.llm_triggers), sort_keys=True)
-        rec["details"] = json.dumps(self.details, sort_keys=True, default=_json_default)
+        rec["min_predicted_score"] = finite_or_none(self.min_predicted_score)
+        rec["llm_triggers"] = dumps(to_json_data(dict(self.llm_triggers)), sort_keys=True)
+        rec["details"] = dumps(to_json_data(self.details), sort_keys=True)
         rec["wall_time_s"] = self.wall_time_s
         rec["started_unix"] = self.started_unix
         rec["finished_unix"] = self.finished_unix
@@ -226,22 +227,6 @@ class ScenarioRow:
             wall_time_s=rec["wall_time_s"], started_unix=rec["started_unix"],
             finished_unix=rec["finished_unix"], host=rec["host"], pid=rec["pid"],
         )
-
-
-def _finite_or_none(x: float | None) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _json_default(obj: Any) -> Any:
-    """numpy scalars and arrays in ``details``."""
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if isinstance(obj, set | frozenset | tuple):
-        return list(obj)
-    return str(obj)
 
 
 def _schema() -> pa.Schema:

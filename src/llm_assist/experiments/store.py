@@ -38,6 +38,7 @@ from typing import IO, Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from llm_assist.core.jsonio import append_jsonl, to_json_data, write_json
 from llm_assist.experiments.config import ConfigError, ExperimentConfig, config_from_dict
 from llm_assist.experiments.rows import SCHEMA, ScenarioRow
 
@@ -185,9 +186,7 @@ class ResultsStore:
             "versions": versions,
             "earlier_versions": history,
         }
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(meta, indent=2, sort_keys=True), encoding="utf-8")
-        os.replace(tmp, path)
+        write_json(path, meta, indent=2, sort_keys=True)
 
     def metadata(self) -> dict[str, Any]:
         """The contents of ``experiment.json``."""
@@ -237,13 +236,8 @@ class ResultsStore:
 
     def log_event(self, event: str, **fields: Any) -> None:
         """Append one line to ``events.jsonl`` (a single write, so lines never interleave)."""
-        line = json.dumps({"t": round(time.time(), 3), "event": event, **fields},
-                          default=str) + "\n"
-        fd = os.open(self.root / _EVENTS, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-        try:
-            os.write(fd, line.encode("utf-8"))
-        finally:
-            os.close(fd)
+        append_jsonl(self.root / _EVENTS,
+                     to_json_data({"t": round(time.time(), 3), "event": event, **fields}))
 
     def compact(self) -> int:
         """Merge the part files into ``results.parquet``; returns the number of rows."""

@@ -8,13 +8,13 @@ wrapped in the record/replay cache when ``cache_mode`` is not ``"off"``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal, TypeAlias
 
+from llm_assist.core.jsonio import dumps
 from llm_assist.llm.cache import CACHE_MODES, CacheMode, CachingClient
 from llm_assist.llm.client import LLMClient, TruncationPolicy
 from llm_assist.llm.errors import LLMConfigError
@@ -163,7 +163,7 @@ class LLMConfig:
 
     def to_json(self) -> str:
         """:meth:`to_dict` as JSON."""
-        return json.dumps(self.to_dict(), sort_keys=True)
+        return dumps(self.to_dict(), sort_keys=True)
 
     @property
     def model_id(self) -> str:

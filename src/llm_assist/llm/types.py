@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, TypeAlias
 
+from llm_assist.core.jsonio import canonical_json as _canonical_json
 from llm_assist.llm.errors import LLMConfigError
 
 __all__ = [
@@ -37,8 +38,7 @@ _ROLES: frozenset[str] = frozenset({"system", "user", "assistant"})
 
 def canonical_json(value: Any) -> str:
     """Serialise ``value`` deterministically (sorted keys, no whitespace, UTF-8 kept)."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                      allow_nan=False)
+    return _canonical_json(value, ensure_ascii=False)
 
 
 @dataclass(frozen=True, slots=True)

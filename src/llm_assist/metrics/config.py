@@ -8,12 +8,13 @@ flags; the defaults reproduce the reference.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from types import MappingProxyType
 from typing import Any
+
+from llm_assist.core.jsonio import dumps, to_json_data
 
 
 class PercentileRule(StrEnum):
@@ -159,7 +160,7 @@ class MetricsConfig:
             raise ValueError(f"MetricsConfig: metrics both weighted and multiplier: {sorted(overlap)}")
 
     def __hash__(self) -> int:
-        return hash(json.dumps(self.to_dict(), sort_keys=True))
+        return hash(dumps(to_json_data(self.to_dict()), sort_keys=True))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict of every parameter."""

@@ -11,11 +11,12 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
+from llm_assist.core.jsonio import json_number
 from llm_assist.metrics.collisions import Collision
 from llm_assist.metrics.config import CLOSED_LOOP, MetricsConfig
 from llm_assist.metrics.context import EvaluationContext, EvaluationError
 from llm_assist.metrics.nuplan import CLOSED_LOOP_METRICS
-from llm_assist.metrics.result import MetricResult, json_number
+from llm_assist.metrics.result import MetricResult
 from llm_assist.metrics.route import RouteEntry
 from llm_assist.metrics.score import ScoreParts, scenario_score
 from llm_assist.sim.history import SimulationHistory

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import csv
-import json
-import re
 from collections.abc import Sequence
 from pathlib import Path
 
+from llm_assist.core.jsonio import dumps, safe_file_name
 from llm_assist.metrics.aggregate import Aggregate, aggregate
 from llm_assist.metrics.evaluate import ScenarioEvaluation
 from llm_assist.metrics.tables import columns_of, scenario_rows, summary_markdown, summary_rows
@@ -15,11 +14,6 @@ from llm_assist.metrics.tables import columns_of, scenario_rows, summary_markdow
 SCENARIOS_STEM = "scenarios"
 SUMMARY_STEM = "summary"
 DETAILS_DIR = "evaluations"
-
-
-def _safe_name(token: str) -> str:
-    """A file-name-safe version of a scenario token."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", token).strip("._") or "scenario"
 
 
 def write_table(rows: Sequence[dict[str, object]], stem: Path) -> list[Path]:
@@ -60,11 +54,11 @@ def write_results(evaluations: Sequence[ScenarioEvaluation], out_dir: str | Path
         detail_dir = out / DETAILS_DIR
         detail_dir.mkdir(exist_ok=True)
         for e in evaluations:
-            name = _safe_name(e.scenario_token)
+            name = safe_file_name(e.scenario_token)
             if len(evaluations) > 1 and any(
                     o is not e and o.scenario_token == e.scenario_token for o in evaluations):
-                name = f"{name}.{_safe_name(e.planner_name)}"
+                name = f"{name}.{safe_file_name(e.planner_name)}"
             p = detail_dir / f"{name}.json"
-            p.write_text(json.dumps(e.to_dict(), indent=1, allow_nan=False))
+            p.write_text(dumps(e.to_dict(), indent=1))
             paths.append(p)
     return agg, paths

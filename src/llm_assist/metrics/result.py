@@ -8,13 +8,14 @@ scenario score) and optional additional sub-results (e.g. ``corners_in_drivable_
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from llm_assist.core.jsonio import json_number
 
 FloatArray = npt.NDArray[np.float64]
 StatisticValue = bool | int | float
@@ -149,15 +150,3 @@ class MetricResult:
                 for a in self.additional
             ]
         return out
-
-
-def json_number(value: StatisticValue) -> bool | int | float | str:
-    """A number made strict-JSON safe: non-finite floats become strings."""
-    if isinstance(value, bool | int):
-        return value
-    v = float(value)
-    if math.isnan(v):
-        return "nan"
-    if math.isinf(v):
-        return "inf" if v > 0 else "-inf"
-    return v

@@ -28,7 +28,6 @@ from __future__ import annotations
 import io
 import itertools
 import json
-import math
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -39,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType
+from llm_assist.core.jsonio import canonical_json, safe_file_name, to_json_data
 from llm_assist.world.container import npy_bytes, pack, read_array, write_atomic
 from llm_assist.world.scenario import Observation, Tracks, TrafficLights
 from llm_assist.world.serialize import FieldError, as_str_list
@@ -119,23 +119,6 @@ class HistoryFileError(ValueError):
         self.message = message
 
 
-def _json_safe(value: Any) -> Any:
-    """Plain JSON values: non-finite floats become strings, numpy scalars and arrays Python."""
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_safe(value.tolist())
-    if isinstance(value, np.generic):
-        return _json_safe(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return "nan" if value != value else ("inf" if value > 0 else "-inf")
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
-    return str(value)
-
-
 def history_to_bytes(history: SimulationHistory, scenario: Any = None) -> bytes:
     """Serialise a history (and optionally its ``Scenario``) to the bytes of a history file."""
     h = history
@@ -158,11 +141,11 @@ def history_to_bytes(history: SimulationHistory, scenario: Any = None) -> bytes:
         "planner_name": h.planner_name,
         "mode": h.mode,
         "error": h.error,
-        "metadata": _json_safe(dict(h.metadata)),
+        "metadata": to_json_data(dict(h.metadata)),
         "tracks": {"tokens": list(h.tracks.tokens),
                    "types": [ObjectType(int(t)).name.lower() for t in h.tracks.types]},
         "traffic_lights": {"connector_ids": list(h.traffic_lights.connector_ids)},
-        "planner_reports": _json_safe([dict(r) for r in h.planner_reports]),
+        "planner_reports": to_json_data([dict(r) for r in h.planner_reports]),
         "has_scenario": scenario is not None,
     }
     arrays = {
@@ -177,7 +160,7 @@ def history_to_bytes(history: SimulationHistory, scenario: Any = None) -> bytes:
         "trajectory_time_us": np.ascontiguousarray(traj_time, np.int64),
         "trajectory_states": np.ascontiguousarray(traj_states, np.float64),
     }
-    text = json.dumps(header, separators=(",", ":"), sort_keys=True, allow_nan=False)
+    text = canonical_json(header)
     members = {"history.json": text.encode()}
     members.update({f"{name}.npy": npy_bytes(arr) for name, arr in arrays.items()})
     if scenario is not None:
@@ -185,6 +168,11 @@ def history_to_bytes(history: SimulationHistory, scenario: Any = None) -> bytes:
 
         members["scenario.scn.npz"] = scenario_to_bytes(scenario)
     return pack(members)
+
+
+def history_file_name(token: str) -> str:
+    """File name of a scenario's history: the token with unsafe characters replaced."""
+    return f"{safe_file_name(token)}{HISTORY_SUFFIX}"
 
 
 def save_history(history: SimulationHistory, path: str | FsPath, *, scenario: Any = None
@@ -198,8 +186,6 @@ def save_history(history: SimulationHistory, path: str | FsPath, *, scenario: An
     """
     p = FsPath(path)
     if p.is_dir():
-        from llm_assist.sim.observers import history_file_name
-
         p = p / history_file_name(history.scenario_token)
     return write_atomic(p, history_to_bytes(history, scenario))
 

@@ -8,7 +8,6 @@ default. Observers must not change the simulation (they receive read-only data).
 from __future__ import annotations
 
 import logging
-import re
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import TrafficLightStatus
+from llm_assist.sim.history import history_file_name, save_history
 from llm_assist.sim.planner import Trajectory
 from llm_assist.world.scenario import Observation, Scenario
 
@@ -142,12 +142,6 @@ class TimingObserver(SimObserver):
         return TimingSummary(len(self._steps), np.array(self._steps), np.array(self._planner))
 
 
-def history_file_name(token: str) -> str:
-    """File name of a scenario's history: the token with unsafe characters replaced."""
-    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", token).strip("._") or "scenario"
-    return f"{safe}.hist.npz"
-
-
 class HistoryWriter(SimObserver):
     """Writes each finished run's history to ``folder/<token>.hist.npz``.
 
@@ -167,8 +161,6 @@ class HistoryWriter(SimObserver):
         self._scenario = info.scenario
 
     def on_simulation_end(self, result: SimulationResult) -> None:
-        from llm_assist.sim.history import save_history
-
         path = self.folder / history_file_name(result.history.scenario_token)
         scenario = self._scenario if self.embed_scenario else None
         self.written.append(save_history(result.history, path, scenario=scenario))

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
+from llm_assist.core.jsonio import dumps
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.world.bounds import (
     AGENT_STATE_BOUNDS,
@@ -115,7 +116,7 @@ def _scenario_arrays(s: Scenario) -> dict[str, np.ndarray]:
 
 def scenario_to_bytes(s: Scenario) -> bytes:
     """Serialise a scenario to the bytes of a scenario file (deterministic)."""
-    header = json.dumps(scenario_to_header(s), separators=(",", ":"), allow_nan=False)
+    header = dumps(scenario_to_header(s), compact=True)
     members = {"scenario.json": header.encode()}
     members.update({f"{name}.npy": npy_bytes(arr) for name, arr in _scenario_arrays(s).items()})
     return pack(members)

@@ -10,12 +10,13 @@ scenario) and referenced by hash afterwards. Records also travel in the planner'
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from llm_assist.core.jsonio import append_jsonl, dumps, safe_file_name, to_json_data
+from llm_assist.core.jsonio import write_jsonl as _write_jsonl
 
 __all__ = [
     "CallRecord",
@@ -31,18 +32,8 @@ __all__ = [
 
 
 def _json_safe(value: Any) -> Any:
-    """Recursively turn tuples into lists and non-finite floats into None."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, bool | int | str) or value is None:
-        return value
-    if hasattr(value, "item"):  # numpy scalars
-        return _json_safe(value.item())
-    return str(value)
+    """Record values: tuples as lists, non-finite floats as None (the stored layout of calls)."""
+    return to_json_data(value, nonfinite="null")
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,8 +207,7 @@ class ReasoningLog:
         """The scenario's JSONL file."""
         if self.log_dir is None:
             raise ValueError("this log has no log_dir")
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in self.scenario)
-        return self.log_dir / f"{safe or 'scenario'}.jsonl"
+        return self.log_dir / f"{safe_file_name(self.scenario)}.jsonl"
 
     def register_prompt(self, prompt_hash: str, text: str) -> None:
         """Remember a system prompt's text (written with the first record that uses it)."""
@@ -233,9 +223,10 @@ class ReasoningLog:
             self._written_prompts.add(h)
         if self.log_dir is not None:
             try:
-                self.log_dir.mkdir(parents=True, exist_ok=True)
-                with self.path.open("w" if self._fresh else "a", encoding="utf-8") as fh:
-                    fh.write(json.dumps(data, allow_nan=False) + "\n")
+                if self._fresh:
+                    _write_jsonl(self.path, [data])
+                else:
+                    append_jsonl(self.path, data)
                 self._fresh = False
             except OSError:
                 pass  # logging must never stop a simulation
@@ -243,13 +234,8 @@ class ReasoningLog:
 
 
 def write_jsonl(records: Iterable[Mapping[str, Any]], path: str | Path) -> Path:
-    """Write record dicts as JSON lines (creates parent folders)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("w", encoding="utf-8") as fh:
-        for rec in records:
-            fh.write(json.dumps(_json_safe(rec), allow_nan=False) + "\n")
-    return p
+    """Write record dicts as JSON lines, atomically (creates parent folders)."""
+    return _write_jsonl(path, [_json_safe(rec) for rec in records])
 
 
 def records_from_reports(reports: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -273,7 +259,7 @@ def reasoning_text(call: Mapping[str, Any], max_chars: int = 600) -> str:
         elif parse.get("ok"):
             reason = parse.get("reasoning") or ""
             what = parse.get("values", parse.get("waypoints"))
-            lines.append(f" q{q.get('index')}: {json.dumps(what)}{score}")
+            lines.append(f" q{q.get('index')}: {dumps(_json_safe(what))}{score}")
             if reason:
                 lines.append(f"    {reason}")
         else:

@@ -15,7 +15,6 @@ sub-scores, the best index and the emergency-brake decision.
 from __future__ import annotations
 
 import gc
-import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import EgoIndex
+from llm_assist.core.jsonio import json_number
 from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
 from llm_assist.planners.pdm.brake import BrakeDecision, brake_trajectory, check_emergency_brake
 from llm_assist.planners.pdm.config import FAITHFUL, PDMClosedConfig
@@ -88,12 +88,6 @@ class ProposalTable:
             lateral_idx=proposals.lateral_idx, longitudinal_idx=li,
             lateral_offset_m=proposals.offsets_m[proposals.lateral_idx],
             target_velocity=np.asarray(target_velocity, np.float64), **cols)
-
-
-def _num(x: float) -> float | str:
-    """A JSON-safe float: non-finite values as the strings ``inf`` / ``-inf`` / ``nan``."""
-    x = float(x)
-    return x if math.isfinite(x) else str(x)
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,8 +158,8 @@ class PDMStepResult:
                 "progress_raw_m": float(s.progress_raw_m[i]),
                 "ttc": float(s.ttc[i]),
                 "comfortable": float(s.comfort[i]),
-                "time_to_at_fault_collision_s": _num(s.collision_time_s[i]),
-                "time_to_ttc_infraction_s": _num(s.ttc_time_s[i]),
+                "time_to_at_fault_collision_s": json_number(float(s.collision_time_s[i])),
+                "time_to_ttc_infraction_s": json_number(float(s.ttc_time_s[i])),
             }
             for i in range(len(p))
         ]
@@ -178,7 +172,7 @@ class PDMStepResult:
             "best_score": self.best_score,
             "emergency_brake": self.brake.triggered,
             "emergency_brake_reason": self.brake.reason,
-            "time_to_infraction_s": _num(self.brake.time_to_infraction_s),
+            "time_to_infraction_s": json_number(float(self.brake.time_to_infraction_s)),
             "num_proposals": len(self.proposals),
             "params": None if self.params is None else self.params.to_dict(),
             "starting_lane_id": self.starting_lane_id,
