@@ -9,13 +9,13 @@ scenario folder when they have moved.
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from llm_assist.core.jsonio import to_json_data, write_json
 from llm_assist.experiments.rows import ScenarioRow
 from llm_assist.world.files import SUFFIX, scenario_files
 
@@ -103,5 +103,5 @@ def write_selection(chosen: Sequence[Selected], out: str | Path, *,
     listing = {"planner": planner, "run": run, "count": len(chosen),
                "scenarios": [{"token": c.token, "type": c.scenario_type,
                               "score": round(c.score, 6)} for c in chosen]}
-    (dest / SELECTION_FILE).write_text(json.dumps(listing, indent=2) + "\n")
+    write_json(dest / SELECTION_FILE, to_json_data(listing), indent=2)
     return written
