@@ -26,6 +26,7 @@ import numpy.typing as npt
 import shapely
 
 from llm_assist.core.geometry import wrap_angle
+from llm_assist.core.jit import compiled_enabled
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
@@ -34,6 +35,7 @@ from llm_assist.planners.pdm.boxes import (
 )
 from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
 from llm_assist.planners.pdm.idm import IDMPolicySet, idm_step, idm_step_scalar
+from llm_assist.planners.pdm.kernels.rollout import extend_compiled, rollout_compiled
 from llm_assist.planners.pdm.observation import Forecast
 from llm_assist.planners.pdm.paths import MIN_PROGRESS_M, PDMPath
 
@@ -229,8 +231,9 @@ class ProposalGenerator:
         n_p = len(self.proposals.paths)
         everyone = slice(None)
         lat_local = self._lat
-        for t in range(1, self.sampling.proposal_num_poses + 1):
-            self._step(t, everyone, tuple(range(n_p)), lat_local)
+        if not (compiled_enabled() and rollout_compiled(self)):
+            for t in range(1, self.sampling.proposal_num_poses + 1):
+                self._step(t, everyone, tuple(range(n_p)), lat_local)
         t_end = self.sampling.proposal_num_poses
         self._fill_poses(t_end, range(n_p))
         idm = np.stack([self._x.T, self._v.T], -1)
@@ -252,6 +255,8 @@ class ProposalGenerator:
         path = self.proposals.paths[p]
         t0 = self.sampling.proposal_num_poses
         t_end = self.sampling.trajectory_num_poses
+        if compiled_enabled() and extend_compiled(self, index):
+            return path.interpolate(self._x[: t_end + 1, index]), self._v[: t_end + 1, index].copy()
         rate = self.idm_cfg.leading_agent_update_rate
         x, v = float(self._x[t0, index]), float(self._v[t0, index])
         lx, lv, lr = (float(a[t0, index]) for a in (self._lx, self._lv, self._lr))

@@ -21,7 +21,9 @@ import numpy.typing as npt
 
 from llm_assist.core.geometry import principal_angle, wrap_angle
 from llm_assist.core.indices import EgoIndex
+from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
+from llm_assist.planners.pdm.kernels import tracker as kernels
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -101,6 +103,9 @@ def fit_curvature_profile(
     diag[:, 0] += initial_curvature_penalty - w
     diag[:, -1] -= w
     rhs = v * dt * heading_displacements
+    if compiled_enabled():
+        solved: FloatArray = kernels.thomas_solve(diag, rhs, w)
+        return solved
     # Thomas algorithm for the symmetric tridiagonal system with constant off-diagonal -w.
     c_prime = np.empty((b, m))
     d_prime = np.empty((b, m))
@@ -274,10 +279,7 @@ def simulate_proposals(
     horizon_idx = np.minimum(steps[:, None] + np.arange(horizon)[None, :], m - 1)
     (s1, s2, p0, p1, p2, q0, q1, q2), weights = _lateral_constants(horizon)
     ksum = np.einsum("bkh,hc->ckb", k_prof[:, horizon_idx], weights)  # (5, M, B)
-    rx, ry, rh = (ref[:, :m, i].T.copy() for i in range(3))
-    r_sin, r_cos = np.sin(rh), np.cos(rh)
     stop_ref = v_ref <= tracker.stopping_velocity_mps
-    any_stop_ref: BoolArray = np.asarray(stop_ref.any(axis=1))
     # Constants.
     lon_gain = -(horizon * dt * tracker.q_longitudinal) / (
         (horizon * dt) ** 2 * tracker.q_longitudinal + tracker.r_longitudinal)
@@ -291,8 +293,21 @@ def simulate_proposals(
     f_acc = dt / (dt + bicycle.accel_time_constant_s)
     f_steer = dt / (dt + bicycle.steering_angle_time_constant_s)
     max_steer = bicycle.max_steering_angle_rad
-    # Simulated state, time-major per component.
     x0 = np.asarray(initial_state, np.float64)
+    if compiled_enabled():
+        out = np.zeros((bsz, k1, len(EgoIndex)))
+        out[:, 0] = x0
+        consts = np.array([lon_gain, *c_alpha, *c_c, *c_b1, *c_b0, b2, ql0, ql1, ql2,
+                           tracker.r_lateral, tracker.stopping_velocity_mps,
+                           tracker.stopping_proportional_gain, f_acc, f_steer, max_steer, inv_l,
+                           dt], np.float64)
+        kernels.track_proposals(np.ascontiguousarray(ref), v_ref, np.ascontiguousarray(ksum),
+                                stop_ref, x0, consts, out)
+        return out
+    rx, ry, rh = (ref[:, :m, i].T.copy() for i in range(3))
+    r_sin, r_cos = np.sin(rh), np.cos(rh)
+    any_stop_ref: BoolArray = np.asarray(stop_ref.any(axis=1))
+    # Simulated state, time-major per component.
     xs, ys, hs, vs, accs, deltas, rates, omegas, alphas = (np.empty((k1, bsz)) for _ in range(9))
     xs[0], ys[0], hs[0], vs[0] = x0[e.X], x0[e.Y], x0[e.HEADING], x0[e.VELOCITY_X]
     accs[0], deltas[0], rates[0] = x0[e.ACCELERATION_X], x0[e.STEERING_ANGLE], x0[e.STEERING_RATE]

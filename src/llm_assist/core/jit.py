@@ -1,0 +1,73 @@
+"""Compiled kernels: numba's decorator with the project's settings, and the numpy-reference flag.
+
+Hot loops (PDM's IDM rollout and tracker, the scorer's checks, the reactive agents) run as numba
+kernels; their numpy implementations stay as the reference they are tested against. Set
+``LLM_ASSIST_NUMPY_REFERENCE=1`` (or use :func:`numpy_reference`) to run the numpy path.
+
+Kernels are compiled without ``fastmath`` (IEEE semantics, the numpy path's operation order) and
+with numpy's error model (division by zero gives inf/nan, as in numpy). Compiled machine code is
+cached on disk outside the repository, by default in ``$XDG_CACHE_HOME/llm-assist/numba``
+(``~/.cache/llm-assist/numba``) unless ``NUMBA_CACHE_DIR`` is set, so the first-call compile is
+paid once per machine: later processes, pool and Ray workers load the cache.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
+
+__all__ = [
+    "NUMPY_REFERENCE_ENV",
+    "cache_dir",
+    "compiled_enabled",
+    "njit",
+    "numpy_reference",
+]
+
+NUMPY_REFERENCE_ENV = "LLM_ASSIST_NUMPY_REFERENCE"
+"""Environment variable: ``1`` runs the numpy reference instead of the compiled kernels."""
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are cached (``NUMBA_CACHE_DIR`` wins)."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "llm-assist" / "numba"
+
+
+# numba reads its configuration when first imported, so the cache location is set before.
+os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
+
+import numba  # noqa: E402
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_state = {"numpy": os.environ.get(NUMPY_REFERENCE_ENV, "").strip().lower() in
+          ("1", "true", "yes", "on")}
+
+
+def njit(func: F) -> F:
+    """``numba.njit`` with on-disk caching, IEEE maths (no fastmath) and numpy's error model."""
+    out: F = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
+    return out
+
+
+def compiled_enabled() -> bool:
+    """True unless the numpy reference was asked for (env var or :func:`numpy_reference`)."""
+    return not _state["numpy"]
+
+
+@contextmanager
+def numpy_reference(enabled: bool = True) -> Iterator[None]:
+    """Run the numpy reference path inside the block (tests compare both paths with it)."""
+    before = _state["numpy"]
+    _state["numpy"] = enabled
+    try:
+        yield
+    finally:
+        _state["numpy"] = before

@@ -1,0 +1,286 @@
+"""IDM rollout with the leading-agent search of :class:`~llm_assist.planners.pdm.proposals.
+ProposalGenerator` (spec §4.3-§4.4), compiled.
+
+The Python side keeps the corridor tests (shapely) and hands over, per lead-search step, each
+path's candidates; this kernel then runs every IDM step and every lead search of the horizon:
+ego footprint at ``t - 1`` (the path at the IDM progress), centre-distance pruning, exact
+box-to-box distances, polygon distances to red lights, the nearest candidate (first minimum in
+candidate order) and the reference's shared lead buffer (``lead_buffer_leak``).
+
+Polygon distances follow GEOS's ``DistanceOp`` (containment of a first vertex, then the
+smallest segment-to-segment distance) with its point-to-segment formula.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from llm_assist.core.jit import njit
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+__all__ = ["BOX_COLUMNS", "box_distance", "polygon_distance", "rollout_idm"]
+
+BOX_COLUMNS = ("x", "y", "dx", "dy", "cos", "sin", "half_length", "half_width", "radius",
+               "speed", "heading")
+"""Columns of the ``(K, 11)`` object table: centre at t = 0, velocity, heading cos/sin, half
+extents, bounding radius, speed (0 for static objects), heading."""
+
+
+@njit
+def box_distance(ax: float, ay: float, ac: float, as_: float, al: float, aw: float,
+                 bx: float, by: float, bc: float, bs: float, bl: float, bw: float) -> float:
+    """Distance of two oriented boxes (0 when they intersect); ``box_distance_scalar``'s maths."""
+    dx, dy = bx - ax, by - ay
+    cos_d = ac * bc + as_ * bs
+    sin_d = as_ * bc - ac * bs
+    cd, sd = abs(cos_d), abs(sin_d)
+    if not (abs(dx * ac + dy * as_) > al + bl * cd + bw * sd
+            or abs(dy * ac - dx * as_) > aw + bl * sd + bw * cd
+            or abs(dx * bc + dy * bs) > bl + al * cd + aw * sd
+            or abs(dy * bc - dx * bs) > bw + al * sd + aw * cd):
+        return 0.0
+    best = math.inf
+    for side in range(2):
+        if side == 0:  # corners of a in b's frame
+            px, py, pc, ps, ql, qw, rl, rw, cdn, sdn = -dx, -dy, bc, bs, al, aw, bl, bw, cos_d, sin_d
+        else:  # corners of b in a's frame (relative heading negated)
+            px, py, pc, ps, ql, qw, rl, rw, cdn, sdn = dx, dy, ac, as_, bl, bw, al, aw, cos_d, -sin_d
+        du = px * pc + py * ps
+        dw = py * pc - px * ps
+        for corner in range(4):
+            sl = 1.0 if corner == 0 or corner == 3 else -1.0
+            sw = 1.0 if corner < 2 else -1.0
+            u = du + sl * ql * cdn - sw * qw * sdn
+            w = dw + sl * ql * sdn + sw * qw * cdn
+            eu = max(abs(u) - rl, 0.0)
+            ew = max(abs(w) - rw, 0.0)
+            d = math.sqrt(eu * eu + ew * ew)
+            if d < best:
+                best = d
+    return best
+
+
+@njit
+def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """GEOS ``Distance::pointToSegment``."""
+    if ax == bx and ay == by:
+        return math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
+    len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
+    r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2
+    if r <= 0.0:
+        return math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
+    if r >= 1.0:
+        return math.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
+    s = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2
+    return abs(s) * math.sqrt(len2)
+
+
+@njit
+def _segment_segment(ax: float, ay: float, bx: float, by: float,
+                     cx: float, cy: float, dx: float, dy: float) -> float:
+    """GEOS ``Distance::segmentToSegment`` (0 when the segments cross)."""
+    if ax == bx and ay == by:
+        return _point_segment(ax, ay, cx, cy, dx, dy)
+    if cx == dx and cy == dy:
+        return _point_segment(dx, dy, ax, ay, bx, by)
+    crossing = False
+    if not (max(ax, bx) < min(cx, dx) or max(cx, dx) < min(ax, bx)
+            or max(ay, by) < min(cy, dy) or max(cy, dy) < min(ay, by)):
+        denom = (bx - ax) * (dy - cy) - (by - ay) * (dx - cx)
+        if denom != 0.0:
+            r = ((ay - cy) * (dx - cx) - (ax - cx) * (dy - cy)) / denom
+            s = ((ay - cy) * (bx - ax) - (ax - cx) * (by - ay)) / denom
+            crossing = 0.0 <= r <= 1.0 and 0.0 <= s <= 1.0
+    if crossing:
+        return 0.0
+    return min(_point_segment(ax, ay, cx, cy, dx, dy), _point_segment(bx, by, cx, cy, dx, dy),
+               _point_segment(cx, cy, ax, ay, bx, by), _point_segment(dx, dy, ax, ay, bx, by))
+
+
+@njit
+def _inside_or_on(px: float, py: float, ring: FloatArray) -> bool:
+    """Whether a point lies in or on a closed ring ``(n, 2)`` (crossing number)."""
+    inside = False
+    n = ring.shape[0]
+    for i in range(n - 1):
+        x1, y1, x2, y2 = ring[i, 0], ring[i, 1], ring[i + 1, 0], ring[i + 1, 1]
+        if _point_segment(px, py, x1, y1, x2, y2) == 0.0:
+            return True
+        if (y1 > py) != (y2 > py):
+            xc = x1 + (py - y1) * (x2 - x1) / (y2 - y1)
+            if px < xc:
+                inside = not inside
+    return inside
+
+
+@njit
+def polygon_distance(a: FloatArray, b: FloatArray) -> float:
+    """Distance of two polygons given as closed rings ``(n, 2)``, ``(m, 2)`` (0 if they meet)."""
+    if _inside_or_on(a[0, 0], a[0, 1], b) or _inside_or_on(b[0, 0], b[0, 1], a):
+        return 0.0
+    best = math.inf
+    for i in range(a.shape[0] - 1):
+        for j in range(b.shape[0] - 1):
+            d = _segment_segment(a[i, 0], a[i, 1], a[i + 1, 0], a[i + 1, 1],
+                                 b[j, 0], b[j, 1], b[j + 1, 0], b[j + 1, 1])
+            if d < best:
+                best = d
+                if d == 0.0:
+                    return 0.0
+    return best
+
+
+@njit
+def _pose_at(q_raw: float, lo: float, hi: float, off: float, prog: FloatArray,
+             ux: FloatArray, uy: FloatArray, uh: FloatArray) -> tuple[float, float, float]:
+    """The laid-end-to-end path bundle at progress ``q_raw`` (``ProposalGenerator._poses_at``)."""
+    q = min(max(q_raw, lo), hi) + off
+    h = np.interp(q, prog, uh)
+    return np.interp(q, prog, ux), np.interp(q, prog, uy), np.arctan2(np.sin(h), np.cos(h))
+
+
+@njit
+def rollout_idm(
+    x: FloatArray, v: FloatArray, lx: FloatArray, lv: FloatArray, lr: FloatArray,
+    t_first: int, t_last: int, search_slot: IntArray, sample_time: FloatArray,
+    lat: IntArray, group_start: IntArray, idm: FloatArray, idm_consts: FloatArray,
+    cand_box: IntArray, cand_red: IntArray, cand_prog: FloatArray, path_len: FloatArray,
+    bundle: FloatArray, row_bundle: FloatArray, objects: FloatArray,
+    red_rings: FloatArray, red_start: IntArray, ego_geom: FloatArray, leak: bool,
+) -> None:
+    """Steps ``t_first..t_last`` of the IDM rollout with lead searches, in place.
+
+    Args:
+        x, v: ``(T + 1, N)`` IDM progress [m] and speed [m/s]; row ``t_first - 1`` is given.
+        lx, lv, lr: ``(T + 1, N)`` lead progress, speed and rear length (``LeadIndex``).
+        t_first, t_last: Steps to compute.
+        search_slot: ``(T + 1,)`` candidate slot of a lead-search step, -1 elsewhere.
+        sample_time: ``(T + 1,)`` forecast time [s] of each step.
+        lat: ``(N,)`` path of each row (index into the candidate tables).
+        group_start: ``(N,)`` first row of each row's path group (shared lead buffer).
+        idm: ``(5, N)`` target speed, ``s0``, headway, ``a``, ``b`` per row.
+        idm_consts: ``(dt, exponent, clamp_desired_gap, clamp_velocity)``.
+        cand_box: ``(S, P, C)`` object index of each candidate, -1 for red lights and padding.
+        cand_red: ``(S, P, C)`` red-light index, -1 for objects and padding.
+        cand_prog: ``(S, P, C)`` candidate progress on the path, -inf for padding.
+        path_len: ``(P,)`` path lengths (the lead of a free road).
+        bundle: ``(4, Q)`` progress, x, y, unwrapped heading of the paths laid end to end.
+        row_bundle: ``(3, N)`` clip range and offset of each row in the bundle.
+        objects: ``(K, 11)`` object table (:data:`BOX_COLUMNS`).
+        red_rings: ``(Q_r, 2)`` red-light rings, closed, laid end to end.
+        red_start: ``(R + 1,)`` first vertex of each ring.
+        ego_geom: ``(rear axle to centre, half length, half width, bounding radius)``.
+        leak: The reference's shared lead buffer (quirk ``lead_buffer_leak``).
+    """
+    n = x.shape[1]
+    n_cand = cand_prog.shape[2]
+    dt, delta_exp = idm_consts[0], idm_consts[1]
+    clamp_gap, clamp_v = idm_consts[2] != 0.0, idm_consts[3] != 0.0
+    r2c, e_hl, e_hw, e_rad = ego_geom[0], ego_geom[1], ego_geom[2], ego_geom[3]
+    prog, ux, uy, uh = bundle[0], bundle[1], bundle[2], bundle[3]
+    cd = np.empty(n_cand)
+    dist = np.empty(n_cand)
+    ego_ring = np.empty((5, 2))
+    for t in range(t_first, t_last + 1):
+        slot = search_slot[t]
+        if slot < 0:
+            for j in range(n):
+                lx[t, j], lv[t, j], lr[t, j] = lx[t - 1, j], lv[t - 1, j], lr[t - 1, j]
+        else:
+            t_s = sample_time[t]
+            buf_v, buf_r = 0.0, 0.0
+            for j in range(n):
+                if j == 0 or not leak or group_start[j] == j:
+                    buf_v, buf_r = 0.0, 0.0  # a fresh shared vector per path (per row w/o leak)
+                p = lat[j]
+                x_e = x[t - 1, j]
+                best_k = -1
+                has_box = False
+                for c in range(n_cand):
+                    dist[c] = math.inf
+                    if cand_prog[slot, p, c] > x_e:
+                        if best_k < 0:
+                            best_k = c
+                        if cand_box[slot, p, c] >= 0:
+                            has_box = True
+                if best_k < 0:  # free road
+                    lx[t, j] = path_len[p]
+                    buf_r = e_hl
+                    if not leak:
+                        buf_v = 0.0
+                    lv[t, j], lr[t, j] = buf_v, buf_r
+                    continue
+                ex, ey, eh = _pose_at(x_e, row_bundle[0, j], row_bundle[1, j],
+                                      row_bundle[2, j], prog, ux, uy, uh)
+                ec, es = np.cos(eh), np.sin(eh)
+                gx, gy = ex + r2c * ec, ey + r2c * es
+                if has_box:
+                    upper = math.inf
+                    for c in range(n_cand):
+                        cd[c] = math.inf
+                        b = cand_box[slot, p, c]
+                        if b >= 0 and cand_prog[slot, p, c] > x_e:
+                            ox = objects[b, 0] + t_s * objects[b, 2]
+                            oy = objects[b, 1] + t_s * objects[b, 3]
+                            cd[c] = np.hypot(ox - gx, oy - gy)
+                            upper = min(upper, cd[c])
+                    for c in range(n_cand):
+                        b = cand_box[slot, p, c]
+                        if (b >= 0 and cand_prog[slot, p, c] > x_e
+                                and cd[c] - e_rad - objects[b, 8] <= upper + 1e-9):
+                            ox = objects[b, 0] + t_s * objects[b, 2]
+                            oy = objects[b, 1] + t_s * objects[b, 3]
+                            dist[c] = box_distance(gx, gy, ec, es, e_hl, e_hw, ox, oy,
+                                                   objects[b, 4], objects[b, 5], objects[b, 6],
+                                                   objects[b, 7])
+                for c in range(n_cand):
+                    r = cand_red[slot, p, c]
+                    if r >= 0 and cand_prog[slot, p, c] > x_e:
+                        lon_x, lon_y = e_hl * ec, e_hl * es
+                        lat_x, lat_y = -e_hw * es, e_hw * ec
+                        ego_ring[0, 0], ego_ring[0, 1] = gx + lon_x + lat_x, gy + lon_y + lat_y
+                        ego_ring[1, 0], ego_ring[1, 1] = gx - lon_x + lat_x, gy - lon_y + lat_y
+                        ego_ring[2, 0], ego_ring[2, 1] = gx - lon_x - lat_x, gy - lon_y - lat_y
+                        ego_ring[3, 0], ego_ring[3, 1] = gx + lon_x - lat_x, gy + lon_y - lat_y
+                        ego_ring[4, 0], ego_ring[4, 1] = ego_ring[0, 0], ego_ring[0, 1]
+                        dist[c] = polygon_distance(ego_ring,
+                                                   red_rings[red_start[r]:red_start[r + 1]])
+                k = 0
+                for c in range(1, n_cand):
+                    if dist[c] < dist[k]:
+                        k = c
+                lx[t, j] = x_e + dist[k]
+                b = cand_box[slot, p, k]
+                if b >= 0:
+                    buf_v = objects[b, 9] * np.cos(objects[b, 10] - eh)
+                elif not leak:
+                    buf_v = 0.0
+                if not leak:
+                    buf_r = 0.0
+                lv[t, j], lr[t, j] = buf_v, buf_r
+        # IDM step (``idm_step``), the progress advancing with the old speed.
+        for j in range(n):
+            vj = v[t - 1, j]
+            target, s0, headway, a_max, b_max = idm[0, j], idm[1, j], idm[2, j], idm[3, j], idm[4, j]
+            s_star = s0 + vj * headway + vj * (vj - lv[t, j]) / (2.0 * np.sqrt(a_max * b_max))
+            if clamp_gap:
+                s_star = max(s_star, 0.0)
+            gap = max(lx[t, j] - x[t - 1, j] - lr[t, j], s0)
+            if target > 0:
+                ratio = vj / target
+            else:
+                ratio = 1.0 if vj == 0 else math.inf
+            free = ratio**delta_exp
+            q = s_star / gap
+            dv = a_max * (1.0 - free - q * q)
+            dv = min(max(dv, -b_max), a_max)
+            new_v = vj + dt * dv
+            if clamp_v:
+                new_v = max(new_v, 0.0)
+            x[t, j] = x[t - 1, j] + dt * vj
+            v[t, j] = new_v

@@ -1,0 +1,147 @@
+"""Feeds :func:`~llm_assist.planners.pdm.kernels.leads.rollout_idm` from a proposal generator.
+
+The generator keeps its numpy state (time-major ``(T + 1, N)`` arrays) and its shapely corridor
+tests; this module packs the candidates of every lead-search step and the forecast into flat
+tables and lets the kernel run the steps. Scenes the kernel does not cover (red-light polygons
+with holes or several parts, single-vertex paths) return False and the caller runs numpy.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+
+from llm_assist.planners.pdm.kernels.leads import rollout_idm
+from llm_assist.planners.pdm.paths import MIN_PROGRESS_M
+
+if TYPE_CHECKING:
+    from llm_assist.planners.pdm.observation import Forecast
+    from llm_assist.planners.pdm.proposals import ProposalGenerator
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+__all__ = ["extend_compiled", "rollout_compiled"]
+
+_TABLES: weakref.WeakKeyDictionary[Forecast, tuple[FloatArray, FloatArray, IntArray] | None] = (
+    weakref.WeakKeyDictionary())
+
+
+def _forecast_tables(fc: Forecast) -> tuple[FloatArray, FloatArray, IntArray] | None:
+    """Object table ``(K, 11)``, red-light rings and their starts (None: unsupported shapes)."""
+    if fc in _TABLES:
+        return _TABLES[fc]
+    out: tuple[FloatArray, FloatArray, IntArray] | None
+    polys = list(fc.red_light_polygons)
+    if any(not isinstance(p, shapely.Polygon) or len(p.interiors) or p.is_empty for p in polys):
+        out = None
+    else:
+        speed = np.where(fc.is_agent, fc.speeds, 0.0)
+        objects = np.ascontiguousarray(np.column_stack([
+            fc.centers[:, 0], fc.centers[:, 1], fc.dxy[:, 0], fc.dxy[:, 1], fc.cos_h, fc.sin_h,
+            fc.half_lengths, fc.half_widths, fc.radii, speed, fc.headings]), np.float64)
+        rings = [np.asarray(p.exterior.coords, np.float64)[:, :2] for p in polys]
+        starts = np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.intp)
+        coords = np.concatenate(rings) if rings else np.zeros((0, 2))
+        out = objects.reshape(-1, 11), np.ascontiguousarray(coords), starts
+    _TABLES[fc] = out
+    return out
+
+
+def _pack(per_step: list[list[tuple[IntArray, IntArray, FloatArray]]]
+          ) -> tuple[IntArray, IntArray, FloatArray]:
+    """``(S, P, C)`` candidate tables from per-step, per-path ``(box, red, progress)``."""
+    n_s = max(len(per_step), 1)
+    n_p = max((len(s) for s in per_step), default=1)
+    width = max((len(c[2]) for s in per_step for c in s), default=0)
+    box = np.full((n_s, n_p, width), -1, np.intp)
+    red = np.full((n_s, n_p, width), -1, np.intp)
+    prog = np.full((n_s, n_p, width), -np.inf)
+    for i, step in enumerate(per_step):
+        for p, (b, r, s) in enumerate(step):
+            box[i, p, : len(s)], prog[i, p, : len(s)] = b, s
+            if len(r):
+                red[i, p, : len(s)] = r
+    return box, red, prog
+
+
+def _consts(gen: ProposalGenerator) -> tuple[FloatArray, FloatArray]:
+    veh = gen.vehicle
+    idm = np.array([gen.sampling.dt_s, gen.idm_cfg.acceleration_exponent,
+                    float(not gen.quirks.idm_unclamped_desired_gap),
+                    float(not gen.quirks.idm_allow_reverse)])
+    geom = np.array([veh.rear_axle_to_center_m, veh.half_length_m, veh.half_width_m,
+                     np.hypot(veh.half_length_m, veh.half_width_m)])
+    return idm, geom
+
+
+def rollout_compiled(gen: ProposalGenerator) -> bool:
+    """Run the proposal horizon of ``gen`` in the kernel (False: not supported, nothing done)."""
+    tables = _forecast_tables(gen.forecast)
+    paths = gen.proposals.paths
+    if tables is None or any(len(p) < 2 for p in paths):
+        return False
+    objects, rings, starts = tables
+    t_end = gen.sampling.proposal_num_poses
+    rate = gen.idm_cfg.leading_agent_update_rate
+    first = not gen.quirks.first_step_lead_zero
+    slot = np.full(gen._x.shape[0], -1, np.intp)
+    per_step = []
+    for t in range(1, t_end + 1):
+        if t % rate == 0 or (t == 1 and first):
+            slot[t] = len(per_step)
+            per_step.append([(c.box_idx, c.red_idx, c.progress) for c in
+                             (gen._lead_candidates(p, t) for p in range(len(paths)))])
+    box, red, prog = _pack(per_step)
+    b_prog, b_x, b_y, b_h, lo, hi, off = gen._bundle
+    idm_c, geom = _consts(gen)
+    lat = np.ascontiguousarray(gen._lat, np.intp)
+    idm = np.ascontiguousarray(np.stack([gen.target_velocities, gen._s0, gen._headway,
+                                         gen._accel, gen._decel]))
+    rollout_idm(gen._x, gen._v, gen._lx, gen._lv, gen._lr, 1, t_end, slot,
+                gen.forecast.sample_time_s(np.arange(len(slot))), lat, gen._group_starts(lat),
+                idm, idm_c, box, red, prog, gen._path_len.astype(np.float64),
+                np.ascontiguousarray(np.stack([b_prog, b_x, b_y, b_h])),
+                np.ascontiguousarray(np.stack([lo, hi, off])), objects, rings, starts, geom,
+                bool(gen.quirks.lead_buffer_leak))
+    return True
+
+
+def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
+    """Continue proposal ``index`` to the output horizon in the kernel (``extend``)."""
+    tables = _forecast_tables(gen.forecast)
+    p = int(gen._lat[index])
+    path = gen.proposals.paths[p]
+    if tables is None or len(path) < 2:
+        return False
+    objects, rings, starts = tables
+    t0 = gen.sampling.proposal_num_poses
+    t_end = gen.sampling.trajectory_num_poses
+    rate = gen.idm_cfg.leading_agent_update_rate
+    slot = np.full(t_end + 1, -1, np.intp)
+    per_step = []
+    for t in range(t0 + 1, t_end + 1):
+        if t % rate == 0:
+            slot[t] = len(per_step)
+            c = gen._lead_candidates(p, t)
+            per_step.append([(c.box_idx, c.red_idx, c.progress)])
+    box, red, prog = _pack(per_step)
+    cols = [np.ascontiguousarray(a[: t_end + 1, index: index + 1])
+            for a in (gen._x, gen._v, gen._lx, gen._lv, gen._lr)]
+    idm_c, geom = _consts(gen)
+    idm = np.array([[a[index]] for a in (gen.target_velocities, gen._s0, gen._headway,
+                                         gen._accel, gen._decel)], np.float64)
+    zero = np.zeros(1, np.intp)
+    u = path.unwrapped
+    bundle = np.ascontiguousarray(np.stack([path.progress, u[:, 0], u[:, 1], u[:, 2]]))
+    rollout_idm(*cols, t0 + 1, t_end, slot, gen.forecast.sample_time_s(np.arange(t_end + 1)),
+                zero, zero, idm, idm_c, box, red, prog, np.array([path.length]), bundle,
+                np.array([[MIN_PROGRESS_M], [path.length], [0.0]]), objects, rings, starts,
+                geom, False)
+    for arr, col in zip((gen._x, gen._v, gen._lx, gen._lv, gen._lr), cols, strict=True):
+        arr[: t_end + 1, index] = col[:, 0]
+    return True
