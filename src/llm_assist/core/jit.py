@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 __all__ = [
     "NUMPY_REFERENCE_ENV",
     "cache_dir",
+    "compile_misses",
     "compiled_enabled",
     "njit",
     "numpy_reference",
@@ -51,10 +52,20 @@ _state = {"numpy": os.environ.get(NUMPY_REFERENCE_ENV, "").strip().lower() in
           ("1", "true", "yes", "on")}
 
 
+_KERNELS: list[Any] = []
+
+
 def njit(func: F) -> F:
     """``numba.njit`` with on-disk caching, IEEE maths (no fastmath) and numpy's error model."""
-    out: F = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
-    return out
+    out = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
+    _KERNELS.append(out)
+    return out  # type: ignore[return-value]
+
+
+def compile_misses() -> list[str]:
+    """Kernels this process compiled instead of loading them from the cache (``module.name``)."""
+    return [f"{k.py_func.__module__}.{k.py_func.__name__}" for k in _KERNELS
+            if sum(k.stats.cache_misses.values())]
 
 
 def compiled_enabled() -> bool:

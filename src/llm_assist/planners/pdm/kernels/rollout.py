@@ -90,7 +90,7 @@ def rollout_compiled(gen: ProposalGenerator) -> bool:
     rate = gen.idm_cfg.leading_agent_update_rate
     first = not gen.quirks.first_step_lead_zero
     slot = np.full(gen._x.shape[0], -1, np.intp)
-    per_step = []
+    per_step: list[list[tuple[IntArray, IntArray, FloatArray]]] = []
     for t in range(1, t_end + 1):
         if t % rate == 0 or (t == 1 and first):
             slot[t] = len(per_step)
@@ -123,25 +123,26 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     t_end = gen.sampling.trajectory_num_poses
     rate = gen.idm_cfg.leading_agent_update_rate
     slot = np.full(t_end + 1, -1, np.intp)
-    per_step = []
+    per_step: list[list[tuple[IntArray, IntArray, FloatArray]]] = []
     for t in range(t0 + 1, t_end + 1):
         if t % rate == 0:
             slot[t] = len(per_step)
             c = gen._lead_candidates(p, t)
             per_step.append([(c.box_idx, c.red_idx, c.progress)])
     box, red, prog = _pack(per_step)
-    cols = [np.ascontiguousarray(a[: t_end + 1, index: index + 1])
-            for a in (gen._x, gen._v, gen._lx, gen._lv, gen._lr)]
+    x, v, lx, lv, lr = (np.ascontiguousarray(a[: t_end + 1, index: index + 1])
+                        for a in (gen._x, gen._v, gen._lx, gen._lv, gen._lr))
     idm_c, geom = _consts(gen)
     idm = np.array([[a[index]] for a in (gen.target_velocities, gen._s0, gen._headway,
                                          gen._accel, gen._decel)], np.float64)
     zero = np.zeros(1, np.intp)
     u = path.unwrapped
     bundle = np.ascontiguousarray(np.stack([path.progress, u[:, 0], u[:, 1], u[:, 2]]))
-    rollout_idm(*cols, t0 + 1, t_end, slot, gen.forecast.sample_time_s(np.arange(t_end + 1)),
+    rollout_idm(x, v, lx, lv, lr, t0 + 1, t_end, slot, gen.forecast.sample_time_s(np.arange(t_end + 1)),
                 zero, zero, idm, idm_c, box, red, prog, np.array([path.length]), bundle,
                 np.array([[MIN_PROGRESS_M], [path.length], [0.0]]), objects, rings, starts,
                 geom, False)
-    for arr, col in zip((gen._x, gen._v, gen._lx, gen._lv, gen._lr), cols, strict=True):
+    for arr, col in zip((gen._x, gen._v, gen._lx, gen._lv, gen._lr), (x, v, lx, lv, lr),
+                        strict=True):
         arr[: t_end + 1, index] = col[:, 0]
     return True

@@ -1,0 +1,126 @@
+"""Compiled kernels against their numpy reference (``LLM_ASSIST_NUMPY_REFERENCE``).
+
+The closed-loop check runs the first steps of one scenario of every built-in type in both
+simulation modes twice, once per path, and asks for the same ego trajectory (<= 1e-9 m), the
+same planned trajectories and the same selected proposal at every step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from llm_assist.core.jit import NUMPY_REFERENCE_ENV, cache_dir, compiled_enabled, numpy_reference
+from llm_assist.planners.pdm import FAITHFUL, PDMClosedPlanner
+from llm_assist.planners.pdm.boxes import box_distance_scalar
+from llm_assist.planners.pdm.kernels.leads import box_distance, polygon_distance
+from llm_assist.scenarios.builtin.suite import ALL_TYPES, generate_scenario
+from llm_assist.sim.history import SimulationHistory
+from llm_assist.sim.simulator import run_simulation
+from llm_assist.world.scenario import Scenario, Tracks, TrafficLights
+
+ITERATIONS = 5
+"""Closed-loop steps per scenario (each planned over the full 8 s horizon)."""
+
+
+def _truncate(s: Scenario, iterations: int) -> Scenario:
+    n = min(s.num_history + iterations, s.num_samples)
+    tr, tl = s.tracks, s.traffic_lights
+    return dataclasses.replace(
+        s, time_us=s.time_us[:n], ego_states=s.ego_states[:n],
+        tracks=Tracks(tr.tokens, tr.types, tr.states[:n], tr.valid[:n]),
+        traffic_lights=TrafficLights(tl.connector_ids, tl.status[:n]))
+
+
+@functools.cache
+def _sample(scenario_type: str) -> Scenario:
+    return _truncate(generate_scenario(scenario_type, 0, seed=100), ITERATIONS)
+
+
+def _simulate(s: Scenario, mode: str) -> SimulationHistory:
+    result = run_simulation(s, PDMClosedPlanner(FAITHFUL), mode=mode)
+    assert result.ok, result.error
+    return result.history
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["nonreactive", "reactive"])
+def test_compiled_matches_numpy_on_the_builtin_suite(mode: str) -> None:
+    assert compiled_enabled()
+    for scenario_type in ALL_TYPES:
+        s = _sample(scenario_type)
+        fast = _simulate(s, mode)
+        with numpy_reference():
+            ref = _simulate(s, mode)
+        assert fast.num_samples == ref.num_samples
+        np.testing.assert_allclose(fast.ego_states, ref.ego_states, rtol=0, atol=1e-9,
+                                   err_msg=scenario_type)
+        for a, b in zip(fast.trajectories, ref.trajectories, strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=scenario_type)
+        picks = [r["best_proposal"] for r in fast.planner_reports]
+        assert picks == [r["best_proposal"] for r in ref.planner_reports], scenario_type
+        np.testing.assert_allclose(fast.tracks.states[fast.tracks.valid],
+                                   ref.tracks.states[ref.tracks.valid], rtol=0, atol=1e-9)
+
+
+def test_box_distance_kernel_equals_the_scalar_reference() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        a = [*rng.normal(0, 3, 2), rng.uniform(-np.pi, np.pi), *rng.uniform(0.3, 3, 2)]
+        b = [*rng.normal(0, 3, 2), rng.uniform(-np.pi, np.pi), *rng.uniform(0.3, 3, 2)]
+        args = (a[0], a[1], np.cos(a[2]), np.sin(a[2]), a[3], a[4],
+                b[0], b[1], np.cos(b[2]), np.sin(b[2]), b[3], b[4])
+        assert box_distance(*args) == box_distance_scalar(*args)
+
+
+def test_polygon_distance_kernel_matches_shapely() -> None:
+    import shapely
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        ring_a = rng.normal(0, 2, (4, 2)) + rng.normal(0, 4, 2)
+        box_a = shapely.Polygon(ring_a).convex_hull
+        angles = np.sort(rng.uniform(0, 2 * np.pi, 7))
+        radius = rng.uniform(0.5, 3, 7)
+        ring_b = np.column_stack([radius * np.cos(angles), radius * np.sin(angles)])
+        poly_b = shapely.Polygon(ring_b)
+        if not box_a.is_valid or not poly_b.is_valid or box_a.geom_type != "Polygon":
+            continue
+        got = polygon_distance(np.asarray(box_a.exterior.coords), np.asarray(poly_b.exterior.coords))
+        assert got == pytest.approx(shapely.distance(box_a, poly_b), abs=1e-12)
+
+
+def test_workers_load_the_compiled_cache(tmp_path: Path) -> None:
+    """A fresh process finds every kernel in the on-disk cache (no recompilation)."""
+    code = (
+        "from tests.planners.pdm.test_kernels import _warm; import sys; sys.exit(_warm())"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir())}
+    env.pop(NUMPY_REFERENCE_ENV, None)
+    root = Path(__file__).resolve().parents[3]
+    env["PYTHONPATH"] = os.pathsep.join([str(root / "src"), str(root)])
+    for _attempt in range(2):  # the first run may compile (a cold cache)
+        done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                              capture_output=True, text=True, timeout=600)
+        if done.returncode == 0:
+            break
+        assert done.returncode == 3, done.stderr
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def _warm() -> int:
+    """Plan one step; 0 when no kernel compiled in this process, 3 when one did."""
+    from llm_assist.core import jit
+
+    s = _truncate(generate_scenario("stopping_with_lead", 0, seed=100), 3)
+    _simulate(s, "reactive")
+    misses = jit.compile_misses()
+    print(misses)
+    return 0 if not misses else 3
