@@ -164,7 +164,10 @@ def rollout_idm(
         lat: ``(N,)`` path of each row (index into the candidate tables).
         group_start: ``(N,)`` first row of each row's path group (shared lead buffer).
         idm: ``(5, N)`` target speed, ``s0``, headway, ``a``, ``b`` per row.
-        idm_consts: ``(dt, exponent, clamp_desired_gap, clamp_velocity)``.
+        idm_consts: ``(dt, exponent, clamp_desired_gap, clamp_velocity, square)``; ``square``
+            0 squares ``s* / s`` by a product (numpy's ``x ** 2``), otherwise it is the
+            exponent given to ``pow`` (Python's ``float ** 2`` in the scalar reference; a
+            runtime value, so the compiler cannot turn it into a product).
         cand_box: ``(S, P, C)`` object index of each candidate, -1 for red lights and padding.
         cand_red: ``(S, P, C)`` red-light index, -1 for objects and padding.
         cand_prog: ``(S, P, C)`` candidate progress on the path, -inf for padding.
@@ -181,6 +184,7 @@ def rollout_idm(
     n_cand = cand_prog.shape[2]
     dt, delta_exp = idm_consts[0], idm_consts[1]
     clamp_gap, clamp_v = idm_consts[2] != 0.0, idm_consts[3] != 0.0
+    square = idm_consts[4]
     r2c, e_hl, e_hw, e_rad = ego_geom[0], ego_geom[1], ego_geom[2], ego_geom[3]
     prog, ux, uy, uh = bundle[0], bundle[1], bundle[2], bundle[3]
     cd = np.empty(n_cand)
@@ -277,7 +281,7 @@ def rollout_idm(
                 ratio = 1.0 if vj == 0 else math.inf
             free = ratio**delta_exp
             q = s_star / gap
-            dv = a_max * (1.0 - free - q * q)
+            dv = a_max * (1.0 - free - (q * q if square == 0.0 else q**square))
             dv = min(max(dv, -b_max), a_max)
             new_v = vj + dt * dv
             if clamp_v:

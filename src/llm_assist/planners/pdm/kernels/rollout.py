@@ -69,11 +69,11 @@ def _pack(per_step: list[list[tuple[IntArray, IntArray, FloatArray]]]
     return box, red, prog
 
 
-def _consts(gen: ProposalGenerator) -> tuple[FloatArray, FloatArray]:
+def _consts(gen: ProposalGenerator, square: float) -> tuple[FloatArray, FloatArray]:
     veh = gen.vehicle
     idm = np.array([gen.sampling.dt_s, gen.idm_cfg.acceleration_exponent,
                     float(not gen.quirks.idm_unclamped_desired_gap),
-                    float(not gen.quirks.idm_allow_reverse)])
+                    float(not gen.quirks.idm_allow_reverse), square])
     geom = np.array([veh.rear_axle_to_center_m, veh.half_length_m, veh.half_width_m,
                      np.hypot(veh.half_length_m, veh.half_width_m)])
     return idm, geom
@@ -98,7 +98,7 @@ def rollout_compiled(gen: ProposalGenerator) -> bool:
                              (gen._lead_candidates(p, t) for p in range(len(paths)))])
     box, red, prog = _pack(per_step)
     b_prog, b_x, b_y, b_h, lo, hi, off = gen._bundle
-    idm_c, geom = _consts(gen)
+    idm_c, geom = _consts(gen, 0.0)  # numpy's vector step squares by a product
     lat = np.ascontiguousarray(gen._lat, np.intp)
     idm = np.ascontiguousarray(np.stack([gen.target_velocities, gen._s0, gen._headway,
                                          gen._accel, gen._decel]))
@@ -132,7 +132,7 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     box, red, prog = _pack(per_step)
     x, v, lx, lv, lr = (np.ascontiguousarray(a[: t_end + 1, index: index + 1])
                         for a in (gen._x, gen._v, gen._lx, gen._lv, gen._lr))
-    idm_c, geom = _consts(gen)
+    idm_c, geom = _consts(gen, 2.0)  # the scalar reference step squares with pow
     idm = np.array([[a[index]] for a in (gen.target_velocities, gen._s0, gen._headway,
                                          gen._accel, gen._decel)], np.float64)
     zero = np.zeros(1, np.intp)
