@@ -17,16 +17,18 @@ from llm_assist.world.scenario import Scenario
 
 
 class FaultyPlanner(IDMPlanner):
-    """IDM that aborts (``SIGABRT``), segfaults (``SIGSEGV``) or hangs at ``at_iteration`` of
-    the scenario named by ``abort_on`` / ``segv_on`` / ``hang_on``."""
+    """IDM that aborts (``SIGABRT``), segfaults (``SIGSEGV``), hangs or raises at
+    ``at_iteration`` of the scenario named by ``abort_on`` / ``segv_on`` / ``hang_on`` /
+    ``raise_on``."""
 
     name = "faulty"
     requires_scenario: ClassVar[bool] = True
 
     def __init__(self, abort_on: str = "", segv_on: str = "", hang_on: str = "",
-                 at_iteration: int = 3) -> None:
+                 raise_on: str = "", at_iteration: int = 3) -> None:
         super().__init__()
         self.abort_on, self.segv_on, self.hang_on = abort_on, segv_on, hang_on
+        self.raise_on = raise_on
         self.at_iteration = at_iteration
         self._token = ""
 
@@ -44,4 +46,6 @@ class FaultyPlanner(IDMPlanner):
             if self._token == self.hang_on:
                 while True:
                     time.sleep(1.0)
+            if self._token == self.raise_on:
+                raise RuntimeError(f"raise_on {self._token}")
         return super().compute_planner_trajectory(planner_input)

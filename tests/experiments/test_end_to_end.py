@@ -1,7 +1,8 @@
 """End to end with the real simulator, metrics and planners on tiny scenario files.
 
-Planners are named by import path here so these tests do not depend on the registry; the
-registry names are exercised in ``test_presets_run``.
+Planners are named by import path here so these tests do not depend on the registry (which
+needs the opt-in ``LLM_ASSIST_ALLOW_IMPORT=1``, set for every test of this file); the registry
+names are exercised in ``test_presets_run``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import pytest
 from typer.testing import CliRunner
 
 from llm_assist.experiments.config import (
+    ConfigError,
     ExperimentConfig,
     LLMSpec,
     PlannerSpec,
@@ -28,6 +30,7 @@ from llm_assist.experiments.execute import run_scenario_task
 from llm_assist.experiments.rows import METRIC_COLUMNS
 from llm_assist.experiments.runner import plan_tasks, run_experiment
 from llm_assist.experiments.store import ResultsStore
+from llm_assist.planners.registry import ALLOW_IMPORT_ENV
 from tests.experiments.conftest import write_tiny_suite
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,6 +44,11 @@ FAULTY = "tests.experiments.faulty:FaultyPlanner"
 def short_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Six tiny 3-second scenarios."""
     return write_tiny_suite(tmp_path_factory.mktemp("short"), 6, num_iterations=30)
+
+
+@pytest.fixture(autouse=True)
+def _allow_import_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(ALLOW_IMPORT_ENV, "1")
 
 
 def _config(folder: Path, planners: tuple[PlannerSpec, ...], **kw: object) -> ExperimentConfig:
@@ -95,15 +103,26 @@ def test_a_planner_that_segfaults_aborts_or_hangs_loses_only_that_scenario(
     assert len(list((tmp_path / "res" / "histories").glob("*.hist.npz"))) == 15
 
 
-def test_a_planner_error_is_an_error_row(short_folder: Path, tmp_path: Path) -> None:
+def test_bad_planners_are_rejected_before_any_work(short_folder: Path, tmp_path: Path) -> None:
     cfg = _config(short_folder, (PlannerSpec(IDM, label="Bad", params={"no_such": 1}),
                                  PlannerSpec("llm_assist.nowhere:Planner", label="Missing")),
                   modes=("nonreactive",))
+    with pytest.raises(ConfigError) as err:
+        run_experiment(cfg, tmp_path / "res", workers=1, progress=False)
+    assert "'Bad'" in str(err.value) and "no_such" in str(err.value)  # every problem, named
+    assert "cannot import" in str(err.value)
+    assert not (tmp_path / "res").exists()  # no results folder to clash with the fixed config
+
+
+def test_a_planner_error_is_an_error_row(short_folder: Path, tmp_path: Path) -> None:
+    cfg = _config(short_folder, (PlannerSpec(FAULTY, label="Raises",
+                                             params={"raise_on": "tiny-001"}),),
+                  modes=("nonreactive",))
     summary = run_experiment(cfg, tmp_path / "res", workers=1, progress=False)
-    assert summary.errors == 12
-    errors = {r.planner: r.error or "" for r in ResultsStore.open_existing(tmp_path / "res").rows()}
-    assert "no_such" in errors["Bad"]
-    assert "cannot import" in errors["Missing"]
+    assert (summary.ok, summary.errors) == (5, 1)
+    errors = {r.scenario_token: r.error or "" for r in
+              ResultsStore.open_existing(tmp_path / "res").rows()}
+    assert "raise_on" in errors["tiny-001"] and errors["tiny-000"] == ""
 
 
 @pytest.mark.slow

@@ -73,7 +73,7 @@ def test_one_failing_scenario_is_recorded_and_the_run_goes_on(scenario_dir: Path
                                          "--scenarios", str(scenario_dir), "--out", str(out)])
     finally:
         registry.PLANNERS.pop("exploding_test")
-    assert res.exit_code == 0, res.output
+    assert res.exit_code == 1, res.output  # the others ran, but a failure is not success
     runs = {r["token"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
     assert not runs["first"]["ok"] and "kaboom" in runs["first"]["error"]
     assert runs["second"]["ok"]

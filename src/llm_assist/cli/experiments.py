@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -9,6 +12,7 @@ import typer
 
 if TYPE_CHECKING:
     from llm_assist.experiments.config import ExperimentConfig
+    from llm_assist.experiments.runner import RunSummary
 
 __all__ = ["register"]
 
@@ -50,48 +54,32 @@ def _print_presets() -> None:
     Console().print(t)
 
 
-def benchmark(
-    out: Annotated[Path | None, typer.Option("--out", help="Results folder (created; re-run "
-                                             "the same command to resume).")] = None,
-    config: Annotated[str | None, typer.Option("--config", "-c", help="Config file (.toml, "
-                                               ".yaml, .json) or preset name.")] = None,
-    backend: Annotated[str | None, typer.Option(help="local (process pool) or ray.")] = None,
-    address: Annotated[str | None, typer.Option(help="Address of an existing Ray cluster.")
-                       ] = None,
-    workers: Annotated[int | None, typer.Option(min=1, help="Parallel workers "
-                                                "(default: CPU count).")] = None,
-    llm: Annotated[str | None, typer.Option(help="LLM preset for the LLM planners "
-                                            "(embedded, scripted, openai, ...).")] = None,
-    seeds: Annotated[str | None, typer.Option(help="Run seeds, e.g. 0,1,2.")] = None,
-    per_type: Annotated[int | None, typer.Option("--per-type", min=1, help="Built-in "
-                                                 "scenarios per type.")] = None,
-    limit: Annotated[int | None, typer.Option(min=1, help="At most N scenarios per set.")
-                     ] = None,
-    timeout: Annotated[float | None, typer.Option(help="Per-scenario timeout [s].")] = None,
-    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed tasks "
-                                               "again.")] = False,
-    progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
-    list_presets: Annotated[bool, typer.Option("--list", help="List the presets and exit.")
-                            ] = False,
-    report: Annotated[bool, typer.Option("--report/--no-report", help="Write the report "
-                                         "into OUT/report when done.")] = False,
-) -> None:
-    """Run an experiment (planners x modes x scenarios x seeds) and print its table.
+@contextlib.contextmanager
+def _import_opt_in(allowed: bool) -> Iterator[None]:
+    """``--allow-import``: set the opt-in for this run (inherited by the worker processes)."""
+    from llm_assist.planners.registry import ALLOW_IMPORT_ENV
 
-    Killing the run loses at most the scenarios in flight: the same command resumes it.
-    """
-    from rich.console import Console
+    before = os.environ.get(ALLOW_IMPORT_ENV)
+    if allowed:
+        os.environ[ALLOW_IMPORT_ENV] = "1"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(ALLOW_IMPORT_ENV, None)
+        else:
+            os.environ[ALLOW_IMPORT_ENV] = before
 
+
+def _run(config: str, out: Path, *, backend: str | None, address: str | None,
+         workers: int | None, llm: str | None, seeds: str | None, per_type: int | None,
+         limit: int | None, timeout: float | None, retry_failed: bool, progress: bool
+         ) -> RunSummary:
+    """Resolve the config and its command-line overrides, then run it."""
     from llm_assist.experiments.config import ConfigError, LLMSpec
     from llm_assist.experiments.runner import run_experiment
     from llm_assist.experiments.store import StoreError
 
-    if list_presets:
-        _print_presets()
-        return
-    if config is None or out is None:
-        raise _fail("--config and --out are required (see --list for presets)")
-    console = Console()
     try:
         cfg = _resolve_config(config)
         changes: dict[str, Any] = {}
@@ -120,15 +108,64 @@ def benchmark(
             changes["timeout_s"] = timeout
         if changes:
             cfg = cfg.replace(**changes)
-        summary = run_experiment(cfg, out, backend=backend, workers=workers, address=address,
-                                 progress=progress, retry_failed=retry_failed)
+        return run_experiment(cfg, out, backend=backend, workers=workers, address=address,
+                              progress=progress, retry_failed=retry_failed)
     except (ConfigError, StoreError) as exc:
         raise _fail(str(exc)) from None
     except KeyboardInterrupt:
         raise _fail(f"interrupted; run the same command again to resume ({out})", 130) from None
+
+
+def benchmark(
+    out: Annotated[Path | None, typer.Option("--out", help="Results folder (created; re-run "
+                                             "the same command to resume).")] = None,
+    config: Annotated[str | None, typer.Option("--config", "-c", help="Config file (.toml, "
+                                               ".yaml, .json) or preset name.")] = None,
+    backend: Annotated[str | None, typer.Option(help="local (process pool) or ray.")] = None,
+    address: Annotated[str | None, typer.Option(help="Address of an existing Ray cluster.")
+                       ] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel workers "
+                                                "(default: CPU count).")] = None,
+    llm: Annotated[str | None, typer.Option(help="LLM preset for the LLM planners "
+                                            "(embedded, scripted, openai, ...).")] = None,
+    seeds: Annotated[str | None, typer.Option(help="Run seeds, e.g. 0,1,2.")] = None,
+    per_type: Annotated[int | None, typer.Option("--per-type", min=1, help="Built-in "
+                                                 "scenarios per type.")] = None,
+    limit: Annotated[int | None, typer.Option(min=1, help="At most N scenarios per set.")
+                     ] = None,
+    timeout: Annotated[float | None, typer.Option(help="Per-scenario timeout [s].")] = None,
+    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed tasks "
+                                               "again.")] = False,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
+    list_presets: Annotated[bool, typer.Option("--list", help="List the presets and exit.")
+                            ] = False,
+    report: Annotated[bool, typer.Option("--report/--no-report", help="Write the report "
+                                         "into OUT/report when done.")] = False,
+    allow_import: Annotated[bool, typer.Option(
+        "--allow-import", help="Let planner names be import paths package.module:Factory "
+        "(this imports and runs that code; off by default: configs are data).")] = False,
+) -> None:
+    """Run an experiment (planners x modes x scenarios x seeds) and print its table.
+
+    The whole config is checked before any work. A failing task is recorded and the run goes
+    on; the exit status is 1 when any task failed. Killing the run loses at most the scenarios
+    in flight: the same command resumes it.
+    """
+    from rich.console import Console
+
+    if list_presets:
+        _print_presets()
+        return
+    if config is None or out is None:
+        raise _fail("--config and --out are required (see --list for presets)")
+    console = Console()
+    with _import_opt_in(allow_import):
+        summary = _run(config, out, backend=backend, address=address, workers=workers, llm=llm,
+                       seeds=seeds, per_type=per_type, limit=limit, timeout=timeout,
+                       retry_failed=retry_failed, progress=progress)
     print_results(out, console=console)
-    console.print(f"{summary.ran} run, {summary.skipped} already done, "
-                  f"{summary.errors + summary.timeouts + summary.crashed} failed "
+    failed = summary.errors + summary.timeouts + summary.crashed
+    console.print(f"{summary.ran} run, {summary.skipped} already done, {failed} failed "
                   f"({summary.timeouts} timeouts, {summary.crashed} crashed) in "
                   f"{summary.wall_time_s:.1f} s → {summary.out}", highlight=False)
     if report:
@@ -136,6 +173,9 @@ def benchmark(
 
         files = write_report(out, Path(out) / "report")
         console.print(f"report: {files.html}")
+    if failed:
+        raise _fail(f"{failed} task(s) failed; their rows in {out} hold the errors "
+                    "(--retry-failed runs them again)", 1)
 
 
 def print_results(results: Path | str, *, console: object = None) -> None:

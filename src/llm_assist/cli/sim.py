@@ -97,7 +97,7 @@ def simulate(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from llm_assist.planners.registry import PLANNERS, make_planner
+    from llm_assist.planners.registry import available_planners, make_planner
     from llm_assist.sim.observers import HistoryWriter, ProgressObserver
     from llm_assist.sim.simulator import Simulator
 
@@ -112,9 +112,9 @@ def simulate(
         raise typer.BadParameter(f"unknown controller {controller!r} "
                                  f"({' | '.join(c.value for c in ControllerKind)})",
                                  param_hint="--controller") from None
-    if planner not in PLANNERS:
+    if planner not in available_planners():
         raise typer.BadParameter(f"unknown planner {planner!r}; registered: "
-                                 f"{', '.join(sorted(PLANNERS))}", param_hint="--planner")
+                                 f"{', '.join(available_planners())}", param_hint="--planner")
     params = _parse_params(param)
     try:
         make_planner(planner, **params)
@@ -168,7 +168,7 @@ def simulate(
     for r in failed:
         console.print(f"[red]failed[/] {r['token']}: {r['error']}")
     console.print(f"histories and summary.json in {out}")
-    if len(failed) == len(rows):
+    if failed:  # recorded and the run went on, but a script must see it
         raise typer.Exit(1)
 
 

@@ -6,7 +6,6 @@ functions, so a change in a lower layer's API is a change here only.
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import os
 from collections.abc import Callable, Mapping
@@ -25,6 +24,7 @@ __all__ = [
     "animate_history",
     "build_planner",
     "builtin_scenario_files",
+    "builtin_types",
     "evaluate",
     "load_history",
     "planner_factory",
@@ -34,20 +34,13 @@ __all__ = [
 
 
 # ------------------------------------------------------------------------------------ scenarios
-def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None = None
-                           ) -> list[Path]:
-    """The files of a built-in (sub)suite, generated into the suite cache on first use.
-
-    Args:
-        spec: The set (``suite``, ``subset``, ``types``, ``per_type``, ``seed``).
-        cache_dir: Cache root (default: the suite's, ``$LLM_ASSIST_CACHE`` or
-            ``~/.cache/llm-assist``).
+def builtin_types(spec: ScenarioSetSpec) -> list[str]:
+    """The built-in scenario types a set selects (cheap: nothing is generated).
 
     Raises:
-        ConfigError: Unknown scenario types.
+        ConfigError: Unknown types, or none selected.
     """
     from llm_assist.scenarios.builtin import suite
-    from llm_assist.world.files import scenario_files
 
     if spec.suite == "easy":
         standard, hard = tuple(suite.SCENARIO_TYPES), tuple(suite.HARD_TYPES)
@@ -66,7 +59,25 @@ def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None =
     if not types:
         raise ConfigError(f"no built-in types selected (subset={spec.subset!r}, "
                           f"types={list(spec.types)})")
-    kwargs: dict[str, Any] = {"types": types, "seed": spec.seed,
+    return types
+
+
+def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None = None
+                           ) -> list[Path]:
+    """The files of a built-in (sub)suite, generated into the suite cache on first use.
+
+    Args:
+        spec: The set (``suite``, ``subset``, ``types``, ``per_type``, ``seed``).
+        cache_dir: Cache root (default: the suite's, ``$LLM_ASSIST_CACHE`` or
+            ``~/.cache/llm-assist``).
+
+    Raises:
+        ConfigError: Unknown scenario types.
+    """
+    from llm_assist.scenarios.builtin import suite
+    from llm_assist.world.files import scenario_files
+
+    kwargs: dict[str, Any] = {"types": builtin_types(spec), "seed": spec.seed,
                               "workers": max(1, os.cpu_count() or 1)}
     if spec.suite != "easy":
         kwargs["suite"] = spec.suite
@@ -90,25 +101,23 @@ def load_scenario(path: str) -> Scenario:
 
 # ------------------------------------------------------------------------------------ planners
 def planner_factory(name: str) -> Callable[..., Planner]:
-    """The factory of a registered planner, or of an import path ``module:attribute``.
+    """The factory of a registered or plugin planner, or of an opted-into import path.
 
     Raises:
-        ConfigError: Unknown planner name or a bad import path.
+        ConfigError: Unknown planner name, an import path without the opt-in, or one that does
+            not import.
     """
-    if ":" in name:
-        module_name, _, attr = name.partition(":")
-        try:
-            module = importlib.import_module(module_name)
-            factory: Callable[..., Planner] = getattr(module, attr)
-            return factory
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"planner {name!r}: cannot import ({exc})") from None
-    from llm_assist.planners.registry import PLANNERS
+    from llm_assist.planners.registry import ImportNotAllowedError, resolve_planner
 
-    if name not in PLANNERS:
-        raise ConfigError(f"unknown planner {name!r}; registered: {', '.join(sorted(PLANNERS))}"
-                          " (or give an import path package.module:Factory)")
-    return PLANNERS[name]
+    try:
+        return resolve_planner(name)
+    except KeyError as exc:
+        raise ConfigError(f"{exc.args[0]} (or an import path package.module:Factory with "
+                          "--allow-import)") from None
+    except ImportNotAllowedError as exc:
+        raise ConfigError(str(exc)) from None
+    except ImportError as exc:
+        raise ConfigError(f"planner {name!r}: cannot import ({exc})") from None
 
 
 ASSIST_PLANNERS = frozenset({"llm_assist_par", "llm_assist_unc", "llm_only", "search_assist"})

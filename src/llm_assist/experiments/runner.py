@@ -42,6 +42,7 @@ from llm_assist.experiments.tasks import (
     resolve_scenario_set,
     uses_llm,
 )
+from llm_assist.experiments.validate import validate_experiment
 
 __all__ = [
     "LocalPool",
@@ -570,6 +571,9 @@ def run_experiment(config: ExperimentConfig, out: str | Path, *, backend: str | 
         overrides.setdefault("backend", "ray")
     if overrides:
         config = config.replace(**overrides)
+    # Everything checkable is checked before the results folder exists or a suite is built.
+    validate_experiment(config, llm_configs(config, ResultsStore(out), config.num_workers),
+                        planners=task_fn is run_scenario_task)
     store = ResultsStore.create_or_open(out, config)
     with store.locked():
         store.compact()  # absorb the rows of an interrupted run
