@@ -142,8 +142,10 @@ def run_import(source: Source, path: Path, out: Path, *, maps: Path | None = Non
         target = out / f"{_SAFE.sub('_', item.token)}{SUFFIX}"
         save_scenario(item, target)
         summary.written.append(target)
+        on_road = item.metadata.get("expert_corners_in_drivable_area")
+        check = "" if on_road is None else f", expert corners on the drivable area {on_road:.1%}"
         echo(f"{f.name}: {item.token} ({item.num_iterations} iterations, "
-             f"{item.tracks.num_tracks} objects) -> {target.name}")
+             f"{item.tracks.num_tracks} objects{check}) -> {target.name}")
     summary.seconds = time.perf_counter() - t0
     return summary
 

@@ -15,7 +15,7 @@ import numpy.typing as npt
 from scipy.signal import savgol_filter
 
 from llm_assist.core.indices import EgoIndex
-from llm_assist.core.vehicle import VehicleParameters, translate_along_heading
+from llm_assist.core.vehicle import PACIFICA, VehicleParameters, translate_along_heading
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -121,3 +121,21 @@ def ego_states_from_poses(
     out[:, EgoIndex.ANGULAR_VELOCITY] = yaw_rate
     out[:, EgoIndex.ANGULAR_ACCELERATION] = yaw_acc
     return out
+
+
+def vehicle_from_logged_box(length_m: float, width_m: float, template: VehicleParameters = PACIFICA,
+                            name: str = "logged") -> VehicleParameters:
+    """The ego vehicle of a log: the logged box with ``template``'s axle proportions.
+
+    nuPlan's ego is the vehicle that drove the log (the Pacifica); a nuScenes log was driven by
+    a 4.08 m x 1.73 m car, and scoring its replay with a bigger box pushes the box into kerbs
+    and cones the real car passed. The longer side is taken as the length (ScenarioNet's
+    nuScenes export swaps the ego's length and width).
+    """
+    length, width = max(length_m, width_m), min(length_m, width_m)
+    f = length / template.length_m
+    return VehicleParameters(
+        width_m=width, front_length_m=template.front_length_m * f,
+        rear_length_m=template.rear_length_m * f, wheel_base_m=template.wheel_base_m * f,
+        cog_position_from_rear_axle_m=template.cog_position_from_rear_axle_m * f,
+        height_m=template.height_m, name=name)

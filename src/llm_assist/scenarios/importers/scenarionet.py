@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import pickle
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -39,12 +39,19 @@ import shapely
 from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.core.units import KMH_TO_MPS, MPH_TO_MPS, US_PER_S
-from llm_assist.core.vehicle import PACIFICA, VehicleParameters
+from llm_assist.core.vehicle import VehicleParameters
+from llm_assist.scenarios.importers.drivable import (
+    DEFAULT_DRIVABLE,
+    DrivableConfig,
+    complete_drivable_area,
+    expert_corner_fraction,
+)
 from llm_assist.scenarios.importers.errors import ScenarioImportError
 from llm_assist.scenarios.importers.kinematics import (
     DEFAULT_EGO_KINEMATICS,
     EgoKinematicsConfig,
     ego_states_from_poses,
+    vehicle_from_logged_box,
 )
 from llm_assist.scenarios.importers.lanegraph import (
     DEFAULT_LANE_GRAPH,
@@ -115,7 +122,10 @@ class ScenarioNetConfig:
         window: Scenario length, history and windowing.
         lane_graph: Lane-graph builder thresholds.
         kinematics: Derivative estimation for the expert ego states.
-        vehicle: Ego vehicle of the scenarios (the logged centre is moved to its rear axle).
+        vehicle: Ego vehicle of the scenarios (the logged centre is moved to its rear axle);
+            None: the logged ego box with the Pacifica's proportions
+            (``kinematics.vehicle_from_logged_box``), as nuPlan's ego is the logging vehicle.
+        drivable: How the drivable area is completed from the source (``drivable``).
         speed_limit_defaults_mps: Speed limit by lane type where the source has none.
         ego_at_center: The logged ego position is the box centre (then moved to the rear
             axle) or already the rear axle; None decides by dataset: nuScenes logs the rear axle
@@ -126,7 +136,8 @@ class ScenarioNetConfig:
     window: WindowConfig = DEFAULT_WINDOW
     lane_graph: LaneGraphConfig = DEFAULT_LANE_GRAPH
     kinematics: EgoKinematicsConfig = DEFAULT_EGO_KINEMATICS
-    vehicle: VehicleParameters = PACIFICA
+    vehicle: VehicleParameters | None = None
+    drivable: DrivableConfig = DEFAULT_DRIVABLE
     speed_limit_defaults_mps: Mapping[str, float] = field(
         default_factory=lambda: dict(SPEED_LIMIT_DEFAULTS_MPS)
     )
@@ -406,7 +417,10 @@ def _track_arrays(track: Mapping[str, Any], n: int, where: str) -> tuple[np.ndar
     return states, valid
 
 
-def _ego_log(data: Mapping[str, Any], n: int) -> tuple[str, FloatArray, FloatArray]:
+def _ego_log(data: Mapping[str, Any], n: int
+             ) -> tuple[str, FloatArray, FloatArray, tuple[float, float]]:
+    """Ego track key, ``(T, 2)`` positions, ``(T,)`` headings and the median logged box
+    ``(length, width)``; gaps are interpolated."""
     meta = data["metadata"]
     sdc = str(_get(meta, "sdc_id", "metadata"))
     tracks = data["tracks"]
@@ -424,7 +438,9 @@ def _ego_log(data: Mapping[str, Any], n: int) -> tuple[str, FloatArray, FloatArr
             states[:, col] = np.interp(idx, idx[valid], states[valid, col])
         h = np.unwrap(states[valid, AgentIndex.HEADING])
         states[:, AgentIndex.HEADING] = np.interp(idx, idx[valid], h)
-    return str(key), states[:, :2], states[:, AgentIndex.HEADING]
+    box = (float(np.median(states[valid, AgentIndex.LENGTH])),
+           float(np.median(states[valid, AgentIndex.WIDTH])))
+    return str(key), states[:, :2], states[:, AgentIndex.HEADING], box
 
 
 def _log_length(data: Mapping[str, Any]) -> int:
@@ -468,12 +484,14 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
     except ValueError as exc:
         raise _Bad(f"map: {exc}") from None
 
-    ego_key, ego_xy, ego_h = _ego_log(data, n)
+    scn_map = complete_drivable_area(graph.map, _boundary_rings(data, dataset, cfg), cfg.drivable)
+    ego_key, ego_xy, ego_h, ego_box = _ego_log(data, n)
+    vehicle = cfg.vehicle or vehicle_from_logged_box(*ego_box, name=f"{dataset}-ego")
     at_center = cfg.ego_at_center if cfg.ego_at_center is not None else (
         dataset.lower() not in _REAR_AXLE_DATASETS)
-    ego = ego_states_from_poses(time_s, ego_xy, ego_h, cfg.vehicle, at_center=at_center,
+    ego = ego_states_from_poses(time_s, ego_xy, ego_h, vehicle, at_center=at_center,
                                 config=cfg.kinematics)
-    route = route_or_nearest(graph.map, ego[:, :2])
+    route = route_or_nearest(scn_map, ego[:, :2])
     goal = ego[-1, :3].copy()
 
     tokens, types, states, valid = [], [], [], []
@@ -515,11 +533,11 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
             all_states[sl][:, keep].copy(), all_valid[sl][:, keep].copy(),
         )
         token = scenario_id if len(windows) == 1 else f"{scenario_id}-w{k}"
-        out.append(Scenario(
+        scenario = Scenario(
             token=token,
             scenario_type="unknown",
             log_name=f"{dataset}/{scenario_id}",
-            map=graph.map,
+            map=scn_map,
             route_roadblock_ids=route,
             mission_goal=goal,
             time_us=time_us[sl].copy(),
@@ -527,7 +545,7 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
             tracks=tracks,
             traffic_lights=TrafficLights(light_ids, light_status[sl].copy()),
             num_history=w.num_history,
-            vehicle=cfg.vehicle,
+            vehicle=vehicle,
             metadata={
                 "source": "scenarionet",
                 "dataset": dataset,
@@ -538,5 +556,24 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
                 "dropped_source_lanes": len(graph.dropped),
                 "ego_logged_at": "box_centre" if at_center else "rear_axle",
             },
-        ))
+        )
+        fraction = expert_corner_fraction(scenario)
+        out.append(replace(scenario, metadata={**scenario.metadata,
+                                               "expert_corners_in_drivable_area": fraction}))
     return out
+
+
+def _boundary_rings(data: Mapping[str, Any], dataset: str, cfg: ScenarioNetConfig
+                    ) -> list[FloatArray]:
+    """Polylines of the features that outline the drivable area in this dataset."""
+    types = set(cfg.drivable.types_for(dataset))
+    rings = []
+    for feat in data["map_features"].values():
+        if isinstance(feat, Mapping) and str(feat.get("type", "")) in types:
+            try:
+                xy = np.asarray(feat.get("polyline"), dtype=np.float64)
+            except (TypeError, ValueError):
+                continue
+            if xy.ndim == 2 and xy.shape[1] >= 2 and np.all(np.isfinite(xy[:, :2])):
+                rings.append(xy[:, :2])
+    return rings

@@ -1,0 +1,141 @@
+"""The drivable area of imported maps as the source defines it, and its check against the expert.
+
+nuPlan's drivable area is its road segments, intersections, generic drivable areas and car parks:
+surfaces drawn by the map makers, not the union of lane polygons. Lane polygons alone leave gaps
+at joints (two lanes' end edges that do not quite meet) and cut inner corners, where the logged
+expert drives and log replay would then fail ``drivable_area_compliance``. So, on top of what
+the lane graph derives from the lanes:
+
+* **Source boundaries.** Where a source draws the drivable area's outline as closed rings, the
+  area they enclose (even-odd rule: a ring inside a ring is a hole) is added. ScenarioNet's
+  nuScenes converter writes the outline of nuScenes' road segments and lanes as
+  ``ROAD_LINE_SOLID_SINGLE_WHITE`` rings; ``ROAD_EDGE_BOUNDARY`` rings count in every dataset.
+  Only parts that overlap the lanes are kept (a lone ring of a clipped outline encloses a hole).
+* **Source polygons.** Drivable polygons of the source (ScenarioNet ``DRIVEWAY``) are generic
+  drivable areas already (see ``scenarionet._areas``).
+* **Closing.** What a morphological closing of the drivable union (dilate, then erode, by
+  ``closing_radius_m``) adds: gaps narrower than twice the radius and inner corners, nothing
+  beyond.
+
+``expert_corner_fraction`` reports the fraction of the logged expert's box corners inside the
+drivable area (the importers record it in ``Scenario.metadata``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+
+from llm_assist.core.geometry import box_corners
+from llm_assist.scenarios.importers.lanegeometry import polygon_parts
+from llm_assist.world.map import DRIVABLE_LAYERS, Area, Layer, Map
+from llm_assist.world.scenario import Scenario
+
+FloatArray = npt.NDArray[np.float64]
+
+BOUNDARY_TYPES: dict[str, tuple[str, ...]] = {
+    "nuscenes": ("ROAD_LINE_SOLID_SINGLE_WHITE", "ROAD_EDGE_BOUNDARY"),
+    "*": ("ROAD_EDGE_BOUNDARY",),
+}
+"""Polyline feature types whose closed rings outline the drivable area, by dataset (``*``: any)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DrivableConfig:
+    """How the drivable area is completed.
+
+    Attributes:
+        boundary_types: See ``BOUNDARY_TYPES``.
+        ring_tolerance_m: A polyline is a closed ring when its ends are this close.
+        min_overlap_m2: A boundary part must overlap the lanes by this much to be kept.
+        closing_radius_m: Radius of the closing (0 disables it).
+        min_part_m2: Smaller added pieces are dropped.
+    """
+
+    boundary_types: Mapping[str, tuple[str, ...]] = field(
+        default_factory=lambda: dict(BOUNDARY_TYPES))
+    ring_tolerance_m: float = 0.5
+    min_overlap_m2: float = 1.0
+    closing_radius_m: float = 0.75
+    min_part_m2: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.ring_tolerance_m < 0 or self.closing_radius_m < 0:
+            raise ValueError("DrivableConfig: tolerances must be >= 0")
+
+    def types_for(self, dataset: str) -> tuple[str, ...]:
+        """Boundary feature types of a dataset."""
+        return self.boundary_types.get(dataset.lower(), self.boundary_types.get("*", ()))
+
+
+DEFAULT_DRIVABLE = DrivableConfig()
+
+
+def boundary_area(rings: Sequence[FloatArray], lanes: Sequence[shapely.Polygon],
+                  config: DrivableConfig = DEFAULT_DRIVABLE) -> list[shapely.Polygon]:
+    """Polygons enclosed by the closed ``rings`` ``(N_i, 2)`` (even-odd), overlapping ``lanes``."""
+    area: shapely.Geometry | None = None
+    for ring in rings:
+        if len(ring) < 4 or np.hypot(*(ring[0] - ring[-1])) > config.ring_tolerance_m:
+            continue
+        for poly in polygon_parts(shapely.make_valid(shapely.Polygon(ring))):
+            area = poly if area is None else shapely.symmetric_difference(area, poly)
+    if area is None or not lanes:
+        return []
+    tree = shapely.STRtree(np.asarray(lanes, dtype=object))
+    out = []
+    for part in polygon_parts(area):
+        hits = tree.query(part, predicate="intersects")
+        overlap = shapely.area(shapely.intersection(part, tree.geometries[hits])).sum()
+        if overlap >= config.min_overlap_m2:
+            out.append(part)
+    return out
+
+
+def closing_gaps(drivable: shapely.Geometry, radius_m: float, min_part_m2: float = 0.01
+                 ) -> list[shapely.Polygon]:
+    """What a closing (dilate, erode by ``radius_m``) adds to ``drivable``: gaps and corners."""
+    if radius_m <= 0 or drivable.is_empty:
+        return []
+    closed = shapely.buffer(shapely.buffer(drivable, radius_m, quad_segs=4), -radius_m,
+                            quad_segs=4)
+    added = shapely.difference(closed, drivable)
+    return [p for p in polygon_parts(added) if p.area >= min_part_m2]
+
+
+def drivable_union(m: Map) -> shapely.Geometry:
+    """Union of every drivable polygon of a map."""
+    polys = [a.polygon for layer in DRIVABLE_LAYERS for a in m.areas.get(layer, {}).values()]
+    return shapely.union_all(polys) if polys else shapely.Polygon()
+
+
+def complete_drivable_area(m: Map, rings: Sequence[FloatArray],
+                           config: DrivableConfig = DEFAULT_DRIVABLE) -> Map:
+    """``m`` with the source boundaries' area and the closing's additions as generic drivable
+    areas (``drivable-<k>``, ``drivable-gap-<k>``)."""
+    road = drivable_union(m)
+    outline = boundary_area(rings, [lane.polygon for lane in m.lanes.values()], config)
+    extra = [Area(f"drivable-{k}", Layer.GENERIC_DRIVABLE_AREA, p) for k, p in enumerate(outline)]
+    if outline:
+        road = shapely.union_all([road, *outline])
+    gaps = closing_gaps(road, config.closing_radius_m, config.min_part_m2)
+    extra += [Area(f"drivable-gap-{k}", Layer.GENERIC_DRIVABLE_AREA, p)
+              for k, p in enumerate(gaps)]
+    if not extra:
+        return m
+    areas = [a for layer_areas in m.areas.values() for a in layer_areas.values()]
+    return Map.build(m.name, m.lanes.values(), m.roadblocks.values(), [*areas, *extra])
+
+
+def expert_corner_fraction(s: Scenario, start: int = 0, stop: int | None = None) -> float:
+    """Fraction of the logged expert's box corners (samples ``start:stop``) strictly inside the
+    drivable area."""
+    centre = s.vehicle.rear_axle_to_center(s.ego_states[start:stop, :3])
+    corners = box_corners(centre, s.vehicle.length_m, s.vehicle.width_m).reshape(-1, 2)
+    if len(corners) == 0:
+        return 1.0
+    return float(np.mean(s.map.points_in_layer(Layer.DRIVABLE_AREA, corners)))
