@@ -172,3 +172,13 @@ def test_cli_exits_non_zero_when_a_task_fails_and_on_a_hostile_config(tmp_path: 
     res = runner.invoke(_cli(), ["benchmark", "--config", str(cfg), "--out", str(tmp_path / "r3")])
     assert res.exit_code == 2 and "import path" in res.output
     assert not sentinel.exists() and not (tmp_path / "r3").exists()
+
+
+def test_a_scenario_set_with_shared_tokens_names_the_files(tmp_path: Path) -> None:
+    from llm_assist.experiments.tasks import resolve_scenario_set
+    from llm_assist.world.files import load_scenario, save_scenario
+
+    folder = write_tiny_suite(tmp_path / "suite", 2)
+    save_scenario(load_scenario(folder / "tiny-000.scn.npz"), folder / "again.scn.npz")
+    with pytest.raises(ConfigError, match=r"'tiny-000' in .*again\.scn\.npz.*tiny-000\.scn\.npz"):
+        resolve_scenario_set(ScenarioSetSpec(kind="folder", path=str(folder)))

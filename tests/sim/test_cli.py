@@ -136,3 +136,18 @@ def test_mp4_without_ffmpeg_is_a_clear_error(scenario_dir: Path, tmp_path: Path,
     res = CliRunner().invoke(app(), ["render", str(out / "first.hist.npz"), "--out",
                                      str(tmp_path / "run.mp4")])
     assert res.exit_code == 2 and "needsffmpeg" in plain(res.output)
+
+
+def test_files_sharing_a_token_are_an_error_naming_them(tmp_path: Path) -> None:
+    folder = tmp_path / "dups"
+    folder.mkdir()
+    for i in range(3):
+        save_scenario(road_scenario(ego_x=20.0 + i, ego_y=0.0, ego_speed=5.0, num_iterations=10,
+                                    token="same"), folder / f"copy{i}.scn.npz")
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app(), ["simulate", "--planner", "log_replay", "--scenarios",
+                                     str(folder), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    text = plain(res.output)
+    assert "copy1.scn.npz" in text and "copy2.scn.npz" in text and "copy0.scn.npz" in text
+    assert not out.exists()  # nothing was run, nothing overwritten

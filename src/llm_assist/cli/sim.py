@@ -41,7 +41,7 @@ def _parse_params(values: list[str]) -> dict[str, Any]:
 def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, seed: int,
                     limit: int | None) -> tuple[list[Any], list[str]]:
     """The scenarios to run and a note per file that could not be loaded."""
-    from llm_assist.world.files import load_folder
+    from llm_assist.world.files import DuplicateTokenError, load_folder
 
     notes: list[str] = []
     if source == "builtin":
@@ -64,6 +64,10 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, 
             raise typer.BadParameter(f"{source}: no such file or folder (or use 'builtin')",
                                      param_hint="--scenarios")
         report = load_folder(path, types=types)
+    duplicates = [str(e) for e in report.errors if isinstance(e, DuplicateTokenError)]
+    if duplicates:  # histories are named by token: one would silently replace another
+        raise typer.BadParameter("scenario files share tokens:\n  " + "\n  ".join(duplicates),
+                                 param_hint="--scenarios")
     notes += [str(e) for e in report.errors]
     scenarios = report.scenarios
     if limit is not None:

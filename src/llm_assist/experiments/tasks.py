@@ -175,10 +175,13 @@ def resolve_scenario_set(spec: ScenarioSetSpec, cache_dir: str | Path | None = N
             continue
         refs.append(ScenarioRef(spec.name, token, stype, str(Path(f).resolve()), file_digest(f)))
     refs.sort(key=lambda r: (r.scenario_type, r.token))
-    tokens = [r.token for r in refs]
-    if len(set(tokens)) != len(tokens):
-        dup = sorted({t for t in tokens if tokens.count(t) > 1})[:5]
-        raise ConfigError(f"scenario set {spec.name!r}: repeated scenario tokens {dup}")
+    files_of: dict[str, list[str]] = {}
+    for r in refs:
+        files_of.setdefault(r.token, []).append(r.path)
+    dup = {t: fs for t, fs in files_of.items() if len(fs) > 1}
+    if dup:
+        detail = "; ".join(f"{t!r} in {', '.join(fs)}" for t, fs in sorted(dup.items())[:5])
+        raise ConfigError(f"scenario set {spec.name!r}: files share scenario tokens: {detail}")
     if spec.kind == "folder" and spec.per_type is not None:
         seen: dict[str, int] = {}
         kept = []

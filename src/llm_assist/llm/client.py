@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Literal, Protocol, TypeAlias, runtime_checkable
 
 from llm_assist.llm.errors import LLMEmptyReplyError, LLMServerError, LLMTruncatedError
+from llm_assist.llm.redact import redact
 from llm_assist.llm.types import (
     ChatMessage,
     Completion,
@@ -124,7 +125,7 @@ class BaseLLMClient(abc.ABC):
             raise LLMServerError(f"backend returned {len(raw)} completions, expected {request.n}")
         completions = tuple(
             Completion(
-                text=r.text,
+                text=redact(r.text),  # a server may echo a key: no reply text keeps one
                 finish_reason=r.finish_reason,
                 latency_s=latency_s,
                 prompt_tokens=r.prompt_tokens,

@@ -71,6 +71,11 @@ class ScenarioFileError(ValueError):
         self.message = message
 
 
+class DuplicateTokenError(ScenarioFileError):
+    """A scenario file whose token another file of the same folder already has (outputs are
+    named by token: running both would overwrite one result with the other)."""
+
+
 # ------------------------------------------------------------------------------------- writing
 def scenario_to_header(s: Scenario) -> dict[str, Any]:
     """The JSON part of a scenario file."""
@@ -296,15 +301,25 @@ def scenario_files(path: str | FsPath) -> list[FsPath]:
 
 
 def load_folder(path: str | FsPath, *, types: Iterable[str] | None = None) -> LoadReport:
-    """Load every scenario file under ``path``; bad files are reported, good ones kept."""
+    """Load every scenario file under ``path``; bad files are reported, good ones kept.
+
+    A file repeating the token of an earlier one is reported as a :class:`DuplicateTokenError`
+    naming both files, and not kept.
+    """
     wanted = set(types) if types else None
     report = LoadReport()
+    first_file: dict[str, FsPath] = {}
     for f in scenario_files(path):
         try:
             s = load_scenario(f)
         except ScenarioFileError as exc:
             report.errors.append(exc)
             continue
+        if s.token in first_file:
+            report.errors.append(DuplicateTokenError(
+                str(f), "token", f"{s.token!r} is also the token of {first_file[s.token]}"))
+            continue
+        first_file[s.token] = f
         if wanted is None or s.scenario_type in wanted:
             report.scenarios.append(s)
     return report
