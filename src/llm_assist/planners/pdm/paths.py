@@ -18,6 +18,8 @@ import shapely
 
 from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.indices import SE2Index
+from llm_assist.core.jit import compiled_enabled
+from llm_assist.planners.pdm.kernels.paths import project_points
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -216,6 +218,12 @@ class _SegmentGrid:
         return np.sqrt(ex * ex + ey * ey), self.start[seg] + frac * self.seg_len[seg]
 
     def project(self, pts: FloatArray) -> tuple[FloatArray, FloatArray]:
+        if compiled_enabled():
+            out: tuple[FloatArray, FloatArray] = project_points(
+                np.ascontiguousarray(pts, np.float64), self.ax, self.ay, self.dx, self.dy,
+                self.len2, self.seg_len, self.start, self.origin, self.cell, self.shape,
+                self.cell_start, self.cell_segs, self.reach)
+            return out
         n = len(pts)
         s_out = np.zeros(n)
         d_out = np.full(n, np.inf)

@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import EgoIndex
+from llm_assist.core.jit import compiled_enabled
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
@@ -36,6 +37,7 @@ from llm_assist.planners.pdm.boxes import (
 )
 from llm_assist.planners.pdm.config import ComfortBounds, ScorerConfig
 from llm_assist.planners.pdm.drivable import DrivableAreaMap
+from llm_assist.planners.pdm.kernels import scorer as kernels
 from llm_assist.planners.pdm.observation import Forecast
 from llm_assist.planners.pdm.paths import PDMPath
 from llm_assist.world.map import Layer, Map
@@ -304,6 +306,13 @@ def _box_hits(
         empty = np.zeros(0, np.intp)
         return empty, empty
     t_s = np.arange(n_maps) * forecast.stride * forecast.dt_s
+    if compiled_enabled():
+        fc = forecast
+        hits: tuple[IntArray, IntArray] = kernels.box_hits(
+            ego.x, ego.y, ego.cos, ego.sin, float(ego.half_length), float(ego.half_width),
+            np.ascontiguousarray(layer, np.intp), objs, t_s, fc.centers, fc.dxy,
+            fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
+        return hits
     k = np.tile(objs, n_maps)
     t_b = np.repeat(t_s, len(objs))
     b = OrientedBoxes(forecast.centers[k, 0] + t_b * forecast.dxy[k, 0],
