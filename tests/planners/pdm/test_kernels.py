@@ -124,3 +124,45 @@ def _warm() -> int:
     misses = jit.compile_misses()
     print(misses)
     return 0 if not misses else 3
+
+
+def test_box_hits_kernel_finds_the_numpy_pairs() -> None:
+    from llm_assist.planners.pdm.boxes import OrientedBoxes
+    from llm_assist.planners.pdm.observation import Forecast
+    from llm_assist.planners.pdm.scorer import _box_hits
+
+    rng = np.random.default_rng(5)
+    k = 40
+    heading = rng.uniform(-np.pi, np.pi, k)
+    centers = rng.uniform(-30, 30, (k, 2))
+    hl, hw = rng.uniform(0.3, 3, k), rng.uniform(0.3, 1.2, k)
+    fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
+                  np.zeros((k, 4, 2)), centers, heading, np.hypot(hl, hw), hl, hw,
+                  np.cos(heading), np.sin(heading), np.full(k, 3.0), rng.normal(0, 3, (k, 2)),
+                  (), np.zeros(0, object), 0.1, 1)
+    e = 3000
+    h = rng.uniform(-np.pi, np.pi, e)
+    ego = OrientedBoxes(rng.uniform(-30, 30, e), rng.uniform(-30, 30, e), None, 2.588, 1.1485,
+                        cos=np.cos(h), sin=np.sin(h))
+    layer = rng.integers(0, 41, e)
+    valid = rng.random(k) < 0.8
+    fast = _box_hits(ego, layer, fc, valid)
+    with numpy_reference():
+        ref = _box_hits(ego, layer, fc, valid)
+    assert len(ref[0]) > 50
+    assert sorted(zip(*fast, strict=True)) == sorted(zip(*ref, strict=True))
+
+
+def test_path_projection_kernel_equals_numpy() -> None:
+    from llm_assist.planners.pdm.paths import PDMPath
+
+    rng = np.random.default_rng(6)
+    s = np.cumsum(rng.uniform(0.0, 1.0, 300))
+    h = np.cumsum(rng.normal(0, 0.05, 300))
+    path = PDMPath(np.column_stack([np.cumsum(np.cos(h)), np.cumsum(np.sin(h)), h + 0 * s]))
+    pts = rng.uniform(-20, 80, (2000, 2))
+    fast = path.project_with_distance(pts)
+    with numpy_reference():
+        ref = path.project_with_distance(pts)
+    np.testing.assert_array_equal(fast[0], ref[0])
+    np.testing.assert_array_equal(fast[1], ref[1])
