@@ -310,8 +310,8 @@ def _box_hits(
         fc = forecast
         hits: tuple[IntArray, IntArray] = kernels.box_hits(
             ego.x, ego.y, ego.cos, ego.sin, float(ego.half_length), float(ego.half_width),
-            np.ascontiguousarray(layer, np.intp), objs, t_s, fc.centers, fc.dxy,
-            fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
+            np.ascontiguousarray(layer, np.intp), objs, np.asarray(t_s, np.float64), fc.centers,
+            fc.dxy, fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
         return hits
     k = np.tile(objs, n_maps)
     t_b = np.repeat(t_s, len(objs))
