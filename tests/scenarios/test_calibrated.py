@@ -75,6 +75,7 @@ def test_val14_experts_are_safe_and_on_the_road(val14: list) -> None:
         assert situations.PREDICATES[s.scenario_type](s), s.token
         e = s.expert_iterations
         assert e[:, EgoIndex.ACCELERATION_X].min() > -4.05, s.token
+        assert not checks.red_light_violations(s), s.token
 
 
 def test_val14_experts_drive_like_people(val14: list) -> None:
@@ -138,3 +139,19 @@ def test_parallel_lanes_needs_a_neighbour() -> None:
     left, right = road.fwd[0][0], road.fwd[0][1]
     assert bh.parallel_lanes(m, [right], -1) == [left]
     assert bh.parallel_lanes(m, [left], -1) is None
+
+
+def test_docs_list_the_behaviour_mix() -> None:
+    """docs/scenarios.md carries the probabilities of ``val14.MIX`` as they are in the code."""
+    from pathlib import Path
+
+    from llm_assist.scenarios.builtin.calibrated.val14 import OPTIONAL
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
+    names = list(OPTIONAL)
+    assert "| type | " + " | ".join(names) + " |" in doc
+    for t, mix in MIX.items():
+        row = f"| `{t}` | " + " | ".join(f"{mix[n]:.1f}" if n in mix else "–" for n in names)
+        assert row + " |" in doc, row
+    for name in INTERPLAN_TYPES:
+        assert f"| `{name}` |" in doc, name

@@ -42,7 +42,7 @@ class Range:
 
 
 # ==================================================================================== experts
-EXPERT_SPEED = Range(0.98, 1.12)
+EXPERT_SPEED = Range(0.96, 1.08)
 """Desired speed of a human expert as a fraction of the limit (PDM-Closed targets at most 1.0)."""
 EXPERT_ACCEL = Range(1.4, 2.0)
 EXPERT_HEADWAY = Range(0.9, 1.5)
@@ -51,20 +51,24 @@ EXPERT_LAT = Range(2.6, 3.4)
 EXPERT_PED_LOOKAHEAD = Range(2.5, 3.5)
 
 
-def human_expert(spec: Spec, rng: np.random.Generator, speed: Range = EXPERT_SPEED) -> Spec:
+def human_expert(spec: Spec, rng: np.random.Generator, speed: Range = EXPERT_SPEED, *,
+                 corners: bool = True) -> Spec:
     """A human expert: desired speed ``speed`` x limit, accel 1.4-2.0 m/s^2, headway 0.9-1.5 s,
-    jerk 3-4.5 m/s^3, curve lateral acceleration 2.6-3.4 m/s^2, yields 2.5-3.5 s before a
-    pedestrian. Scenario-specific slow experts (factor below 0.9) are sped up by the same ratio
-    but kept under 1.0. The initial speed is scaled with the desired speed when cruising."""
+    jerk 3-4.5 m/s^3, curve lateral acceleration 2.6-3.4 m/s^2 (``corners``; at junctions the
+    type's own, since tight turns taken faster are more than a log-replay tracker follows),
+    yields 2.5-3.5 s before a pedestrian. Scenario-specific slow experts (factor below 0.9) are
+    sped up by the same ratio but kept under 1.0. The initial speed is scaled with the desired
+    speed when cruising."""
     old = spec.ego_driver
     factor = speed.draw(rng)
+    lat = EXPERT_LAT.draw(rng) if corners else old.lat_accel_mps2
     if old.speed_factor < 0.9:  # the type wants a slow expert (crossings, bays, bends)
         factor = min(old.speed_factor * factor / 0.95, 0.98)
     drv = replace(
         old, speed_factor=factor, accel_mps2=max(old.accel_mps2, EXPERT_ACCEL.draw(rng)),
         headway_s=min(old.headway_s, EXPERT_HEADWAY.draw(rng)),
         min_gap_m=min(old.min_gap_m, 2.5), jerk_mps3=EXPERT_JERK.draw(rng),
-        lat_accel_mps2=max(old.lat_accel_mps2, EXPERT_LAT.draw(rng)),
+        lat_accel_mps2=max(old.lat_accel_mps2, lat),
         pedestrian_lookahead_s=min(old.pedestrian_lookahead_s, EXPERT_PED_LOOKAHEAD.draw(rng)),
         lateral_margin_m=min(old.lateral_margin_m, 0.35),
     )
@@ -151,7 +155,7 @@ def _ego_s_at(spec: Spec, t: float) -> float:
 # ===================================================================================== cut-ins
 CUT_IN_GAP = Range(3.0, 10.0)
 """Bumper gap to the expert's front when the cut-in vehicle is in the lane [m]."""
-CUT_IN_DV = Range(-1.0, 3.0)
+CUT_IN_DV = Range(-3.0, 2.0)
 """Its speed minus the expert's initial speed [m/s]."""
 CUT_IN_TIME = Range(T0_S + 1.0, T0_S + 8.0)
 CUT_IN_DURATION = Range(2.0, 3.5)
@@ -308,6 +312,55 @@ def jaywalker(spec: Spec, rng: np.random.Generator, *, kind: str = "pedestrian")
                                                           "s_m": round(s_x, 2)}})
 
 
+# ============================================================================= permissive turns
+PERMISSIVE_GREEN = Range(14.0, 22.0)
+"""Green time of the expert's axis once its own signal turns green [s]."""
+
+
+def _heading_at_start(m: Map, lane_id: str) -> float:
+    xy = m.lanes[lane_id].baseline.xy
+    d = xy[min(4, len(xy) - 1)] - xy[0]
+    return float(np.arctan2(d[1], d[0]))
+
+
+def permissive_lights(spec: Spec, rng: np.random.Generator) -> Spec:
+    """Permissive phasing, as at most of nuPlan's intersections: from the moment the expert's
+    signal turns green, every movement of its axis (its own approach and the opposite one:
+    through, right and left) is green together for ``PERMISSIVE_GREEN`` s, then yellow 3 s;
+    the cross axis is red meanwhile (and green after a 1 s all-red). A left turn now has to
+    find a gap in oncoming traffic, which the expert does (it yields by the simulation's
+    conflict rules); a planner that ignores crossing traffic does not. No-op without lights
+    or when the expert's signal never turns green within the scenario."""
+    from llm_assist.core.indices import TrafficLightStatus as TL
+
+    if spec.light_status is None or not spec.light_ids:
+        return spec
+    ids = list(spec.light_ids)
+    mine = [c for c in spec.ego.lanes if c in ids]
+    if not mine:
+        return spec
+    st = spec.light_status.copy()
+    col = st[:, ids.index(mine[0])]
+    green = np.flatnonzero(col == TL.GREEN)
+    if not len(green):
+        return spec
+    k0 = int(green[0])
+    dt = 0.1
+    n_green = round(PERMISSIVE_GREEN.draw(rng) / dt)
+    h_ego = _heading_at_start(spec.map, mine[0])
+    axis = np.array([abs(np.cos(_heading_at_start(spec.map, c) - h_ego)) > 0.7 for c in ids])
+    t = np.arange(len(st))
+    rel = t - k0
+    axis_state = np.where(rel < n_green, TL.GREEN, np.where(rel < n_green + 30, TL.YELLOW, TL.RED))
+    cross_state = np.where(rel >= n_green + 40, TL.GREEN, TL.RED)
+    after = rel >= 0
+    st[np.ix_(after, axis)] = axis_state[after][:, None]
+    st[np.ix_(after, ~axis)] = cross_state[after][:, None]
+    # Before the expert's green the old plan stands (its all-red precedes that green).
+    return replace(spec, light_status=st.astype(np.int8),
+                   details={**spec.details, "permissive": True})
+
+
 __all__ = [
     "Driver",
     "Range",
@@ -318,5 +371,6 @@ __all__ = [
     "human_traffic",
     "jaywalker",
     "parallel_lanes",
+    "permissive_lights",
     "tailgater",
 ]

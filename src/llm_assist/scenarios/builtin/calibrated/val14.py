@@ -14,14 +14,20 @@ from dataclasses import replace
 from types import MappingProxyType
 
 import numpy as np
+import shapely
 
+from llm_assist.core.geometry import box_corners
+from llm_assist.core.indices import AgentIndex
 from llm_assist.scenarios.builtin import types as easy
 from llm_assist.scenarios.builtin.calibrated import behaviours as bh
 from llm_assist.scenarios.builtin.compose import Spec
+from llm_assist.scenarios.builtin.situations import PREDICATES
+from llm_assist.world.scenario import Scenario
 
 Behaviour = Callable[[Spec, np.random.Generator], Spec]
 
 OPTIONAL: Mapping[str, Behaviour] = MappingProxyType({
+    "permissive": bh.permissive_lights,
     "cut_in": bh.cut_in,
     "hard_brake": bh.hard_brake,
     "tailgater": bh.tailgater,
@@ -31,15 +37,14 @@ OPTIONAL: Mapping[str, Behaviour] = MappingProxyType({
 """The behaviours a type may add, by name (applied in this order)."""
 
 _LEAD = {"cut_in": 0.4, "hard_brake": 0.5, "tailgater": 0.3, "jaywalker": 0.1}
-_ROAD = {"cut_in": 0.3, "hard_brake": 0.3, "tailgater": 0.3, "jaywalker": 0.1}
-_JUNCTION = {"tailgater": 0.3, "jaywalker": 0.2, "cyclist": 0.1}
+_JUNCTION = {"permissive": 0.8, "tailgater": 0.3, "jaywalker": 0.2, "cyclist": 0.1}
 
 MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
     "starting_left_turn": _JUNCTION,
     "starting_right_turn": _JUNCTION,
     "starting_straight_traffic_light_intersection_traversal": _JUNCTION,
-    "stationary_in_traffic": {"tailgater": 0.3, "jaywalker": 0.1},
-    "stopping_with_lead": {"cut_in": 0.3, "tailgater": 0.4},
+    "stationary_in_traffic": {"permissive": 0.8, "tailgater": 0.3, "jaywalker": 0.1},
+    "stopping_with_lead": {"permissive": 0.5, "cut_in": 0.3, "tailgater": 0.4},
     "following_lane_with_lead": _LEAD,
     "behind_long_vehicle": {"cut_in": 0.3, "hard_brake": 0.3, "tailgater": 0.3},
     "high_magnitude_speed": {"cut_in": 0.5, "hard_brake": 0.3, "tailgater": 0.3},
@@ -52,12 +57,45 @@ MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
     "waiting_for_pedestrian_to_cross": {"jaywalker": 0.3, "tailgater": 0.3},
 })
 """Per type: probability of each optional behaviour (types not listed in a row never get it)."""
-_ = _ROAD  # kept for types added later; documented in docs/scenarios.md
 
 
-def calibrate(spec: Spec, rng: np.random.Generator, mix: Mapping[str, float]) -> Spec:
+CLEARANCE_M = 0.6
+"""The calibrated expert keeps at least this gap to every other box (people accept tight
+gaps, not scrapes; log replay's tracker lags the log by up to about a metre at a start)."""
+
+
+def min_clearance(s: Scenario) -> float:
+    """Smallest distance [m] between the expert's box and any observed object box."""
+    if s.tracks.num_tracks == 0:
+        return float("inf")
+    st = s.tracks.states
+    boxes = shapely.polygons(box_corners(st[..., :3], st[..., AgentIndex.LENGTH],
+                                         st[..., AgentIndex.WIDTH]))
+    centre = s.vehicle.rear_axle_to_center(s.ego_states[:, :3])
+    ego = shapely.polygons(box_corners(centre, s.vehicle.length_m, s.vehicle.width_m))
+    dist = shapely.distance(ego[:, None], boxes)
+    return float(np.where(s.tracks.valid, dist, np.inf).min())
+
+
+def _checked(scenario_type: str) -> Callable[[Scenario], bool]:
+    situation = PREDICATES.get(scenario_type)
+
+    def check(s: Scenario) -> bool:
+        return (situation is None or situation(s)) and min_clearance(s) >= CLEARANCE_M
+
+    return check
+
+
+JUNCTION_TYPES = frozenset({"starting_left_turn", "starting_right_turn",
+                            "starting_straight_traffic_light_intersection_traversal",
+                            "stationary_in_traffic", "stopping_with_lead"})
+"""Types at intersections: the expert keeps the type's cornering (see ``human_expert``)."""
+
+
+def calibrate(spec: Spec, rng: np.random.Generator, mix: Mapping[str, float], *,
+              corners: bool = True) -> Spec:
     """Apply the human expert, human traffic and the drawn optional behaviours."""
-    spec = bh.human_expert(spec, rng)
+    spec = bh.human_expert(spec, rng, corners=corners)
     spec = bh.human_traffic(spec, rng)
     drawn = {name: bool(rng.uniform() < mix.get(name, 0.0)) for name in OPTIONAL}
     applied = []
@@ -74,8 +112,11 @@ def _make(name: str) -> Callable[[np.random.Generator], Spec]:
     base = easy.GENERATORS[name]
     mix = MIX[name]
 
+    check = _checked(name)
+
     def generate(rng: np.random.Generator) -> Spec:
-        return calibrate(base(rng), rng, mix)
+        spec = calibrate(base(rng), rng, mix, corners=name not in JUNCTION_TYPES)
+        return replace(spec, check=check)
 
     generate.__doc__ = base.__doc__
     generate.__name__ = name
