@@ -63,6 +63,7 @@ def test_import_scenarionet_file_and_bad_path(tmp_path: Path) -> None:
                                       "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert (out / "c403d5992cab9e0.scn.npz").is_file()
+    assert "expert corners on the drivable area 100.0%" in res.output
     bad = CliRunner().invoke(_app(), ["scenarios", "import", "--from", "scenarionet",
                                       str(tmp_path / "nope"), "--out", str(out)])
     assert bad.exit_code == 2 and "no such file" in bad.output
@@ -71,3 +72,18 @@ def test_import_scenarionet_file_and_bad_path(tmp_path: Path) -> None:
     none = CliRunner().invoke(_app(), ["scenarios", "import", "--from", "scenarionet",
                                        str(empty), "--out", str(out)])
     assert none.exit_code == 2 and "no scenarionet files" in none.output
+
+
+def test_import_scenarionet_split(tmp_path: Path) -> None:
+    """A 20 s log becomes two 15 s scenarios with --split (one without)."""
+    path = shared_data_dir("scenarionet") / "nuscenes_scene-0553.pkl.gz"
+    out = tmp_path / "out"
+    res = CliRunner().invoke(_app(), ["scenarios", "import", "--from", "scenarionet", str(path),
+                                      "--out", str(out), "--split"])
+    assert res.exit_code == 0, res.output
+    assert "imported 2 scenarios" in res.output and res.output.count("150 iterations") == 2
+    assert sorted(p.name for p in out.iterdir()) == ["scene-0553-w0.scn.npz",
+                                                    "scene-0553-w1.scn.npz"]
+    both = CliRunner().invoke(_app(), ["scenarios", "import", "--from", "scenarionet", str(path),
+                                       "--out", str(out), "--split", "--stride", "5"])
+    assert both.exit_code == 2 and "exclusive" in both.output

@@ -28,7 +28,8 @@ from llm_assist.world.scenario import Scenario
 from tests.importers.replay import imported, log_replay_history
 from tests.support.paths import shared_data_dir
 
-MAX_IMPORT_S = 2.0
+MAX_IMPORT_S = 3.0
+"""CPU seconds per sample: load, lane graph, drivable area, expert kinematics, type tags."""
 
 
 def _files(pattern: str) -> list[Path]:
@@ -52,7 +53,10 @@ def test_every_sample_imports_fast(name: str) -> None:
     assert seconds < MAX_IMPORT_S
     assert len(scenarios) == 1
     s = scenarios[0]
-    assert s.scenario_type == "unknown" and s.metadata["source"] == "scenarionet"
+    assert s.metadata["source"] == "scenarionet"
+    # Typed by the nuPlan tags the log shows (every sample is in dense traffic).
+    tags = s.metadata["scenario_tags"]
+    assert s.scenario_type == tags[0] and "near_multiple_vehicles" in tags
     if name.startswith("waymo"):  # 9.1 s log: full history, shorter scenario
         assert (s.num_history, s.num_iterations) == (20, 71)
     else:  # ~19 s log: a full 15 s nuPlan-length scenario
@@ -265,3 +269,64 @@ def test_pickle_bomb_file_is_a_named_import_error(tmp_path: Path) -> None:
     with pytest.raises(ScenarioImportError) as err:
         import_scenarionet_file(path)
     assert "bomb.pkl" in str(err.value) and "max_call_bytes" in str(err.value)
+
+
+@pytest.mark.parametrize("name,scenario_type", [
+    ("nuscenes_scene-0553", "stationary"),  # the ego stands still for the whole log
+    ("nuscenes_scene-0061", "starting_left_turn"),  # it turns left through a junction
+])
+def test_scenario_types_from_the_log(name: str, scenario_type: str) -> None:
+    s = imported(shared_data_dir("scenarionet") / f"{name}.pkl.gz")[0][0]
+    assert s.scenario_type == scenario_type
+    untyped = import_scenarionet_file(shared_data_dir("scenarionet") / f"{name}.pkl.gz",
+                                      ScenarioNetConfig(derive_types=False))[0]
+    assert untyped.scenario_type == "unknown" and "scenario_tags" not in untyped.metadata
+
+
+def _long_description(seconds: float) -> dict:
+    """A Waymo-shaped synthetic log of ``seconds`` at 10 Hz, with defaultdicts as the
+    ScenarioNet converters write them: the ego drives 10 m/s along a 400 m road."""
+    import collections
+
+    t = round(seconds * 10) + 1
+    d = _tiny_description()
+    x = np.linspace(0, 10 * seconds, t)
+    d["tracks"]["ego"]["state"] = {
+        "position": np.column_stack([x, np.zeros(t), np.zeros(t)]), "heading": np.zeros(t),
+        "velocity": np.column_stack([np.full(t, 10.0), np.zeros(t)]), "valid": np.ones(t),
+        "length": np.full(t, 4.8), "width": np.full(t, 2.0)}
+    d["metadata"] = collections.defaultdict(list, {**d["metadata"], "dataset": "waymo",
+                                                   "ts": np.arange(t) * 0.1})
+    lane = {"type": "LANE_SURFACE_STREET"}
+    d["map_features"] = collections.defaultdict(dict, {
+        "a": {**lane, "polyline": np.column_stack([np.linspace(-20, 200, 221), np.zeros(221)])},
+        "b": {**lane, "polyline": np.column_stack([np.linspace(200, 420, 221), np.zeros(221)])},
+    })
+    d["length"] = t
+    return d
+
+
+def test_a_20_s_log_becomes_15_s_scenarios(tmp_path: Path) -> None:
+    path = tmp_path / "waymo_20s.pkl.gz"
+    path.write_bytes(gzip.compress(pickle.dumps(_long_description(20.0), protocol=4)))
+    (one,) = import_scenarionet_file(path)  # default: one 15 s scenario from the log start
+    assert (one.num_history, one.num_iterations) == (20, 150)
+    split = import_scenarionet_file(path, ScenarioNetConfig(window=WindowConfig(split=True)))
+    assert [(s.num_history, s.num_iterations) for s in split] == [(20, 150), (20, 150)]
+    assert [s.token for s in split] == ["tiny-w0", "tiny-w1"]
+    # Together they cover the whole log after the first 2 s of history; the last ends with it.
+    assert split[0].time_us[20] == 2_000_000 and split[1].time_us[-1] == 20_000_000
+    assert all(s.metadata["expert_corners_in_drivable_area"] == 1.0 for s in split)
+    assert all(s.scenario_type == (s.metadata["scenario_tags"] or ["unknown"])[0] for s in split)
+
+
+@pytest.mark.parametrize("samples,windows", [(170, 1), (180, 1), (181, 2), (201, 2), (320, 2),
+                                             (321, 2), (470, 3), (600, 4)])
+def test_split_windows_cover_the_log(samples: int, windows: int) -> None:
+    from llm_assist.scenarios.importers.windows import plan_windows
+
+    got = plan_windows(samples, WindowConfig(split=True))
+    assert len(got) == windows
+    assert all(w.num_iterations == 150 and w.num_history == 20 for w in got)
+    assert got[0].iteration0 == 20 and samples - got[-1].stop <= 10  # a tail <= 1 s may be left
+    assert all(b.iteration0 - a.iteration0 <= 150 for a, b in itertools.pairwise(got))

@@ -64,8 +64,8 @@ def source_files(source: Source, path: Path) -> list[Path]:
 
 
 def _scenarios(source: Source, files: list[Path], *, maps: Path | None, tokens: Path | None,
-               types: list[str] | None, duration_s: float, history: int, stride_s: float | None
-               ) -> Iterator[tuple[Path, object]]:
+               types: list[str] | None, duration_s: float, history: int, stride_s: float | None,
+               split: bool = False) -> Iterator[tuple[Path, object]]:
     """(file, Scenario or ScenarioImportError) pairs; imports are lazy per source."""
     if source == Source.SCENARIONET:
         from llm_assist.scenarios.importers.scenarionet import (
@@ -75,7 +75,7 @@ def _scenarios(source: Source, files: list[Path], *, maps: Path | None, tokens: 
         from llm_assist.scenarios.importers.windows import WindowConfig
 
         cfg = ScenarioNetConfig(window=WindowConfig(duration_s=duration_s, history_samples=history,
-                                                    stride_s=stride_s))
+                                                    stride_s=stride_s, split=split))
         for f in files:
             try:
                 for s in import_scenarionet_file(f, cfg):
@@ -115,6 +115,7 @@ def _scenarios(source: Source, files: list[Path], *, maps: Path | None, tokens: 
 def run_import(source: Source, path: Path, out: Path, *, maps: Path | None = None,
                tokens: Path | None = None, types: list[str] | None = None,
                duration_s: float = 15.0, history: int = 20, stride_s: float | None = None,
+               split: bool = False,
                echo: Callable[[str], object] = print) -> ImportSummary:
     """Import every scenario of ``path`` into ``out`` (one ``<token>.scn.npz`` per scenario).
 
@@ -133,7 +134,8 @@ def run_import(source: Source, path: Path, out: Path, *, maps: Path | None = Non
                                              f"({', '.join(_PATTERNS[source])})")
     out.mkdir(parents=True, exist_ok=True)
     for f, item in _scenarios(source, files, maps=maps, tokens=tokens, types=types,
-                              duration_s=duration_s, history=history, stride_s=stride_s):
+                              duration_s=duration_s, history=history, stride_s=stride_s,
+                              split=split):
         if isinstance(item, ScenarioImportError):
             summary.errors.append(str(item))
             echo(f"error: {item}")
@@ -168,15 +170,22 @@ def register_import(scenarios_app: typer.Typer) -> None:
         duration: float = typer.Option(15.0, "--duration", min=0.5,
                                        help="Scenario length [s] (shorter logs: what they have)."),
         history: int = typer.Option(20, "--history", min=0, help="History samples (10 Hz)."),
+        split: bool = typer.Option(False, "--split",
+                                   help="ScenarioNet: cut a log longer than one scenario into "
+                                        "several full-length ones (overlapping)."),
         stride: float | None = typer.Option(None, "--stride", min=0.1,
                                             help="ScenarioNet: one window every STRIDE s."),
     ) -> None:
         """Import real driving logs into scenario files."""
+        if split and stride is not None:
+            typer.echo("error: --split and --stride are exclusive", err=True)
+            raise typer.Exit(2)
         try:
             summary = run_import(
                 source, path, out, maps=maps, tokens=tokens,
                 types=[t.strip() for t in types.split(",") if t.strip()] if types else None,
-                duration_s=duration, history=history, stride_s=stride, echo=typer.echo)
+                duration_s=duration, history=history, stride_s=stride, split=split,
+                echo=typer.echo)
         except ScenarioImportError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None

@@ -18,7 +18,9 @@ the lane graph derives from the lanes:
   beyond.
 
 ``expert_corner_fraction`` reports the fraction of the logged expert's box corners inside the
-drivable area (the importers record it in ``Scenario.metadata``).
+drivable area (the importers record it in ``Scenario.metadata``). The additions are road
+segments: road surface, unlike generic drivable areas, which nuPlan uses for pick-up / drop-off
+zones and which the scenario-type tags read that way.
 """
 
 from __future__ import annotations
@@ -115,15 +117,15 @@ def drivable_union(m: Map) -> shapely.Geometry:
 
 def complete_drivable_area(m: Map, rings: Sequence[FloatArray],
                            config: DrivableConfig = DEFAULT_DRIVABLE) -> Map:
-    """``m`` with the source boundaries' area and the closing's additions as generic drivable
-    areas (``drivable-<k>``, ``drivable-gap-<k>``)."""
+    """``m`` with the source boundaries' area and the closing's additions as road segments
+    (``road-outline-<k>``, ``road-gap-<k>``: road surface, not pick-up / drop-off areas)."""
     road = drivable_union(m)
     outline = boundary_area(rings, [lane.polygon for lane in m.lanes.values()], config)
-    extra = [Area(f"drivable-{k}", Layer.GENERIC_DRIVABLE_AREA, p) for k, p in enumerate(outline)]
+    extra = [Area(f"road-outline-{k}", Layer.ROAD_SEGMENT, p) for k, p in enumerate(outline)]
     if outline:
         road = shapely.union_all([road, *outline])
     gaps = closing_gaps(road, config.closing_radius_m, config.min_part_m2)
-    extra += [Area(f"drivable-gap-{k}", Layer.GENERIC_DRIVABLE_AREA, p)
+    extra += [Area(f"road-gap-{k}", Layer.ROAD_SEGMENT, p)
               for k, p in enumerate(gaps)]
     if not extra:
         return m

@@ -66,6 +66,7 @@ from llm_assist.scenarios.importers.pickle_safe import (
     safe_load_file,
 )
 from llm_assist.scenarios.importers.route import route_or_nearest
+from llm_assist.scenarios.importers.tags import with_log_tags
 from llm_assist.scenarios.importers.windows import DEFAULT_WINDOW, WindowConfig, plan_windows
 from llm_assist.world.map import Area, Layer
 from llm_assist.world.scenario import Scenario, Tracks, TrafficLights
@@ -131,6 +132,8 @@ class ScenarioNetConfig:
             axle) or already the rear axle; None decides by dataset: nuScenes logs the rear axle
             (its ego poses are rear-axle poses; the logged track's lateral velocity in turns
             confirms it), the other datasets the box centre.
+        derive_types: Type the scenarios by the nuPlan tags their log shows (``tags``);
+            False: ``unknown``.
     """
 
     window: WindowConfig = DEFAULT_WINDOW
@@ -142,6 +145,7 @@ class ScenarioNetConfig:
         default_factory=lambda: dict(SPEED_LIMIT_DEFAULTS_MPS)
     )
     ego_at_center: bool | None = None
+    derive_types: bool = True
 
 
 DEFAULT_SCENARIONET = ScenarioNetConfig()
@@ -557,9 +561,9 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
                 "ego_logged_at": "box_centre" if at_center else "rear_axle",
             },
         )
-        fraction = expert_corner_fraction(scenario)
-        out.append(replace(scenario, metadata={**scenario.metadata,
-                                               "expert_corners_in_drivable_area": fraction}))
+        scenario = replace(scenario, metadata={
+            **scenario.metadata, "expert_corners_in_drivable_area": expert_corner_fraction(scenario)})
+        out.append(with_log_tags(scenario) if cfg.derive_types else scenario)
     return out
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from llm_assist.core.units import DT_S, NUM_HISTORY_SAMPLES, SCENARIO_DURATION_S
@@ -20,6 +21,13 @@ class WindowConfig:
         min_iterations: Shortest acceptable scenario [iterations].
         start_s: Time of the first window's iteration 0 from the log start; None puts it as early
             as the history allows.
+        split: Cut a log longer than one window into several full-length windows, as nuPlan
+            cuts 15 s scenarios out of longer logs: the fewest windows whose iterations cover
+            every sample after the first history, spread evenly from the first possible start
+            to the log's end (they overlap unless the log is a whole number of windows). A tail
+            of at most ``split_min_tail_s`` is left uncovered rather than cut into a near
+            copy of the window before it. Exclusive with ``stride_s``.
+        split_min_tail_s: See ``split``.
     """
 
     duration_s: float = SCENARIO_DURATION_S
@@ -27,6 +35,8 @@ class WindowConfig:
     stride_s: float | None = None
     min_iterations: int = 20
     start_s: float | None = None
+    split: bool = False
+    split_min_tail_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
@@ -39,6 +49,10 @@ class WindowConfig:
             raise ValueError("WindowConfig.min_iterations must be >= 2")
         if self.start_s is not None and self.start_s < 0:
             raise ValueError("WindowConfig.start_s must be >= 0")
+        if self.split_min_tail_s < 0:
+            raise ValueError("WindowConfig.split_min_tail_s must be >= 0")
+        if self.split and self.stride_s is not None:
+            raise ValueError("WindowConfig: split and stride_s are exclusive")
 
 
 DEFAULT_WINDOW = WindowConfig()
@@ -73,7 +87,8 @@ def plan_windows(num_samples: int, config: WindowConfig = DEFAULT_WINDOW, dt_s: 
                  ) -> list[Window]:
     """Windows over a log of ``num_samples`` samples at ``dt_s``.
 
-    A log long enough for ``history + duration`` gives full windows (several with ``stride_s``);
+    A log long enough for ``history + duration`` gives full windows (several with ``stride_s``
+    or ``split``);
     a shorter log gives one window with the full history if that leaves ``min_iterations``,
     else with as much history as possible; a log shorter than ``min_iterations + 1`` gives none.
     """
@@ -82,6 +97,14 @@ def plan_windows(num_samples: int, config: WindowConfig = DEFAULT_WINDOW, dt_s: 
     if num_samples < config.min_iterations + 1:
         return []
     first_i0 = hist if config.start_s is None else max(hist, round(config.start_s / dt_s))
+    if first_i0 + wanted <= num_samples and config.split:
+        rest = num_samples - first_i0 - wanted  # samples after the first window
+        count = 1 + math.ceil(max(0, rest - round(config.split_min_tail_s / dt_s)) / wanted)
+        last_i0 = min(num_samples - wanted, first_i0 + (count - 1) * wanted)
+        span = last_i0 - first_i0
+        starts = [first_i0 + round(k * span / (count - 1)) if count > 1 else first_i0
+                  for k in range(count)]
+        return [Window(i0 - hist, hist, wanted) for i0 in starts]
     if first_i0 + wanted <= num_samples:
         stride = None if config.stride_s is None else max(1, round(config.stride_s / dt_s))
         out = []
