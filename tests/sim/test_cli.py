@@ -151,3 +151,26 @@ def test_files_sharing_a_token_are_an_error_naming_them(tmp_path: Path) -> None:
     text = plain(res.output)
     assert "copy1.scn.npz" in text and "copy2.scn.npz" in text and "copy0.scn.npz" in text
     assert not out.exists()  # nothing was run, nothing overwritten
+
+
+def test_builtin_limit_builds_only_what_runs_and_spreads_over_types(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from llm_assist.scenarios.builtin import suite
+
+    def no_whole_suite(*_a: object, **_k: object) -> Path:
+        raise AssertionError("the whole suite was built to run a few scenarios")
+
+    monkeypatch.setattr(suite, "builtin_suite_dir", no_whole_suite)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app(), ["simulate", "--planner", "log_replay", "--scenarios",
+                                     "builtin", "--limit", "4", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    assert len(runs) == 4 and len({r["scenario_type"] for r in runs}) == 4
+    assert len(list(out.glob("*.hist.npz"))) == 4
+
+
+def test_spread_takes_types_round_robin() -> None:
+    items = [("a", 0), ("a", 1), ("a", 2), ("b", 0), ("b", 1), ("c", 0)]
+    assert cli._spread(items, lambda x: x[0], 4) == [("a", 0), ("b", 0), ("c", 0), ("a", 1)]
+    assert cli._spread(items, lambda x: x[0], None) == items

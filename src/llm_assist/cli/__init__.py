@@ -18,6 +18,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
+    # Help texts are plain text: "[m]", "[s]" are units, not rich markup to be swallowed.
+    rich_markup_mode=None,
 )
 
 _COMMAND_MODULES = (

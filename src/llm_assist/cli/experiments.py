@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from llm_assist.cli.console import console as make_console
+
 if TYPE_CHECKING:
     from llm_assist.experiments.config import ExperimentConfig
     from llm_assist.experiments.runner import RunSummary
@@ -18,9 +20,7 @@ __all__ = ["register"]
 
 
 def _fail(message: str, code: int = 2) -> typer.Exit:
-    from rich.console import Console
-
-    Console(stderr=True).print(f"[bold red]error:[/] {message}", highlight=False)
+    make_console(stderr=True).print(f"[bold red]error:[/] {message}", highlight=False)
     return typer.Exit(code)
 
 
@@ -39,7 +39,6 @@ def _resolve_config(spec: str) -> ExperimentConfig:
 
 
 def _print_presets() -> None:
-    from rich.console import Console
     from rich.table import Table
 
     from llm_assist.experiments.presets import PRESETS
@@ -51,7 +50,7 @@ def _print_presets() -> None:
         c = p.config
         t.add_row(p.name, p.paper_table, ", ".join(x.label for x in c.planners),
                   ", ".join(c.modes), c.description)
-    Console().print(t)
+    make_console().print(t)
 
 
 @contextlib.contextmanager
@@ -136,7 +135,9 @@ def benchmark(
     timeout: Annotated[float | None, typer.Option(help="Per-scenario timeout [s].")] = None,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed tasks "
                                                "again.")] = False,
-    progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress "
+                                           "bar with ETA and failures.")
+                        ] = True,
     list_presets: Annotated[bool, typer.Option("--list", help="List the presets and exit.")
                             ] = False,
     report: Annotated[bool, typer.Option("--report/--no-report", help="Write the report "
@@ -151,14 +152,12 @@ def benchmark(
     on; the exit status is 1 when any task failed. Killing the run loses at most the scenarios
     in flight: the same command resumes it.
     """
-    from rich.console import Console
-
     if list_presets:
         _print_presets()
         return
     if config is None or out is None:
         raise _fail("--config and --out are required (see --list for presets)")
-    console = Console()
+    console = make_console()
     with _import_opt_in(allow_import):
         summary = _run(config, out, backend=backend, address=address, workers=workers, llm=llm,
                        seeds=seeds, per_type=per_type, limit=limit, timeout=timeout,
@@ -194,7 +193,7 @@ def print_results(results: Path | str, *, console: object = None) -> None:
                            row_header=cfg.table.row_header,
                            order=cfg.table.rows or [p.label for p in cfg.planners],
                            baseline=cfg.table.baseline, n_boot=1000)
-    con = console if isinstance(console, Console) else Console()
+    con = console if isinstance(console, Console) else make_console()
     if con.is_terminal:
         con.print(t.to_rich())
     else:  # logs and pipes get Markdown, which stays readable at any width
@@ -208,11 +207,11 @@ def report(
                                                   "scenario.")] = None,
     baseline: Annotated[str | None, typer.Option(help="Its baseline label.")] = None,
     top: Annotated[int, typer.Option(min=0, help="Scenarios shown per side.")] = 3,
-    animations: Annotated[bool, typer.Option("--animations/--no-animations")] = True,
+    animations: Annotated[bool, typer.Option("--animations/--no-animations", help="Embed GIFs "
+                                             "of the best and worst scenarios (re-simulated "
+                                             "when no history was saved).")] = True,
 ) -> None:
     """Write a Markdown report and a self-contained HTML page for a results folder."""
-    from rich.console import Console
-
     from llm_assist.experiments.report import write_report
     from llm_assist.experiments.store import StoreError
 
@@ -221,7 +220,7 @@ def report(
                              animations=animations)
     except StoreError as exc:
         raise _fail(str(exc)) from None
-    Console().print(f"wrote {files.markdown} and {files.html}", highlight=False)
+    make_console().print(f"wrote {files.markdown} and {files.html}", highlight=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import typer
 
+from llm_assist.cli.console import console as make_console
 from llm_assist.metrics.config import PRESETS
 from llm_assist.metrics.context import EvaluationError
 from llm_assist.metrics.evaluate import ScenarioEvaluation, evaluate_history
@@ -64,6 +65,36 @@ def load_scenarios(paths: Iterable[Path]) -> tuple[dict[str, Scenario], list[str
     return scenarios, problems
 
 
+def builtin_scenario(token: str) -> Scenario | None:
+    """The built-in scenario a token names (``[suite-]type-seed-index``), regenerated, or None."""
+    from llm_assist.scenarios.builtin import suite
+
+    for name in suite.SUITES:
+        rest = token if name == suite.DEFAULT_SUITE else token.removeprefix(f"{name}-")
+        if name != suite.DEFAULT_SUITE and rest == token:
+            continue
+        stype, _, tail = rest.rpartition("-")
+        stype, _, seed = stype.rpartition("-")
+        if stype in suite.suite_types(name) and seed.isdigit() and tail.isdigit():
+            scenario = suite.generate_scenario(stype, int(tail), int(seed), name)
+            return scenario if scenario.token == token else None
+    return None
+
+
+def history_scenario(path: Path, history: SimulationHistory) -> Scenario | None:
+    """The scenario a history ran on without ``--scenarios``: embedded in the file (the
+    default of ``simulate``), else regenerated from a built-in token."""
+    from llm_assist.sim.history import load_history_scenario
+
+    try:
+        embedded: Scenario | None = load_history_scenario(path)
+    except (OSError, ValueError):
+        embedded = None
+    if embedded is not None and embedded.token == history.scenario_token:
+        return embedded
+    return builtin_scenario(history.scenario_token)
+
+
 def evaluate_files(history_paths: Iterable[Path], scenarios: dict[str, Scenario], preset: str,
                    loader: Callable[[Path], SimulationHistory]) -> tuple[
                        list[ScenarioEvaluation], list[str]]:
@@ -77,9 +108,10 @@ def evaluate_files(history_paths: Iterable[Path], scenarios: dict[str, Scenario]
         except (OSError, ValueError, KeyError) as exc:
             failures.append(f"{path}: cannot load history: {exc}")
             continue
-        scenario = scenarios.get(history.scenario_token)
+        scenario = scenarios.get(history.scenario_token) or history_scenario(path, history)
         if scenario is None:
-            failures.append(f"{path}: scenario {history.scenario_token!r} not found in --scenarios")
+            failures.append(f"{path}: scenario {history.scenario_token!r} is not embedded, not "
+                            "built-in and not in --scenarios")
             continue
         if history.error:
             failures.append(f"{path}: simulation stopped early ({history.error}); not evaluated")
@@ -95,8 +127,9 @@ def evaluate(
     histories: list[Path] = typer.Argument(..., exists=True, help="History files or folders."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder (created)."),
     scenarios: list[Path] = typer.Option(
-        [], "--scenarios", "-s", exists=True,
-        help="Scenario files (*.scn.npz) or folders the histories were simulated on."),
+        [], "--scenarios", "-s",
+        help="Scenario files (*.scn.npz) or folders the histories were simulated on (default: "
+             "the scenario embedded in each history, or the built-in one its token names)."),
     preset: str = typer.Option("closed_loop", "--preset", help=f"One of {', '.join(PRESETS)}."),
     pattern: str = typer.Option(DEFAULT_HISTORY_GLOB, "--glob",
                                 help="File pattern for history folders."),
@@ -105,18 +138,19 @@ def evaluate(
                                  help="Also write per-scenario JSON with all time series."),
 ) -> None:
     """Score simulation histories with nuPlan's closed-loop metrics (tables x100)."""
-    from rich.console import Console
 
     from llm_assist.metrics.export import write_results
     from llm_assist.metrics.tables import summary_rich_table
 
-    console = Console()
+    console = make_console()
     if preset not in PRESETS:
         raise typer.BadParameter(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}",
                                  param_hint="--preset")
-    if not scenarios:
-        raise typer.BadParameter("pass the scenarios the histories ran on", param_hint="--scenarios")
-    scenario_map, problems = load_scenarios(scenarios)
+    missing = [str(p) for p in scenarios if not p.exists() and str(p) != "builtin"]
+    if missing:
+        raise typer.BadParameter(f"{', '.join(missing)}: no such file or folder",
+                                 param_hint="--scenarios")
+    scenario_map, problems = load_scenarios(p for p in scenarios if str(p) != "builtin")
     for p in problems:
         console.print(f"[yellow]skipped scenario file[/] {p}")
     paths = history_files(histories, pattern)

@@ -121,6 +121,7 @@ def generate_cmd(
     ] = "easy",
 ) -> None:
     """Generate the built-in suite into a folder (deterministic per seed)."""
+    from llm_assist.cli.console import item_progress
     from llm_assist.scenarios.builtin.suite import GenerationError, suite_plan, write_suite
 
     wanted = _split_types(types)
@@ -133,7 +134,9 @@ def generate_cmd(
     n_workers = workers or min(os.cpu_count() or 1, 8)
     t0 = time.perf_counter()
     try:
-        paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, n_workers, suite)
+        with item_progress(len(plan), "generating") as done:
+            paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, n_workers,
+                                suite, on_written=lambda p: done(p.name))
     except (GenerationError, OSError) as exc:
         raise _fail(str(exc), 1) from None
     dt = time.perf_counter() - t0

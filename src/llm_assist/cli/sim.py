@@ -11,17 +11,22 @@ commands only.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import typer
 
+from llm_assist.cli.console import console as make_console
 from llm_assist.core.jsonio import to_json_data, write_json
 from llm_assist.sim.config import ControllerKind, SimMode, preset
 
 _FILE_FORMAT = "llm-assist-simulation-summary"
+
+T = TypeVar("T")
 
 
 def _parse_params(values: list[str]) -> dict[str, Any]:
@@ -38,9 +43,25 @@ def _parse_params(values: list[str]) -> dict[str, Any]:
     return out
 
 
+def _spread(items: list[T], kind: Callable[[T], str], limit: int | None) -> list[T]:
+    """At most ``limit`` items taken round-robin over their kinds (types), in first-seen order:
+    ``--limit 5`` samples five types rather than five scenarios of the first."""
+    if limit is None or limit >= len(items):
+        return items
+    by_kind: dict[str, list[T]] = {}
+    for item in items:
+        by_kind.setdefault(kind(item), []).append(item)
+    rounds = itertools.zip_longest(*by_kind.values())
+    return [x for row in rounds for x in row if x is not None][:limit]
+
+
 def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, seed: int,
                     limit: int | None) -> tuple[list[Any], list[str]]:
-    """The scenarios to run and a note per file that could not be loaded."""
+    """The scenarios to run and a note per file that could not be loaded.
+
+    With ``--limit``, the built-in suite generates only the scenarios that run (in memory);
+    without, the whole (sub)suite is generated once into the cache and reused.
+    """
     from llm_assist.world.files import DuplicateTokenError, load_folder
 
     notes: list[str] = []
@@ -54,6 +75,10 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, 
         if per_type is not None:
             kwargs["per_type"] = per_type
         try:
+            if limit is not None:
+                plan = suite.suite_plan(per_type if per_type is not None else 20, types)
+                return [suite.generate_scenario(t, i, seed)
+                        for t, i in _spread(plan, lambda job: job[0], limit)], notes
             folder = suite.builtin_suite_dir(**kwargs)
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--types") from None
@@ -69,10 +94,7 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, 
         raise typer.BadParameter("scenario files share tokens:\n  " + "\n  ".join(duplicates),
                                  param_hint="--scenarios")
     notes += [str(e) for e in report.errors]
-    scenarios = report.scenarios
-    if limit is not None:
-        scenarios = scenarios[:limit]
-    return scenarios, notes
+    return _spread(report.scenarios, lambda s: str(s.scenario_type), limit), notes
 
 
 def simulate(
@@ -81,7 +103,9 @@ def simulate(
                                   help="Scenario file or folder (*.scn.npz), or 'builtin'."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder (created)."),
     mode: str = typer.Option("nonreactive", "--mode", help="reactive | nonreactive."),
-    limit: int | None = typer.Option(None, "--limit", min=1, help="Run at most N scenarios."),
+    limit: int | None = typer.Option(None, "--limit", min=1,
+                                     help="Run at most N scenarios, taken round-robin over "
+                                          "the types (built-in: only these are generated)."),
     types: str | None = typer.Option(None, "--types", help="Comma-separated scenario types."),
     per_type: int | None = typer.Option(None, "--per-type", min=1,
                                         help="Built-in suite: scenarios per type (default: the "
@@ -97,7 +121,7 @@ def simulate(
     """Simulate a planner closed loop (nuPlan semantics) and write one history per scenario."""
     from dataclasses import replace
 
-    from rich.console import Console
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
@@ -105,7 +129,7 @@ def simulate(
     from llm_assist.sim.observers import HistoryWriter, ProgressObserver
     from llm_assist.sim.simulator import Simulator
 
-    console = Console()
+    console = make_console()
     try:
         sim_mode = SimMode.parse(mode)
     except ValueError as exc:
@@ -165,7 +189,7 @@ def simulate(
     failed = [r for r in rows if not r["ok"]]
     table = Table(title=f"{planner} · {sim_mode.value} · {len(rows)} scenarios")
     for col in ("scenarios", "completed", "failed", "wall [s]"):
-        table.add_column(col, justify="right")
+        table.add_column(escape(col), justify="right")  # "[s]" is a unit, not markup
     table.add_row(str(len(rows)), str(len(rows) - len(failed)), str(len(failed)),
                   f"{summary['wall_s']:.1f}")
     console.print(table)

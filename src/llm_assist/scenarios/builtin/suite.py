@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path as FsPath
 
@@ -232,17 +232,32 @@ def write_suite(
     hard_per_type: int | None = None,
     workers: int = 1,
     suite: str = DEFAULT_SUITE,
+    on_written: Callable[[FsPath], None] | None = None,
 ) -> list[FsPath]:
-    """Generate a suite straight into ``out_dir`` as ``<token>.scn.npz`` files."""
+    """Generate a suite straight into ``out_dir`` as ``<token>.scn.npz`` files.
+
+    ``on_written`` is called with each file as it is written (in plan order), for progress.
+    """
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(t, i, seed, suite, str(out))
             for t, i in suite_plan(per_type, types, hard, hard_per_type, suite)]
+    written: list[FsPath] = []
+
+    def record(path: str) -> None:
+        written.append(FsPath(path))
+        if on_written is not None:
+            on_written(written[-1])
+
     if workers <= 1 or len(jobs) < 2:
-        return [FsPath(_save_one(j)) for j in jobs]
+        for j in jobs:
+            record(_save_one(j))
+        return written
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        chunk = max(1, len(jobs) // (8 * workers))
-        return [FsPath(p) for p in pool.map(_save_one, jobs, chunksize=chunk)]
+        chunk = max(1, min(8, len(jobs) // (8 * workers)))  # small chunks: steady progress
+        for path in pool.map(_save_one, jobs, chunksize=chunk):
+            record(path)
+    return written
 
 
 def default_cache_root() -> FsPath:
