@@ -136,12 +136,33 @@ def polygon_distance(a: FloatArray, b: FloatArray) -> float:
 
 
 @njit
+def _interp(q: float, xp: FloatArray, fp: FloatArray) -> float:
+    """``np.interp`` at one point (numpy's formula; the last vertex at or below ``q``)."""
+    n = xp.shape[0]
+    if q < xp[0]:
+        return fp[0]
+    if q >= xp[n - 1]:
+        return fp[n - 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:  # xp[lo] <= q < xp[hi]
+        mid = (lo + hi) >> 1
+        if q >= xp[mid]:
+            lo = mid
+        else:
+            hi = mid
+    if xp[lo] == q:
+        return fp[lo]
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    return slope * (q - xp[lo]) + fp[lo]
+
+
+@njit
 def _pose_at(q_raw: float, lo: float, hi: float, off: float, prog: FloatArray,
              ux: FloatArray, uy: FloatArray, uh: FloatArray) -> tuple[float, float, float]:
     """The laid-end-to-end path bundle at progress ``q_raw`` (``ProposalGenerator._poses_at``)."""
     q = min(max(q_raw, lo), hi) + off
-    h = np.interp(q, prog, uh)
-    return np.interp(q, prog, ux), np.interp(q, prog, uy), np.arctan2(np.sin(h), np.cos(h))
+    h = _interp(q, prog, uh)
+    return _interp(q, prog, ux), _interp(q, prog, uy), np.arctan2(np.sin(h), np.cos(h))
 
 
 @njit
