@@ -8,6 +8,8 @@ import shapely
 
 from llm_assist.metrics.evaluate import evaluate_history
 from llm_assist.scenarios.importers.drivable import boundary_area, closing_gaps
+from llm_assist.scenarios.importers.scenarionet import ScenarioNetConfig, import_scenarionet_file
+from llm_assist.scenarios.importers.windows import WindowConfig
 from tests.importers.replay import imported, log_replay_history
 from tests.support.paths import shared_data_dir
 
@@ -45,8 +47,11 @@ def test_closing_fills_joints_and_inner_corners_only() -> None:
     "nuscenes_scene-0103", "nuscenes_scene-0553", "nuscenes_scene-0655"])
 def test_log_replay_scores_as_in_nuplan_on_every_real_log(name: str) -> None:
     """Log replay non-reactive >= 95 with drivable_area_compliance = 1, and every expert corner
-    inside the drivable area (the fraction the importer records)."""
-    for s in imported(shared_data_dir("scenarionet") / f"{name}.pkl.gz")[0]:
+    inside the drivable area (the fraction the importer records), in the default window and in
+    the further ``split`` windows of the 20 s logs."""
+    path = shared_data_dir("scenarionet") / f"{name}.pkl.gz"
+    split = import_scenarionet_file(path, ScenarioNetConfig(window=WindowConfig(split=True)))
+    for s in [*imported(path)[0], *split[1:]]:
         fraction = s.metadata["expert_corners_in_drivable_area"]
         print(f"{name} {s.token}: expert corners on the drivable area {fraction:.4f}")
         assert fraction == 1.0

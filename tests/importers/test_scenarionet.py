@@ -314,19 +314,21 @@ def test_a_20_s_log_becomes_15_s_scenarios(tmp_path: Path) -> None:
     split = import_scenarionet_file(path, ScenarioNetConfig(window=WindowConfig(split=True)))
     assert [(s.num_history, s.num_iterations) for s in split] == [(20, 150), (20, 150)]
     assert [s.token for s in split] == ["tiny-w0", "tiny-w1"]
-    # Together they cover the whole log after the first 2 s of history; the last ends with it.
-    assert split[0].time_us[20] == 2_000_000 and split[1].time_us[-1] == 20_000_000
+    # Together they cover the log after the first 2 s of history but its last second.
+    assert split[0].time_us[20] == 2_000_000 and split[1].time_us[-1] == 19_000_000
     assert all(s.metadata["expert_corners_in_drivable_area"] == 1.0 for s in split)
     assert all(s.scenario_type == (s.metadata["scenario_tags"] or ["unknown"])[0] for s in split)
 
 
-@pytest.mark.parametrize("samples,windows", [(170, 1), (180, 1), (181, 2), (201, 2), (320, 2),
-                                             (321, 2), (470, 3), (600, 4)])
+@pytest.mark.parametrize("samples,windows", [(170, 1), (190, 1), (191, 2), (201, 2), (330, 2),
+                                             (480, 3), (600, 4)])
 def test_split_windows_cover_the_log(samples: int, windows: int) -> None:
     from llm_assist.scenarios.importers.windows import plan_windows
 
     got = plan_windows(samples, WindowConfig(split=True))
     assert len(got) == windows
     assert all(w.num_iterations == 150 and w.num_history == 20 for w in got)
-    assert got[0].iteration0 == 20 and samples - got[-1].stop <= 10  # a tail <= 1 s may be left
+    assert got[0].iteration0 == 20
     assert all(b.iteration0 - a.iteration0 <= 150 for a, b in itertools.pairwise(got))
+    if windows > 1:  # the last second is left out (and at most one more)
+        assert 10 <= samples - got[-1].stop <= 20

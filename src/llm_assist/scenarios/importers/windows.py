@@ -22,11 +22,12 @@ class WindowConfig:
         start_s: Time of the first window's iteration 0 from the log start; None puts it as early
             as the history allows.
         split: Cut a log longer than one window into several full-length windows, as nuPlan
-            cuts 15 s scenarios out of longer logs: the fewest windows whose iterations cover
-            every sample after the first history, spread evenly from the first possible start
-            to the log's end (they overlap unless the log is a whole number of windows). A tail
-            of at most ``split_min_tail_s`` is left uncovered rather than cut into a near
-            copy of the window before it. Exclusive with ``stride_s``.
+            cuts 15 s scenarios out of longer logs: from the first possible start, evenly
+            spread, the last ending ``split_min_tail_s`` before the log's end (the expert's
+            derivatives are least reliable at a log's edges; replaying the last second fails
+            comfort), as few as cover everything in between; a window is added only for more
+            than ``split_min_tail_s`` of new log. They overlap unless the log is a whole
+            number of windows. Exclusive with ``stride_s``.
         split_min_tail_s: See ``split``.
     """
 
@@ -98,9 +99,10 @@ def plan_windows(num_samples: int, config: WindowConfig = DEFAULT_WINDOW, dt_s: 
         return []
     first_i0 = hist if config.start_s is None else max(hist, round(config.start_s / dt_s))
     if first_i0 + wanted <= num_samples and config.split:
-        rest = num_samples - first_i0 - wanted  # samples after the first window
-        count = 1 + math.ceil(max(0, rest - round(config.split_min_tail_s / dt_s)) / wanted)
-        last_i0 = min(num_samples - wanted, first_i0 + (count - 1) * wanted)
+        tail = round(config.split_min_tail_s / dt_s)
+        rest = num_samples - first_i0 - wanted - tail  # samples after the first window
+        count = 1 + math.ceil(max(0, rest - tail) / wanted)
+        last_i0 = max(first_i0, min(num_samples - wanted - tail, first_i0 + (count - 1) * wanted))
         span = last_i0 - first_i0
         starts = [first_i0 + round(k * span / (count - 1)) if count > 1 else first_i0
                   for k in range(count)]
