@@ -143,7 +143,10 @@ def test_presets_and_overrides() -> None:
     assert paper.max_queries == 4 and paper.temperature == 1.0 and paper.llm_controls_brake
     assert paper.trigger.stuck_speed_mps is None and not paper.trigger.on_emergency_brake
     emb = AssistConfig.preset("embedded")
-    assert emb.scene.max_entities == 8 and emb.max_queries == 2
+    assert emb.scene_format == "compact" and emb.max_queries == 1
+    assert emb.persist == "until_clear" and emb.trigger.blocked_within_m is not None
+    assert paper.persist == "step" and paper.scene_format == "paper"
+    assert paper.trigger.blocked_within_m is None and paper.trigger.progress_ratio_below is None
     imp = AssistConfig.preset("improved", max_queries=2)
     assert imp.trigger.stuck_speed_mps == 0.3 and imp.max_queries == 2
     c = AssistConfig.from_dict({"preset": "paper", "temperature": 1.4,
@@ -158,6 +161,8 @@ def test_presets_and_overrides() -> None:
     {"max_queries": 0}, {"temperature": -1.0}, {"temperature": float("nan")}, {"top_p": 0.0},
     {"grammar": "json"}, {"base_args": "mine"}, {"nope": 1}, {"trigger": {"nope": 1}},
     {"trigger": {"total_below": 2.0}}, {"scene": {"frame": "polar"}}, {"search": "grid"},
+    {"persist": "forever"}, {"persist_steps": 0}, {"scene_format": "json"},
+    {"breaker_failures": -1}, {"trigger": {"blocked_within_m": -3.0}},
 ])
 def test_invalid_config_rejected(bad: dict) -> None:
     with pytest.raises(AssistConfigError):

@@ -5,10 +5,21 @@ Presets (:data:`PRESETS`):
 * ``paper``: the method as published: score-gated invocation only, up to 4 queries with
   feedback, temperature 1.0, the LLM controls the emergency brake, the paper's prompt layout
   and frame, each candidate compared by its own predicted score.
-* ``embedded``: ``paper`` sized for the in-process 135M model: the 8 nearest entities, short
-  rationales, no score table in the feedback, 2 queries, grammar-constrained replies.
-* ``improved``: ``paper`` plus the absolute triggers (stuck with a free route, emergency brake),
-  PDM's diagnosis line in the scene text, and the joint comparison of candidates.
+* ``embedded`` (the default with the in-process model): sized for a 135M model on two cores:
+  the compact scene and prompts (:mod:`compact`, at most 600 tokens per query with the model's
+  tokenizer), one query per call with a short rationale, the stall triggers beside the score
+  gate, and PAR choices held until the trigger clears (at most ``persist_steps``).
+* ``improved`` (the default with any other backend): ``paper`` plus the absolute triggers
+  (stuck with a free route, blocked by a static obstacle, low progress against the free
+  route, emergency brake), PDM's diagnosis line, the joint comparison of candidates, and
+  persistent PAR choices.
+
+**Persistence** (``persist``). The paper re-plans every step and says nothing about how long a
+PAR choice holds; calling the LLM again on every step of a stall is what a two-core machine
+cannot afford. ``"step"`` (the ``paper`` preset) uses a choice for its step only; ``"horizon"``
+holds it for ``persist_steps`` steps; ``"until_clear"`` holds it while the trigger still fires
+on PDM's own proposals, at most ``persist_steps``. A held set is re-scored by PDM every step
+and dropped as soon as it scores below PDM's own parameters (then the LLM may be asked again).
 """
 
 from __future__ import annotations
@@ -20,6 +31,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Literal
 
+from llm_assist.planners.assist.compact import CompactConfig
 from llm_assist.planners.assist.parsing import ParseLimits, UncLimits
 from llm_assist.planners.assist.scene_text import SceneTextConfig
 from llm_assist.planners.assist.trigger import TriggerConfig
@@ -31,6 +43,8 @@ GrammarMode = Literal["paper", "reason_first", "none"]
 BaseArgs = Literal["pdm", "paper"]
 SearchMode = Literal["random", "schedule"]
 Comparison = Literal["own", "joint"]
+SceneFormat = Literal["paper", "compact"]
+Persist = Literal["step", "horizon", "until_clear"]
 
 _NESTED = {
     "scene": SceneTextConfig,
@@ -38,6 +52,7 @@ _NESTED = {
     "unc": UncLimits,
     "fit": FitLimits,
     "parse": ParseLimits,
+    "compact": CompactConfig,
 }
 
 
@@ -84,11 +99,16 @@ class AssistConfig:
             by the predicted score of its own evaluation, where progress is normalised within
             that evaluation (so a crawling parameter set can look perfect); ``"joint"``: all
             candidates' trajectories re-scored in one evaluation beside PDM's proposals.
+        scene_format: ``"paper"`` (the listings' scene text and prompts) or ``"compact"``
+            (:mod:`compact`: lanes, blocker, manoeuvre, PDM summary; the short prompts).
+        persist: How long a chosen PAR parameter set holds (see the module docstring).
+        persist_steps: The longest hold [steps].
         scene: Scene-text options.
         trigger: Invocation thresholds.
         unc: UNC waypoint bounds.
         fit: Trajectory-fit plausibility bounds (UNC, LLM-only).
         parse: Parser size limits.
+        compact: Compact-scene options.
     """
 
     max_queries: int = 4
@@ -113,11 +133,15 @@ class AssistConfig:
     log_dir: str | None = None
     search: SearchMode = "random"
     comparison: Comparison = "own"
+    scene_format: SceneFormat = "paper"
+    persist: Persist = "step"
+    persist_steps: int = 30
     scene: SceneTextConfig = field(default_factory=SceneTextConfig)
     trigger: TriggerConfig = field(default_factory=TriggerConfig)
     unc: UncLimits = field(default_factory=UncLimits)
     fit: FitLimits = field(default_factory=FitLimits)
     parse: ParseLimits = field(default_factory=ParseLimits)
+    compact: CompactConfig = field(default_factory=CompactConfig)
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_queries <= 32:
@@ -140,6 +164,14 @@ class AssistConfig:
             raise AssistConfigError(f"comparison must be 'own' or 'joint', got {self.comparison!r}")
         if self.search not in ("random", "schedule"):
             raise AssistConfigError(f"search must be 'random' or 'schedule', got {self.search!r}")
+        if self.scene_format not in ("paper", "compact"):
+            raise AssistConfigError(f"scene_format must be 'paper' or 'compact', got "
+                                    f"{self.scene_format!r}")
+        if self.persist not in ("step", "horizon", "until_clear"):
+            raise AssistConfigError(f"persist must be step, horizon or until_clear, got "
+                                    f"{self.persist!r}")
+        if not 1 <= self.persist_steps <= 1000:
+            raise AssistConfigError("persist_steps must be in [1, 1000]")
         if not 0 <= self.breaker_failures <= 100 or self.breaker_cooldown_steps < 1:
             raise AssistConfigError("need breaker_failures in [0, 100] and "
                                     "breaker_cooldown_steps >= 1")
@@ -209,14 +241,18 @@ def _tuples(d: Mapping[str, Any]) -> dict[str, Any]:
 
 _PAPER = AssistConfig()
 
+_STALLS = {"stuck_speed_mps": 0.3, "stuck_time_s": 3.0, "on_emergency_brake": True,
+           "blocked_within_m": 40.0, "progress_ratio_below": 0.3}
+
 PRESETS: Mapping[str, AssistConfig] = MappingProxyType({
     "paper": _PAPER,
     "embedded": _PAPER.replace(
-        max_queries=2, max_tokens=256, timeout_s=120.0, max_reason_chars=80,
-        feedback_table=False, scene={"max_entities": 8},
+        max_queries=1, max_tokens=96, timeout_s=30.0, max_reason_chars=60,
+        feedback_table=False, include_score_table=False, scene_format="compact",
+        comparison="joint",
+        persist="until_clear", trigger=_STALLS,
     ),
     "improved": _PAPER.replace(
-        include_diagnosis=True, comparison="joint",
-        trigger={"stuck_speed_mps": 0.3, "stuck_time_s": 3.0, "on_emergency_brake": True},
+        include_diagnosis=True, comparison="joint", persist="until_clear", trigger=_STALLS,
     ),
 })

@@ -4,10 +4,11 @@ Every factory takes only plain, serialisable keyword arguments, so run configura
 them:
 
 * ``llm``: an LLM preset name (``"embedded"``, ``"scripted"``, ``"openai"``, ``"vllm"``, ...),
-  a mapping for :meth:`LLMConfig.from_dict`, an :class:`LLMConfig` or a ready client. Default:
+  a mapping for :meth:`LLMConfig.from_dict`, an :class:`LLMConfig` or a ready client;
+  ``"solver"`` is the scripted solver of :mod:`solver` (tests, demos). Default:
   the ``LLM_ASSIST_LLM`` environment variable, else ``"embedded"`` (the in-process 135M model);
-* ``preset``: an :class:`AssistConfig` preset; default ``"embedded"`` with the embedded model,
-  else ``"paper"``;
+* ``preset``: an :class:`AssistConfig` preset; default ``"embedded"`` with the embedded model
+  and the scripted solver, else ``"paper"``;
 * ``config``: a mapping of :class:`AssistConfig` overrides (nested ones as dicts);
 * ``pdm_preset``: PDM-Closed's configuration preset (``"faithful"`` or ``"fixed"``).
 """
@@ -39,6 +40,10 @@ def resolve_llm(llm: LLMSpec) -> LLMConfig | LLMClient:
     """The client or config an ``llm`` argument names."""
     if llm is None:
         llm = os.environ.get(LLM_ENV_VAR, "").strip() or "embedded"
+    if llm == "solver":
+        from llm_assist.planners.assist.solver import solver_client
+
+        return solver_client()
     if isinstance(llm, str):
         return LLMConfig.preset(llm)
     if isinstance(llm, Mapping):
@@ -51,8 +56,11 @@ def _config(llm: LLMConfig | LLMClient, preset: str | None,
     if isinstance(config, AssistConfig):
         return config
     if preset is None:
-        preset = "embedded" if isinstance(llm, LLMConfig) and llm.backend == "llamacpp" \
-            else "paper"
+        from llm_assist.planners.assist.solver import SOLVER_MODEL_ID
+
+        embedded = (isinstance(llm, LLMConfig) and llm.backend == "llamacpp") or (
+            not isinstance(llm, LLMConfig) and llm.model_id == SOLVER_MODEL_ID)
+        preset = "embedded" if embedded else "paper"
     return AssistConfig.preset(preset, **dict(config or {}))
 
 

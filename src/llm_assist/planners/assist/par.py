@@ -27,6 +27,7 @@ from llm_assist.planners.assist.base import (
     diagnosis,
     score_rows,
 )
+from llm_assist.planners.assist.compact import describe_compact, format_compact
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.params import IDM_KEYS, PAPER_DEFAULTS, ParValue
 from llm_assist.planners.assist.parsing import parse_par_reply
@@ -87,6 +88,8 @@ class ParameterSearchMixin(AssistPlannerBase):
         super().__init__(client, config)
         self.pdm = pdm if pdm is not None else default_pdm_backend()
         self._base_args: dict[str, ParValue] = {}
+        self._held: dict[str, ParValue] | None = None
+        self._held_steps = 0
 
     def initialize(self, initialization: PlannerInitialization,
                    scenario: Scenario | None = None) -> None:
@@ -94,6 +97,7 @@ class ParameterSearchMixin(AssistPlannerBase):
         self.pdm.initialize(initialization, scenario)
         self._start(initialization, scenario)
         self._base_args = self.base_args()
+        self._held, self._held_steps = None, 0
 
     def base_args(self) -> dict[str, ParValue]:
         """The dictionary the LLM's edits apply to (and the prompt lists as defaults)."""
@@ -129,6 +133,33 @@ class ParameterSearchMixin(AssistPlannerBase):
                              error=f"PDM evaluation failed: {type(exc).__name__}: {exc}")
         return outcome_candidate(index, source, outcome, decision, self, ref, query)
 
+    def held_candidate(self, planner_input: PlannerInput, decision: TriggerDecision,
+                       cand0: Candidate) -> Candidate | None:
+        """The held PAR choice re-scored at this step, or None (no hold, expired, cleared, or
+        now worse than PDM's own parameters: the hold is dropped)."""
+        if self._held is None:
+            return None
+        cfg = self.config
+        if self._held_steps >= cfg.persist_steps or (cfg.persist == "until_clear"
+                                                     and not decision.fired):
+            self._held = None
+            return None
+        self._held_steps += 1
+        cand = self.evaluate_args(planner_input, decision, self._held, 1, None, "held", cand0)
+        if not cand.eligible:
+            self._held = None
+            return None
+        self._report["held"] = {"args": {k: list(v) if isinstance(v, tuple) else v
+                                         for k, v in self._held.items()},
+                                "step": self._held_steps, "score": cand.score}
+        self._report["chosen_source"] = "held"
+        return cand
+
+    def hold(self, chosen: Candidate) -> None:
+        """Start holding a chosen parameter set (when the config persists choices)."""
+        if self.config.persist != "step" and chosen.source != "pdm" and chosen.args:
+            self._held, self._held_steps = dict(chosen.args), 0
+
     def pdm_step(self, planner_input: PlannerInput) -> tuple[PDMOutcome, TriggerDecision,
                                                               Candidate]:
         """PDM's own step, the trigger decision and candidate 0."""
@@ -160,9 +191,10 @@ class LLMAssistPAR(ParameterSearchMixin):
         """Start a scenario; renders the system prompt from the base dictionary."""
         super().initialize(initialization, scenario)
         cfg = self.config
+        builtin = "par_compact" if cfg.scene_format == "compact" else "par"
         self._system = par_system_prompt(
             self._base_args, frame=cfg.scene.frame, include_brake=cfg.llm_controls_brake,
-            template=cfg.prompt_path or "par")
+            template=cfg.prompt_path or builtin)
         self.log.register_prompt(self._system.sha256, self._system.text)
 
     @property
@@ -184,14 +216,13 @@ class LLMAssistPAR(ParameterSearchMixin):
     def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
         """PDM's trajectory, or the best LLM-parameterised one when triggered."""
         outcome0, decision, cand0 = self.pdm_step(planner_input)
+        held = self.held_candidate(planner_input, decision, cand0)
+        if held is not None and held.trajectory is not None:
+            return held.trajectory
         if not decision.fired or self.llm_blocked():
             return outcome0.trajectory
         cfg = self.config
-        desc = describe_scene(planner_input, self.initialization.map,
-                              self.initialization.route_roadblock_ids, cfg.scene, self.namer)
-        text = format_scene(desc, cfg.scene,
-                            score_rows(outcome0.scores) if cfg.include_score_table else None,
-                            diagnosis(outcome0) if cfg.include_diagnosis else None)
+        text = self.scene_text(planner_input, outcome0)
         system = self.system_prompt
         messages: list[ChatMessage] = [ChatMessage.system(system.text), ChatMessage.user(text)]
         pending: list[ChatMessage] = [messages[-1]]
@@ -237,4 +268,19 @@ class LLMAssistPAR(ParameterSearchMixin):
             return QueryOutcome(cand, rec, llm_time_s=0.0 if cfg.batch_queries and q else None)
 
         chosen = self._run_loop(planner_input, decision, cand0, propose, system.sha256)
+        self.hold(chosen)
         return chosen.trajectory if chosen.trajectory is not None else outcome0.trajectory
+
+    def scene_text(self, planner_input: PlannerInput, outcome0: PDMOutcome) -> str:
+        """The user message of a triggered step in the configured scene format."""
+        cfg = self.config
+        init = self.initialization
+        if cfg.scene_format == "compact":
+            return format_compact(describe_compact(planner_input, init.map,
+                                                   init.route_roadblock_ids, outcome0,
+                                                   cfg.compact))
+        desc = describe_scene(planner_input, init.map, init.route_roadblock_ids, cfg.scene,
+                              self.namer)
+        return format_scene(desc, cfg.scene,
+                            score_rows(outcome0.scores) if cfg.include_score_table else None,
+                            diagnosis(outcome0) if cfg.include_diagnosis else None)

@@ -8,7 +8,10 @@ with the output formats, and the tips / objective. A user may supply any text fi
 
 * ``$parameter_docs``: one line per parameter (meaning, unit, default, range);
 * ``$defaults_block``: the body of the ``new_args = {...}`` dictionary of defaults;
-* ``$frame_note``: one sentence on the frame's orientation (empty for the paper's frame).
+* ``$frame_note``: one sentence on the frame's orientation (empty for the paper's frame);
+* ``$defaults_compact``: one short line per parameter, ``name = default; range`` (the compact
+  prompts ``par_compact`` / ``unc_compact`` of the embedded preset, sized for a 135M model on
+  two cores: about 230 tokens with the model's tokenizer).
 
 Deviation from the listing: the paper's text says negative lateral offsets move left in one
 sentence and right in the next; here positive is left, which matches its own example
@@ -45,7 +48,7 @@ __all__ = [
     "unc_system_prompt",
 ]
 
-BUILTIN_PROMPTS = ("par", "unc")
+BUILTIN_PROMPTS = ("par", "unc", "par_compact", "unc_compact")
 
 
 class PromptError(ValueError):
@@ -167,6 +170,25 @@ def _defaults_block(defaults: Mapping[str, ParValue], keys: Sequence[str]) -> st
                      if k in defaults)
 
 
+def _short(value: ParValue) -> str:
+    """A value with as few characters as possible (the model spends a token per digit)."""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_short(v) for v in value) + "]"
+    return f"{float(value):g}"
+
+
+def _defaults_compact(defaults: Mapping[str, ParValue], keys: Sequence[str]) -> str:
+    lines = []
+    for key in (k for k in _DOC_ORDER if k in keys and k in defaults):
+        spec = PAR_SPECS[key]
+        rng = "" if spec.kind == ParamKind.FLAG else f"; {spec.lo:g} to {spec.hi:g}"
+        unit = f" {spec.unit}" if spec.unit else ""
+        lines.append(f"{key} = {_short(defaults[key])}{rng}{unit}")
+    return "\n".join(lines)
+
+
 def par_system_prompt(defaults: Mapping[str, ParValue], *, frame: str = "translated",
                       include_brake: bool = True, template: str = "par") -> SystemPrompt:
     """The PAR system prompt with the defaults that candidates are built from.
@@ -183,6 +205,7 @@ def par_system_prompt(defaults: Mapping[str, ParValue], *, frame: str = "transla
     rendered = string.Template(text).safe_substitute(
         parameter_docs=parameter_docs(defaults, keys),
         defaults_block=_defaults_block(defaults, keys),
+        defaults_compact=_defaults_compact(defaults, keys),
         frame_note=_frame_note(frame),
     )
     return SystemPrompt(rendered, source)

@@ -87,6 +87,9 @@ class SearchAssistPlanner(ParameterSearchMixin):
     def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
         """PDM's trajectory, or the best searched one when triggered."""
         outcome0, decision, cand0 = self.pdm_step(planner_input)
+        held = self.held_candidate(planner_input, decision, cand0)
+        if held is not None and held.trajectory is not None:
+            return held.trajectory
         if not decision.fired:
             return outcome0.trajectory
 
@@ -96,5 +99,6 @@ class SearchAssistPlanner(ParameterSearchMixin):
                                                    "search", cand0))
 
         chosen = self._run_loop(planner_input, decision, cand0, propose, "")
+        self.hold(chosen)
         return chosen.trajectory if chosen.trajectory is not None else outcome0.trajectory
 

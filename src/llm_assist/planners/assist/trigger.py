@@ -11,6 +11,19 @@ triggers cover that (both off in the paper preset):
   mission goal farther than ``goal_radius_m``);
 * **emergency brake**: PDM's emergency brake fired this step.
 
+Two stall triggers (the ``embedded`` and ``improved`` presets) fire before the ego has stopped
+for long, from the ego lane's state along the route (:func:`compact.ego_lane_state`):
+
+* **blocked**: a static object (cone, barrier, sign, object) or a vehicle that has stood still
+  for ``static_vehicle_s`` blocks the ego lane (too little free width beside it) within
+  ``blocked_within_m``, and PDM's plan stops behind it (its progress over the horizon ends
+  within ``blocked_margin_m`` of the obstacle's near end) or the ego crawls below
+  ``stuck_speed_mps``;
+* **low progress**: PDM's plan moves less than ``progress_ratio_below`` x the distance the free
+  route allows over the horizon (the speed limit's distance, shortened by a red light ahead and
+  by agents in the lane, but not by stopped static objects), when that distance is at least
+  ``min_free_m``.
+
 Every decision lists all the reasons that fired, in a fixed order, for the reasoning log.
 """
 
@@ -23,7 +36,9 @@ from typing import Any
 import numpy as np
 
 from llm_assist.core.geometry import to_local
-from llm_assist.core.indices import EgoIndex, TrafficLightStatus
+from llm_assist.core.indices import AgentIndex, EgoIndex, TrafficLightStatus
+from llm_assist.core.vehicle import PACIFICA
+from llm_assist.planners.assist.compact import ego_lane_state
 from llm_assist.planners.assist.pdm_view import PDMOutcome, ProposalScores
 from llm_assist.sim.planner import PlannerInitialization, PlannerInput
 
@@ -58,6 +73,14 @@ class TriggerConfig:
         free_route_lookahead_m: Red lights on the route this far ahead make the route not free.
         goal_radius_m: Within this distance of the mission goal, stopping is expected.
         on_emergency_brake: Fire when PDM's emergency brake fired.
+        blocked_within_m: Fire when a static obstacle blocks the ego lane this close ahead and
+            PDM stops behind it (None: off).
+        blocked_margin_m: PDM's plan counts as stopping behind the obstacle when it ends
+            within this distance of it [m].
+        static_vehicle_s: A vehicle counts as a static obstacle after standing still this long.
+        progress_ratio_below: Fire when PDM's plan moves less than this fraction of what the
+            free route allows (None: off).
+        min_free_m: ... and only when the free route allows at least this much [m].
         always: Fire on every step (LLM-only planner, tests).
     """
 
@@ -73,6 +96,11 @@ class TriggerConfig:
     free_route_lookahead_m: float = 30.0
     goal_radius_m: float = 5.0
     on_emergency_brake: bool = False
+    blocked_within_m: float | None = None
+    blocked_margin_m: float = 3.0
+    static_vehicle_s: float = 5.0
+    progress_ratio_below: float | None = None
+    min_free_m: float = 20.0
     always: bool = False
 
     def __post_init__(self) -> None:
@@ -84,7 +112,12 @@ class TriggerConfig:
             math.isfinite(self.stuck_speed_mps) and self.stuck_speed_mps > 0
         ):
             raise ValueError("stuck_speed_mps must be > 0 or None")
-        for name in ("stuck_time_s", "free_route_lookahead_m", "goal_radius_m"):
+        for name in ("blocked_within_m", "progress_ratio_below"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"TriggerConfig.{name} must be > 0 or None, got {v}")
+        for name in ("stuck_time_s", "free_route_lookahead_m", "goal_radius_m",
+                     "blocked_margin_m", "static_vehicle_s", "min_free_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"TriggerConfig.{name} must be >= 0, got {v}")
@@ -107,6 +140,10 @@ class TriggerReason:
     def __str__(self) -> str:
         if self.name == "stuck":
             return f"stuck {self.value:.1f}s>={self.threshold:.1f}s"
+        if self.name == "blocked":
+            return f"blocked {self.value:.0f}m<={self.threshold:.0f}m"
+        if self.name == "low_progress":
+            return f"progress {self.value:.2f}<{self.threshold:.2f} of free route"
         if self.name in ("emergency_brake", "always"):
             return self.name
         return f"{self.name}={self.value:.2f}<{self.threshold:.2f}"
@@ -147,6 +184,7 @@ class Trigger:
         self._route_connectors: frozenset[str] = frozenset()
         self._below_since_us: int | None = None
         self._last_now_us: int | None = None
+        self._still_since_us: dict[str, int] = {}
 
     def initialize(self, initialization: PlannerInitialization) -> None:
         """Start a scenario: remember the route's lane connectors and reset the stuck timer."""
@@ -158,6 +196,7 @@ class Trigger:
         )
         self._below_since_us = None
         self._last_now_us = None
+        self._still_since_us = {}
 
     # ----------------------------------------------------------------------------- scores
 
@@ -217,6 +256,62 @@ class Trigger:
                     return False
         return True
 
+    # ----------------------------------------------------------------------------- stalls
+
+    def _update_still(self, planner_input: PlannerInput) -> None:
+        """When each track was first seen standing still (continuously since), from the buffer
+        on first sight."""
+        obs = planner_input.observation
+        speed = np.hypot(obs.states[:, AgentIndex.VELOCITY_X],
+                         obs.states[:, AgentIndex.VELOCITY_Y]) if len(obs) else np.zeros(0)
+        still = {tok for tok, v in zip(obs.tokens, speed, strict=True) if v < 0.5}
+        for tok in list(self._still_since_us):
+            if tok not in still:
+                del self._still_since_us[tok]
+        for tok in still:
+            if tok not in self._still_since_us:
+                since = planner_input.now_us
+                for t_us, o in zip(planner_input.time_us[::-1], planner_input.observations[::-1],
+                                   strict=True):
+                    idx = o.tokens.index(tok) if tok in o.tokens else -1
+                    if idx < 0 or math.hypot(o.states[idx, AgentIndex.VELOCITY_X],
+                                             o.states[idx, AgentIndex.VELOCITY_Y]) >= 0.5:
+                        break
+                    since = int(t_us)
+                self._still_since_us[tok] = since
+
+    def stall_reasons(self, planner_input: PlannerInput, outcome: PDMOutcome
+                      ) -> list[TriggerReason]:
+        """The blocked / low-progress triggers (empty when both are off or no map is known)."""
+        cfg = self.config
+        if self._init is None or (cfg.blocked_within_m is None
+                                  and cfg.progress_ratio_below is None):
+            return []
+        self._update_still(planner_input)
+        state = ego_lane_state(planner_input, self._init.map, self._init.route_roadblock_ids)
+        xy = outcome.trajectory.states[:, :2]
+        moved = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+        out: list[TriggerReason] = []
+        blocker = state.lane.blocker
+        if cfg.blocked_within_m is not None and blocker is not None \
+                and blocker.ahead_m <= cfg.blocked_within_m:
+            static = blocker.kind not in ("vehicle", "pedestrian", "cyclist") or (
+                (planner_input.now_us - self._still_since_us.get(blocker.token,
+                                                                 planner_input.now_us)) / 1e6
+                >= cfg.static_vehicle_s)
+            stops = moved <= blocker.ahead_m + PACIFICA.front_length_m + cfg.blocked_margin_m
+            v = float(np.hypot(planner_input.ego_state[EgoIndex.VELOCITY_X],
+                               planner_input.ego_state[EgoIndex.VELOCITY_Y]))
+            crawling = cfg.stuck_speed_mps is not None and v < cfg.stuck_speed_mps
+            if static and (stops or crawling) and self.route_is_free(planner_input):
+                out.append(TriggerReason("blocked", blocker.ahead_m, cfg.blocked_within_m))
+        if cfg.progress_ratio_below is not None and state.free_m >= cfg.min_free_m \
+                and self.route_is_free(planner_input):
+            ratio = moved / state.free_m
+            if ratio < cfg.progress_ratio_below:
+                out.append(TriggerReason("low_progress", ratio, cfg.progress_ratio_below))
+        return out
+
     # ----------------------------------------------------------------------------- decision
 
     def decide(self, planner_input: PlannerInput, outcome: PDMOutcome | None) -> TriggerDecision:
@@ -229,6 +324,7 @@ class Trigger:
             reasons.extend(self.score_reasons(outcome.scores))
             if cfg.on_emergency_brake and outcome.scores.emergency_brake:
                 reasons.append(TriggerReason("emergency_brake", 1.0, 1.0))
+            reasons.extend(self.stall_reasons(planner_input, outcome))
         stuck_s = self.stuck_seconds(planner_input)
         if (cfg.stuck_speed_mps is not None and stuck_s >= cfg.stuck_time_s
                 and self.route_is_free(planner_input)):
@@ -246,7 +342,7 @@ class Trigger:
         names = decision.names
         if "emergency_brake" in names and candidate.scores.emergency_brake:
             return False
-        if "stuck" in names:
+        if "stuck" in names or "blocked" in names or "low_progress" in names:
             xy = candidate.trajectory.states[:, :2]
             if float(np.hypot(*(xy[-1] - xy[0]))) < 1.0:
                 return False
