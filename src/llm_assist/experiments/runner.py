@@ -379,6 +379,13 @@ def _ray_entry(payload: bytes, sys_path: list[str]) -> Iterator[Any]:
     yield pickle.dumps(row)
 
 
+#: Settings for a local Ray cluster started here (loopback only). A Ray worker process spends
+#: seconds of CPU importing Ray; on two busy cores it can miss the raylet's default 60 s
+#: registration window, after which the raylet gives up on the worker ("have not registered
+#: within the timeout") and the tasks never start.
+RAY_SYSTEM_CONFIG: dict[str, int] = {"worker_register_timeout_seconds": 600}
+
+
 @dataclass
 class _RayFlight:
     task: Task
@@ -420,7 +427,8 @@ class RayExecutor:
                              log_to_driver=False)
                 else:
                     ray.init(num_cpus=self.workers, include_dashboard=False,
-                             log_to_driver=False)
+                             log_to_driver=False, _node_ip_address="127.0.0.1",
+                             _system_config=dict(RAY_SYSTEM_CONFIG))
             started_here = True
         try:
             yield from self._run(ray, deque(tasks))

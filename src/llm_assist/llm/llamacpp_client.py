@@ -26,6 +26,7 @@ between tokens; the evaluation of one prompt batch cannot be interrupted.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import importlib.util
 import logging
@@ -34,6 +35,7 @@ import os
 import random
 import threading
 import time
+import weakref
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -331,6 +333,18 @@ class _Sampler:
             setattr(self, name, None)
 
 
+# Models still open at interpreter exit. llama-cpp-python frees them in ``Llama.__del__``, which
+# runs during module teardown when its ctypes bindings are already gone ("'NoneType' object is
+# not callable"); closing them in an atexit hook frees them while everything is still alive.
+_LIVE_CLIENTS: weakref.WeakSet[LlamaCppClient] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_live_clients() -> None:
+    for client in list(_LIVE_CLIENTS):
+        client.close()
+
+
 class LlamaCppClient(BaseLLMClient):
     """A GGUF model run in this process with llama.cpp.
 
@@ -386,6 +400,7 @@ class LlamaCppClient(BaseLLMClient):
             )
         except (ValueError, RuntimeError) as exc:
             raise LLMConfigError(f"cannot load GGUF model {path}: {exc}") from exc
+        _LIVE_CLIENTS.add(self)
         #: Seconds it took to load the model.
         self.load_time_s = time.perf_counter() - t0
         llm = self._llm
