@@ -53,6 +53,7 @@ TOUR: dict[str, list[str] | str] = {
         ["render", "<token>", "--out", "replay.gif", "--every", "15", "--dpi", "30"],
     "llm-assist llm check": ["llm", "check", "--backend", "scripted"],
     "llm-assist benchmark --list": ["benchmark", "--list"],
+    # The small stand-in for `main` is the docs' sample run (benchmarks/docs_samples.py).
     "llm-assist benchmark --config main --out runs/main":
         ["benchmark", "--config", "smoke", "--limit", "1", "--seeds", "0", "--workers", "1",
          "--no-progress", "--out", "runs/main"],
@@ -109,6 +110,14 @@ def test_the_readme_cli_tour(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     with open("replay.gif", "rb") as gif:
         assert gif.read(6) in (b"GIF87a", b"GIF89a")
     assert len(ResultsStore.open_existing("runs/main").read_table()) > 0
+    # docs/experiments.md shows this run's table (benchmarks/docs_samples.py writes it).
+    doc = (ROOT / "docs" / "experiments.md").read_text()
+    block = doc.split("<!-- sample:smoke:begin -->", 1)[1].split("<!-- sample:smoke:end -->")[0]
+    shown = [ln for ln in block.splitlines() if ln.startswith(("|", "**"))]
+    printed = outputs["llm-assist benchmark --config main --out runs/main"]
+    assert shown == [ln for ln in printed.splitlines() if ln.startswith(("|", "**"))], (
+        "docs/experiments.md's sample drifted: run benchmarks/docs_samples.py --write-doc "
+        "docs/experiments.md")
     assert Path("runs/main/report/report.html").exists()
 
     # `evaluate DIR` alone: the histories know their scenario (embedded / built-in token).
