@@ -48,3 +48,25 @@ def test_item_progress_prints_a_line_per_item_when_piped(
             done(name)
     lines = capsys.readouterr().out.splitlines()
     assert lines == ["generating 1/3 a", "generating 2/3 b", "generating 3/3 c"]
+
+
+def test_scenario_picture_is_cropped_with_legend_per_class_and_scale_bar() -> None:
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    from llm_assist.scenarios.builtin.suite import generate_scenario
+    from llm_assist.viz.draw import plot_scenario
+
+    s = generate_scenario("hard_cones_intruding_lane", 0, 0)
+    fig = plot_scenario(s)
+    ax = fig.axes[0]
+    legend = ax.get_legend()
+    assert legend is not None
+    names = {t.get_text() for t in legend.get_texts()}
+    assert {"ego", "vehicle", "static object"} <= names
+    assert any(isinstance(a, AnchoredSizeBar) for a in ax.artists)
+    assert ax.collections and any(c.get_offsets().shape[0] >= 5 for c in ax.collections
+                                  if hasattr(c, "get_offsets"))  # the cones' markers
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert (y1 - y0) < 0.5 * (x1 - x0)  # cropped to the road, not a square of empty map
+    plt.close(fig)

@@ -18,7 +18,14 @@ import numpy.typing as npt
 from llm_assist.core.geometry import box_corners
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.sim.history import SimulationHistory
-from llm_assist.viz.draw import COLORS, draw_map, draw_path
+from llm_assist.viz.draw import (
+    COLORS,
+    SMALL_OBJECT_M,
+    add_scale_bar,
+    draw_map,
+    draw_path,
+    object_legend_handles,
+)
 from llm_assist.world.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -132,6 +139,8 @@ def animate_history(
     ax.add_collection(tl_lines)
     objects = PolyCollection([], edgecolors="#333333", linewidths=0.5, zorder=6)
     ax.add_collection(objects)
+    markers = ax.scatter(np.zeros(0), np.zeros(0), s=16, marker="^", edgecolors="#333333",
+                         linewidths=0.5, zorder=6.4)  # small objects (cones) stay visible
     ego_patch = MplPolygon(np.zeros((4, 2)), closed=True, facecolor=COLORS["ego"],
                            edgecolor="#0b2a5c", linewidth=0.8, zorder=8)
     ax.add_patch(ego_patch)
@@ -152,7 +161,12 @@ def animate_history(
         reason_txt = side.text(0.0, 1.0, "", va="top", ha="left", family="monospace",
                                fontsize=6, wrap=True, transform=side.transAxes)
     title = ax.set_title("", fontsize=9, loc="left")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    seen = np.concatenate([history.observation(i).types
+                           for i in range(0, history.num_samples, step)])
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + object_legend_handles(seen), loc="upper right", fontsize=7,
+              framealpha=0.8)
+    add_scale_bar(ax, 2.0 * follow_m if follow_m is not None else view[2] - view[0])
     h = history
     t0 = int(h.time_us[0])
     frames = list(range(0, h.num_samples, step))
@@ -170,11 +184,15 @@ def animate_history(
         st = obs.states
         if len(obs):
             corners = box_corners(st[:, :3], st[:, AgentIndex.LENGTH], st[:, AgentIndex.WIDTH])
+            colors = [_TYPE_COLOR.get(ObjectType(int(t)), COLORS["static"]) for t in obs.types]
             objects.set_verts(list(corners))
-            objects.set_facecolor([_TYPE_COLOR.get(ObjectType(int(t)), COLORS["static"])
-                                    for t in obs.types])
+            objects.set_facecolor(colors)
+            small = np.maximum(st[:, AgentIndex.LENGTH], st[:, AgentIndex.WIDTH]) < SMALL_OBJECT_M
+            markers.set_offsets(st[small, :2])
+            markers.set_facecolor([c for c, k in zip(colors, small, strict=True) if k])
         else:
             objects.set_verts([])
+            markers.set_offsets(np.zeros((0, 2)))
         for tx in texts:
             tx.remove()
         texts.clear()
@@ -194,7 +212,7 @@ def animate_history(
                        f"t = {(int(h.time_us[i]) - t0) / 1e6:5.1f} s  ·  {speed:4.1f} m/s{err}")
         if reason_txt is not None:
             reason_txt.set_text(panel[i] if i < len(panel) and panel[i] else "")
-        return [ego_patch, driven, planned, objects, tl_lines, title, *texts]
+        return [ego_patch, driven, planned, objects, markers, tl_lines, title, *texts]
 
     anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,44 @@ _TYPE_COLOR = {
 }
 
 
+_CLASS_NAMES = {
+    ObjectType.VEHICLE: "vehicle",
+    ObjectType.PEDESTRIAN: "pedestrian",
+    ObjectType.BICYCLE: "bicycle",
+}
+SMALL_OBJECT_M = 1.5  # boxes under this size also get a marker: a 0.5 m cone is a speck
+_ACTION_RADIUS_M = 20.0  # objects this close to the driven path are kept in the view
+
+
+def object_class(object_type: int) -> str:
+    """Legend name of an object type (cones, barriers and the like are ``static object``)."""
+    try:
+        return _CLASS_NAMES.get(ObjectType(int(object_type)), "static object")
+    except ValueError:
+        return "static object"
+
+
+def object_legend_handles(types: npt.ArrayLike) -> list[Any]:
+    """One legend patch per object class present in ``types`` (an ``ObjectType`` array)."""
+    from matplotlib.patches import Patch
+
+    present = {object_class(int(t)) for t in np.asarray(types).ravel()}
+    colors = {object_class(int(t)): c for t, c in _TYPE_COLOR.items()}
+    return [Patch(facecolor=colors.get(name, COLORS["static"]), edgecolor="#333333",
+                  linewidth=0.5, label=name)
+            for name in ("vehicle", "pedestrian", "bicycle", "static object") if name in present]
+
+
+def add_scale_bar(ax: Axes, width_m: float) -> None:
+    """A scale bar in the lower right, a round length near a fifth of the view ``width_m``."""
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    length = next((x for x in (100.0, 50.0, 20.0, 10.0, 5.0) if x <= width_m / 5), 2.0)
+    ax.add_artist(AnchoredSizeBar(ax.transData, length, f"{length:g} m", "lower right",
+                                  pad=0.4, sep=3, frameon=True, size_vertical=width_m / 300,
+                                  color="#222222", fontproperties={"size": 7}))
+
+
 def _mpl() -> Any:
     import matplotlib
 
@@ -169,6 +207,11 @@ def draw_objects(ax: Axes, objects: Observation | tuple[Tracks, int], *,
     front = 0.5 * (corners[:, 0] + corners[:, 3])
     _lines(ax, [np.array([c, f]) for c, f in zip(st[:, :2], front, strict=True)],
            colors="#333333", linewidths=0.5, zorder=6.5)
+    small = np.maximum(st[:, AgentIndex.LENGTH], st[:, AgentIndex.WIDTH]) < SMALL_OBJECT_M
+    if small.any():  # visible at any zoom: a marker of fixed size on top of the true box
+        ax.scatter(st[small, 0], st[small, 1], s=16, marker="^",
+                   c=[c for c, k in zip(colors, small, strict=True) if k],
+                   edgecolors="#333333", linewidths=0.5, zorder=6.4)
     if velocity:
         v = st[:, [AgentIndex.VELOCITY_X, AgentIndex.VELOCITY_Y]]
         moving = np.hypot(v[:, 0], v[:, 1]) > 0.3
@@ -204,10 +247,13 @@ def draw_path(ax: Axes, xy: npt.ArrayLike, *, color: str = COLORS["expert"], lab
 
 
 def scenario_bounds(scenario: Scenario, margin_m: float = 25.0, min_size_m: float = 70.0,
-                    max_aspect: float = 2.5) -> tuple[float, float, float, float]:
-    """A view around the expert's driven path (at least ``min_size_m`` on each side, at most
-    ``max_aspect`` times wider than high or vice versa)."""
+                    max_aspect: float = 2.5, extra_xy: npt.ArrayLike | None = None
+                    ) -> tuple[float, float, float, float]:
+    """A view around the expert's driven path and the points ``extra_xy`` (at least
+    ``min_size_m`` on each side, at most ``max_aspect`` times wider than high or vice versa)."""
     xy = scenario.ego_states[:, :2]
+    if extra_xy is not None:
+        xy = np.vstack([xy, np.asarray(extra_xy, dtype=np.float64).reshape(-1, 2)])
     lo, hi = xy.min(0) - margin_m, xy.max(0) + margin_m
     centre = 0.5 * (lo + hi)
     size = np.maximum(hi - lo, min_size_m)
@@ -241,7 +287,14 @@ def plot_scenario(
     """
     plt = _mpl()
     k = scenario.index(iteration)
-    view = bounds or scenario_bounds(scenario)
+    obs = scenario.tracks.observation(k)
+    if bounds is None:  # crop to the action: the driven path and the objects close to it
+        path = scenario.ego_states[scenario.num_history:, :2]
+        near = [xy for xy in obs.states[:, :2]
+                if np.min(np.hypot(*(path - xy).T)) < _ACTION_RADIUS_M] if len(obs) else []
+        bounds = scenario_bounds(scenario, margin_m=12.0, min_size_m=40.0, max_aspect=5.0,
+                                 extra_xy=np.array(near).reshape(-1, 2))
+    view = bounds
     aspect = (view[2] - view[0]) / max(view[3] - view[1], 1e-6)
     width_in = 9.0 if aspect >= 1 else max(9.0 * aspect, 4.5)
     height_in = max(min(width_in / aspect, 9.0), 3.5)
@@ -264,7 +317,10 @@ def plot_scenario(
     if isinstance(desc, str):
         ax.text(0.01, 0.01, desc, transform=ax.transAxes, fontsize=7, va="bottom",
                 bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none"})
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.7)
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + object_legend_handles(obs.types), loc="upper left",
+              bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.9)  # beside, not over, the scene
+    add_scale_bar(ax, view[2] - view[0])
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.tick_params(labelsize=7)
