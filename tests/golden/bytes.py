@@ -5,8 +5,9 @@ artefacts in ``hashes.json``; ``test_byte_identity`` regenerates them and compar
 that is meant to be behaviour-free must leave every hash as it was; a deliberate change of an
 output format re-records the hashes in the same commit and says why.
 
-Histories store wall times (``planner_runtime_s`` and the ``timing`` summary in the metadata);
-those are zeroed before hashing because they differ between runs by design.
+Histories store wall times (``planner_runtime_s``, the ``timing`` summary in the metadata and the
+LLM latencies in the planner reports); those are zeroed before hashing because they differ
+between runs by design.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import hashlib
 import json
 import sys
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -40,21 +42,47 @@ RUNS = (
     ("hard_stopped_vehicle_blocking_lane", "pdm_closed", "reactive"),
     ("stopping_with_lead", "log_replay", "nonreactive"),
     ("near_multiple_vehicles", "log_replay", "reactive"),
+    ("hard_stopped_vehicle_blocking_lane", "llm_assist_par", "nonreactive"),
+    ("hard_stopped_vehicle_blocking_lane", "llm_assist_unc", "reactive"),
+    ("hard_stopped_vehicle_blocking_lane", "search_assist", "nonreactive"),
 )
-"""(scenario type, planner, simulation mode) of each recorded history."""
+"""(scenario type, planner, simulation mode) of each recorded history; the LLM planners use
+the deterministic ``scripted`` LLM; ``search_assist`` scores extra trajectories without one."""
+
+ALWAYS = {"trigger": {"always": True}, "max_queries": 2}
+"""Assist configuration of the recorded runs: the LLM (or search) steps in at every step."""
+
+PLANNER_ARGS: dict[str, dict[str, Any]] = {
+    "llm_assist_par": {"llm": "scripted", "config": {**ALWAYS, "comparison": "joint"}},
+    "llm_assist_unc": {"llm": "scripted", "config": ALWAYS},
+    "search_assist": {"config": {**ALWAYS, "comparison": "joint"}},
+}
 
 
 def _sha(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+WALL_TIME_KEYS = frozenset({"llm_time_s", "latency_s"})
+"""Report fields that hold measured wall time."""
+
+
+def _zero_wall_times(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: 0.0 if k in WALL_TIME_KEYS else _zero_wall_times(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_zero_wall_times(v) for v in value]
+    return value
+
+
 def _without_wall_times(history: Any) -> Any:
-    """The history with its wall-clock fields (runtimes, timing summary) set to zero."""
+    """The history with its wall-clock fields (runtimes, timing summary, LLM latencies) zero."""
     metadata = dict(history.metadata)
     if "timing" in metadata:
         metadata["timing"] = {k: 0.0 for k in metadata["timing"]}
     return replace(history, planner_runtime_s=np.zeros_like(history.planner_runtime_s),
-                   metadata=metadata)
+                   metadata=metadata,
+                   planner_reports=tuple(_zero_wall_times(r) for r in history.planner_reports))
 
 
 def compute() -> dict[str, str]:
@@ -74,7 +102,8 @@ def compute() -> dict[str, str]:
         out[f"scenario/{t}"] = _sha(scenario_to_bytes(scn))
     for t, planner, mode in RUNS:
         scn = scenarios[t]
-        result = Simulator(scn, make_planner(planner), preset(mode)).run()
+        made = make_planner(planner, **PLANNER_ARGS.get(planner, {}))
+        result = Simulator(scn, made, preset(mode)).run()
         hist = _without_wall_times(result.history)
         out[f"history/{t}/{planner}/{mode}"] = _sha(history_to_bytes(hist, scn))
         evaluation = evaluate_history(hist, scn)

@@ -92,13 +92,13 @@ def list_cmd(
 
 
 def _list_suite(suite: str, per_type: int) -> None:
-    from llm_assist.scenarios.builtin.suite import _generators, suite_types
+    from llm_assist.scenarios.builtin.suite import suite_generators, suite_types
 
     try:
         names = suite_types(suite)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    gens = _generators(suite)
+    gens = suite_generators(suite)
     typer.echo(f"{'type':56s} {'count':>5s}  description")
     for name in names:
         doc = " ".join((gens[name].__doc__ or "").split()).split(". ")[0].rstrip(".")

@@ -86,7 +86,8 @@ def _check_suite(suite: str) -> None:
         raise ValueError(f"unknown built-in suite {suite!r}; choose from {', '.join(SUITES)}")
 
 
-def _generators(suite: str) -> dict[str, _types.Generator]:
+def suite_generators(suite: str) -> dict[str, _types.Generator]:
+    """The generators of one built-in suite (``easy``, ``val14`` or ``interplan``) by type."""
     if suite == "val14":
         return _val14.GENERATORS
     if suite == "interplan":
@@ -131,7 +132,7 @@ def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0,
         GenerationError: Every attempt was rejected.
     """
     _check_suite(suite)
-    generators = _generators(suite)
+    generators = suite_generators(suite)
     if scenario_type not in generators:
         raise ValueError(f"unknown built-in scenario type {scenario_type!r} in suite {suite!r}; "
                          f"choose from {', '.join(suite_types(suite))}")
