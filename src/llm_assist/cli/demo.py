@@ -14,20 +14,23 @@ from typing import Annotated
 import typer
 
 DEMO_TYPES: tuple[str, ...] = (
-    "following_lane_with_lead",
-    "stopping_with_lead",
-    "starting_left_turn",
-    "waiting_for_pedestrian_to_cross",
     "hard_cones_intruding_lane",
     "hard_stopped_vehicle_blocking_lane",
+    "hard_sharp_turn_too_fast",
     "hard_pedestrian_stepping_out",
-    "hard_lane_end_early_merge",
+    "following_lane_with_lead",
+    "starting_left_turn",
 )
-"""Four standard Val14 types and four long-tail ones, one scenario each by default."""
+"""Four long-tail types where PDM-Closed fails and the triggers fire, and two Val14 types
+where it should not call the LLM much; one scenario each by default."""
 
 
-def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 4):  # type: ignore[no-untyped-def]
-    """The demo experiment: non-reactive, PDM-Closed and PAR, ``per_type`` scenarios per type."""
+def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # type: ignore[no-untyped-def]
+                threads: int | None = None, timeout_s: float = 30.0):
+    """The demo experiment: non-reactive PDM-Closed, PAR and the search-assist control.
+
+    ``llm="solver"`` uses the scripted solver (:mod:`llm_assist.planners.assist.solver`).
+    """
     from llm_assist.experiments.config import (
         ExperimentConfig,
         LLMSpec,
@@ -36,21 +39,26 @@ def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 4):  # 
         TableSpec,
     )
 
+    par_params: dict[str, object] = {"config": {"max_queries": queries, "timeout_s": timeout_s}}
+    if llm == "solver":
+        par_params["llm"] = "solver"
+    overrides = {"n_threads": threads} if threads is not None and llm == "embedded" else {}
     return ExperimentConfig(
         name="demo",
-        description="PDM-Closed vs LLM-Assist (PAR) with the embedded local model on a built-in "
-                    "subset (non-reactive).",
+        description="PDM-Closed vs LLM-Assist (PAR) and the search-assist control on built-in "
+                    "scenarios where PDM-Closed stalls (non-reactive).",
         planners=(
             PlannerSpec("pdm_closed", label="PDM-Closed"),
-            PlannerSpec("llm_assist_par", label="LLM-Assist PAR",
-                        params={"config": {"max_queries": queries}}),
+            PlannerSpec("llm_assist_par", label="LLM-Assist PAR", params=par_params),
+            PlannerSpec("search_assist", label="Search-assist",
+                        params={"preset": "improved", "config": {"search": "schedule"}}),
         ),
         modes=("nonreactive",),
         scenarios=(ScenarioSetSpec(kind="builtin", subset="all", per_type=per_type,
                                    types=DEMO_TYPES),),
-        llm=LLMSpec(preset=llm),
-        table=TableSpec("PDM-Closed vs LLM-Assist (PAR), built-in subset, non-reactive",
-                        "Method", baseline="PDM-Closed"),
+        llm=LLMSpec(preset="scripted" if llm == "solver" else llm, overrides=overrides),
+        table=TableSpec("PDM-Closed vs LLM-Assist (PAR) and search-assist, built-in subset, "
+                        "non-reactive", "Method", baseline="PDM-Closed"),
     )
 
 
@@ -58,10 +66,13 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Results folder (re-run to resume).")
                    ] = Path("runs/demo"),
     per_type: Annotated[int, typer.Option("--per-type", min=1, help="Scenarios per type.")] = 1,
-    llm: Annotated[str, typer.Option(help="LLM preset (embedded, scripted, openai, ...).")
-                   ] = "embedded",
+    llm: Annotated[str, typer.Option(help="LLM preset (embedded, scripted, solver, openai, "
+                                          "...).")] = "embedded",
     queries: Annotated[int, typer.Option(min=1, max=8, help="LLM queries per triggered step.")
-                       ] = 4,
+                       ] = 1,
+    threads: Annotated[int | None, typer.Option(min=1, help="llama.cpp threads (embedded).")
+                       ] = None,
+    timeout: Annotated[float, typer.Option(min=0.1, help="Seconds per LLM request.")] = 30.0,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel workers.")] = None,
 ) -> None:
     """Run the main job and print the paper-style table (Score, Collisions, TTC, ... x100)."""
@@ -71,10 +82,21 @@ def demo(
     from llm_assist.experiments.runner import run_experiment
 
     console = Console()
-    console.print(f"[bold]llm-assist demo[/]: PDM-Closed vs LLM-Assist (PAR, {llm} LLM) on "
-                  f"{per_type * len(DEMO_TYPES)} built-in scenarios → {out}", highlight=False)
-    summary = run_experiment(demo_config(per_type, llm, queries), out, workers=workers,
-                             progress=True)
+    n = per_type * len(DEMO_TYPES)
+    console.print(f"[bold]llm-assist demo[/]: PDM-Closed vs LLM-Assist (PAR, {llm} LLM) and "
+                  f"search-assist on {n} built-in scenarios → {out}", highlight=False)
+    done = [0]
+
+    def line(row) -> None:  # type: ignore[no-untyped-def]
+        done[0] += 1
+        score = "–" if row.score is None else f"{100 * row.score:.1f}"
+        calls = f", {row.runtime.llm_steps} calls" if row.runtime.llm_steps else ""
+        console.print(f"[{done[0]}/{3 * n}] {row.planner[:14]:<14} {row.scenario_type[:30]:<30}"
+                      f" {score:>5} ({row.wall_time_s:.0f} s{calls})", highlight=False,
+                      soft_wrap=True)
+
+    summary = run_experiment(demo_config(per_type, llm, queries, threads, timeout), out,
+                             workers=workers, progress=False, on_row=line)
     print_results(out, console=console)
     console.print(f"{summary.ran} run, {summary.skipped} already done, "
                   f"{summary.errors + summary.timeouts + summary.crashed} failed in "

@@ -152,13 +152,18 @@ class ParameterSearchMixin(AssistPlannerBase):
         self._report["held"] = {"args": {k: list(v) if isinstance(v, tuple) else v
                                          for k, v in self._held.items()},
                                 "step": self._held_steps, "score": cand.score}
-        self._report["chosen_source"] = "held"
+        if self._held:
+            self._report["chosen_source"] = "held"
         return cand
 
     def hold(self, chosen: Candidate) -> None:
-        """Start holding a chosen parameter set (when the config persists choices)."""
-        if self.config.persist != "step" and chosen.source != "pdm" and chosen.args:
-            self._held, self._held_steps = dict(chosen.args), 0
+        """Start holding a call's choice (when the config persists choices). A call that kept
+        PDM's parameters holds those, so a stall the LLM cannot solve is not asked about on
+        every step."""
+        if self.config.persist == "step":
+            return
+        self._held = dict(chosen.args) if chosen.source != "pdm" and chosen.args else {}
+        self._held_steps = 0
 
     def pdm_step(self, planner_input: PlannerInput) -> tuple[PDMOutcome, TriggerDecision,
                                                               Candidate]:
