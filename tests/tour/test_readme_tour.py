@@ -41,6 +41,8 @@ TOUR: dict[str, list[str] | str] = {
     "llm-assist simulate --planner pdm_closed --scenarios builtin":
         ["simulate", "--planner", "pdm_closed", "--scenarios", "builtin", "--mode",
          "nonreactive", "--limit", "3", "--out", "runs/pdm"],
+    "llm-assist evaluate runs/pdm --out runs/pdm/eval": ["evaluate", "runs/pdm", "--out",
+                                                         "runs/pdm/eval"],
     "llm-assist scenarios generate --per-type 1 --out scn1/":
         ["scenarios", "generate", "--per-type", "1", "--types", TWO_TYPES, "--no-hard",
          "--out", "scn1"],
@@ -119,9 +121,5 @@ def test_the_readme_cli_tour(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         "docs/experiments.md's sample drifted: run benchmarks/docs_samples.py --write-doc "
         "docs/experiments.md")
     assert Path("runs/main/report/report.html").exists()
-
     # `evaluate DIR` alone: the histories know their scenario (embedded / built-in token).
-    res = runner.invoke(app, ["evaluate", "runs/pdm", "--out", "runs/pdm/eval"])
-    assert res.exit_code == 0, res.output
-    assert "3 evaluated, 0 skipped" in res.output
-    _whole_tables(res.output)
+    assert "3 evaluated, 0 skipped" in outputs["llm-assist evaluate runs/pdm --out runs/pdm/eval"]
