@@ -14,6 +14,8 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.core.jit import compiled_enabled
+from llm_assist.planners.pdm.kernels import drivable as kernels
 from llm_assist.world.map import Layer, Map
 
 FloatArray = npt.NDArray[np.float64]
@@ -77,6 +79,14 @@ class _PolygonRaster:
 
     def contains(self, x: FloatArray, y: FloatArray, prepared: shapely.Polygon) -> BoolArray:
         """Strict containment of points (exact)."""
+        if compiled_enabled():
+            st = kernels.raster_states(x, y, self.ox, self.oy, self.cell, self.nx, self.ny,
+                                       self.state)
+            out = st == 1
+            edge = np.flatnonzero(st == 2)
+            if len(edge):
+                out[edge] = shapely.contains_xy(prepared, x[edge], y[edge])
+            return out
         ix = np.floor((x - self.ox) / self.cell).astype(np.intp)
         iy = np.floor((y - self.oy) / self.cell).astype(np.intp)
         ok = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
@@ -164,9 +174,12 @@ class DrivableAreaMap:
             k0 = int(np.clip((b[p, 0] - lo_x) // width, 0, 4095))
             k1 = int(np.clip((b[p, 2] - lo_x) // width, 0, 4095))
             cand = order[starts[k0]:starts[k1 + 1]]
-            xc, yc = x[cand], y[cand]
-            sel = (xc >= b[p, 0]) & (xc <= b[p, 2]) & (yc >= b[p, 1]) & (yc <= b[p, 3])
-            cand = cand[sel]
+            if compiled_enabled():
+                cand = kernels.points_in_bounds(x, y, cand, *b[p].tolist())
+            else:
+                xc, yc = x[cand], y[cand]
+                sel = (xc >= b[p, 0]) & (xc <= b[p, 2]) & (yc >= b[p, 1]) & (yc <= b[p, 3])
+                cand = cand[sel]
             if len(cand) == 0:
                 continue
             if len(cand) >= RASTER_MIN_POINTS:
