@@ -166,3 +166,24 @@ def test_path_projection_kernel_equals_numpy() -> None:
         ref = path.project_with_distance(pts)
     np.testing.assert_array_equal(fast[0], ref[0])
     np.testing.assert_array_equal(fast[1], ref[1])
+
+
+def test_drivable_containment_kernels_equal_numpy() -> None:
+    import shapely
+
+    from llm_assist.planners.pdm.drivable import RASTER_MIN_POINTS, DrivableAreaMap
+
+    polys = np.empty(3, object)
+    polys[:] = [shapely.Polygon([(0, 0), (40, 2), (38, 9), (1, 7)]),
+                shapely.Point(20, 5).buffer(6.0),
+                shapely.box(30, -5, 60, 4)]
+    area = DrivableAreaMap(("a", "b", "c"), polys, np.asarray(shapely.bounds(polys)))
+    rng = np.random.default_rng(7)
+    pts = rng.uniform([-5, -8], [65, 12], (RASTER_MIN_POINTS + 5000, 2))
+    pts[:50] = [0.0, 0.0]  # on a vertex
+    fast = area.containment(pts)
+    with numpy_reference():
+        ref = area.containment(pts)
+    assert [p for p, _ in fast] == [p for p, _ in ref] == [0, 1, 2]
+    for (_, a), (_, b) in zip(fast, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
