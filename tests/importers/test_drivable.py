@@ -67,3 +67,17 @@ def test_ego_is_the_logged_vehicle(name: str, size: tuple[float, float]) -> None
     way round although ScenarioNet's nuScenes export swaps them."""
     s = imported(shared_data_dir("scenarionet") / f"{name}.pkl.gz")[0][0]
     assert (round(s.vehicle.length_m, 2), round(s.vehicle.width_m, 2)) == size
+
+
+def test_kerb_fill_reaches_the_kerb_where_there_is_one() -> None:
+    from llm_assist.scenarios.importers.drivable import kerb_fill
+
+    lane = shapely.box(0, 0, 100, 4)
+    kerb = np.array([[20.0, -1.5], [60.0, -1.5]])  # 1.5 m below the lane, x in [20, 60]
+    far_kerb = np.array([[0.0, 8.0], [100.0, 8.0]])  # 4 m above: beyond max_edge_gap_m
+    added = shapely.union_all(kerb_fill(lane, [kerb, far_kerb]))
+    assert added.contains(shapely.Point(40, -0.75))  # between the lane and the kerb
+    assert not added.intersects(shapely.box(0, 4.1, 100, 10))  # nothing towards the far kerb
+    assert not added.intersects(shapely.box(0, -3, 18, 0))  # nor where no kerb is
+    assert added.area == pytest.approx(40 * 1.5, rel=0.1)
+    assert added.bounds[1] >= -1.5 - 1e-6  # it stops at the kerb

@@ -488,7 +488,9 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
     except ValueError as exc:
         raise _Bad(f"map: {exc}") from None
 
-    scn_map = complete_drivable_area(graph.map, _boundary_rings(data, dataset, cfg), cfg.drivable)
+    scn_map = complete_drivable_area(
+        graph.map, _polylines(data, cfg.drivable.types_for(dataset)), cfg.drivable,
+        edges=_polylines(data, cfg.drivable.edge_types))
     ego_key, ego_xy, ego_h, ego_box = _ego_log(data, n)
     vehicle = cfg.vehicle or vehicle_from_logged_box(*ego_box, name=f"{dataset}-ego")
     at_center = cfg.ego_at_center if cfg.ego_at_center is not None else (
@@ -567,13 +569,12 @@ def _convert(data: Mapping[str, Any], cfg: ScenarioNetConfig, source: str) -> li
     return out
 
 
-def _boundary_rings(data: Mapping[str, Any], dataset: str, cfg: ScenarioNetConfig
-                    ) -> list[FloatArray]:
-    """Polylines of the features that outline the drivable area in this dataset."""
-    types = set(cfg.drivable.types_for(dataset))
+def _polylines(data: Mapping[str, Any], types: Sequence[str]) -> list[FloatArray]:
+    """``(N, 2)`` polylines of the map features of the given types."""
+    wanted = set(types)
     rings = []
     for feat in data["map_features"].values():
-        if isinstance(feat, Mapping) and str(feat.get("type", "")) in types:
+        if isinstance(feat, Mapping) and str(feat.get("type", "")) in wanted:
             try:
                 xy = np.asarray(feat.get("polyline"), dtype=np.float64)
             except (TypeError, ValueError):
