@@ -21,10 +21,8 @@ from tests.architecture.graph import (
 
 MODULES = modules()
 
-KNOWN_PRIVATE_ACCESS: frozenset[tuple[str, str]] = frozenset(
-    ("llm_assist.planners.assist.pdm_backend", a)
-    for a in ("_map", "_route", "_centerline", "_collided", "_drivable_cache"))
-"""``(module, attribute)`` pairs still to be removed (LLM-Assist reading PDM internals)."""
+KNOWN_PRIVATE_ACCESS: frozenset[tuple[str, str]] = frozenset()
+"""``(module, attribute)`` pairs still to be removed (none left)."""
 
 
 def _layer(mod: Module) -> int:

@@ -147,50 +147,17 @@ class PDMClosedBackend:
         proposal's reference; the scorer then rates PDM's proposals and all of them in one
         evaluation, so progress is normalised jointly.
         """
-        from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
-        from llm_assist.planners.pdm.drivable import build_drivable_area_map
-        from llm_assist.planners.pdm.observation import build_forecast, overlapping_tokens
-        from llm_assist.planners.pdm.scorer import score
-        from llm_assist.planners.pdm.simulation import simulate_proposals
-
         pl = self.planner
         last = pl.last_result
         if last is None:
             raise RuntimeError("score_trajectories needs a planned step first")
-        try:
-            scene_map = pl._map
-            route = pl._route
-            centerline = pl._centerline
-            collided = pl._collided
-            cache = pl._drivable_cache
-        except AttributeError as exc:  # pragma: no cover - guards an internal API change
-            raise RuntimeError(f"PDMClosedPlanner internals changed: {exc}") from exc
-        if scene_map is None or route is None or centerline is None:
-            raise RuntimeError("PDM-Closed has not planned this scenario yet")
         if not trajectories:
             return []
         cfg = pl.config
-        quirks = cfg.quirks
-        v = cfg.vehicle
-        dt = cfg.sampling.dt_s
-        grid = dt * np.arange(cfg.sampling.proposal_num_poses + 1)
+        grid = cfg.sampling.dt_s * np.arange(cfg.sampling.proposal_num_poses + 1)
         refs = np.stack([_reference(t, planner_input.now_us, grid) for t in trajectories])
-        ego = np.asarray(planner_input.ego_state, np.float64)
-        simulated = simulate_proposals(refs, ego, dt, v.wheel_base_m, cfg.tracker, cfg.bicycle,
-                                       reference_jerk_band=quirks.reference_jerk_band)
-        center, corners = box_corners_from_rear_axle(ego[:3], v.rear_axle_to_center_m,
-                                                     v.half_length_m, v.half_width_m)
-        drivable = build_drivable_area_map(scene_map, float(center[0]), float(center[1]),
-                                           cfg.observation.map_radius_m, cache)
-        prior = set(collided) if quirks.persistent_ignore_lists else set()
-        forecast = build_forecast(planner_input.observation, center, planner_input.traffic_lights,
-                                  route.lane_ids, scene_map, prior, cfg.observation, cfg.sampling)
-        ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
         n_pdm = len(last.simulated)
-        states = np.concatenate([last.simulated, simulated], axis=0)
-        joint = score(states, forecast, ignored, drivable, route.lane_id_set, centerline[2],
-                      scene_map, v, cfg.scorer, dt, yaw_default_window=quirks.yaw_default_window,
-                      progress_clip_negative=quirks.progress_clip_negative)
+        joint = pl.score_references(last, refs)
         total = np.asarray(joint.total, np.float64)
         metrics = _metrics(joint)
         pdm_best = float(total[:n_pdm].max()) if n_pdm else 0.0

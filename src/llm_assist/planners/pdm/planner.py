@@ -30,7 +30,7 @@ from llm_assist.planners.pdm.brake import BrakeDecision, brake_trajectory, check
 from llm_assist.planners.pdm.config import FAITHFUL, PDMClosedConfig
 from llm_assist.planners.pdm.drivable import DrivableAreaMap, build_drivable_area_map
 from llm_assist.planners.pdm.idm import IDMPolicySet
-from llm_assist.planners.pdm.observation import build_forecast, overlapping_tokens
+from llm_assist.planners.pdm.observation import Forecast, build_forecast, overlapping_tokens
 from llm_assist.planners.pdm.params import IDM_PARAM_NAMES, PDMParams
 from llm_assist.planners.pdm.paths import PDMPath
 from llm_assist.planners.pdm.proposals import ProposalGenerator, ProposalSet
@@ -91,6 +91,29 @@ class ProposalTable:
 
 
 @dataclass(frozen=True, eq=False)
+class PDMStepContext:
+    """The frozen scene of one PDM step: what its proposals were simulated from and scored on.
+
+    Attributes:
+        ego_state: ``(11,)`` ego state of the step (``EgoIndex``, rear axle).
+        forecast: Observed objects and their constant-velocity forecast.
+        ignored: Tokens the collision and TTC checks skip (collided ids).
+        drivable: Drivable-area map around the ego.
+        route_lane_ids: On-route lanes and connectors.
+        centerline: The centerline progress is measured on.
+        scene_map: The scenario map.
+    """
+
+    ego_state: FloatArray
+    forecast: Forecast
+    ignored: frozenset[str]
+    drivable: DrivableAreaMap
+    route_lane_ids: frozenset[str]
+    centerline: PDMPath
+    scene_map: Map
+
+
+@dataclass(frozen=True, eq=False)
 class PDMStepResult:
     """Everything PDM-Closed decided at one step.
 
@@ -111,6 +134,8 @@ class PDMStepResult:
         iteration: The planner's own iteration counter at this step.
         timings_s: Wall time per stage [s] (``route``, ``observation``, ``paths``,
             ``proposals``, ``simulation``, ``scoring``, ``output``).
+        context: The step's frozen scene (for scoring more trajectories against it with
+            :meth:`PDMClosedPlanner.score_references`).
     """
 
     trajectory: Trajectory
@@ -128,6 +153,7 @@ class PDMStepResult:
     speed_limit_mps: float | None
     iteration: int
     timings_s: Mapping[str, float]
+    context: PDMStepContext | None = None
 
     @property
     def emergency_brake(self) -> bool:
@@ -325,6 +351,36 @@ class PDMClosedPlanner(Planner):
         offsets = tuple(dict.fromkeys(float(o) for o in lateral_offsets if float(o) != 0.0))
         return self._run(planner_input, offsets, policies, emergency_brake, None, commit=False)
 
+    def score_references(self, result: PDMStepResult, references: FloatArray) -> Scores:
+        """Score more trajectories beside a step's proposals, against that step's scene.
+
+        Each reference is tracked by PDM's LQR + bicycle simulation like a proposal's; the
+        scorer then rates the step's proposals and the references in one evaluation (so
+        progress is normalised jointly): rows ``[:N]`` are the proposals, ``[N:]`` the
+        references.
+
+        Args:
+            result: A step of this planner (``result.context`` is its scene).
+            references: ``(K, T + 1, >= 3)`` reference poses on the proposal time grid.
+
+        Raises:
+            ValueError: ``result`` carries no context.
+        """
+        ctx = result.context
+        if ctx is None:
+            raise ValueError("this step result carries no scene context")
+        cfg = self.config
+        quirks = cfg.quirks
+        dt = cfg.sampling.dt_s
+        simulated = simulate_proposals(references, ctx.ego_state, dt, cfg.vehicle.wheel_base_m,
+                                       cfg.tracker, cfg.bicycle,
+                                       reference_jerk_band=quirks.reference_jerk_band)
+        states = np.concatenate([result.simulated, simulated], axis=0)
+        return score(states, ctx.forecast, ctx.ignored, ctx.drivable, ctx.route_lane_ids,
+                     ctx.centerline, ctx.scene_map, cfg.vehicle, cfg.scorer, dt,
+                     yaw_default_window=quirks.yaw_default_window,
+                     progress_clip_negative=quirks.progress_clip_negative)
+
     # ----------------------------------------------------------------------------- pipeline
     def _run(
         self,
@@ -442,6 +498,8 @@ class PDMClosedPlanner(Planner):
                 speed_limit_mps=lane.speed_limit_mps,
                 iteration=self._iteration,
                 timings_s=clock.laps,
+                context=PDMStepContext(ego.copy(), forecast, ignored, drivable,
+                                       route.lane_id_set, center_path, scene_map),
             )
             if commit:
                 self._iteration += 1
