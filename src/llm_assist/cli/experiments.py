@@ -72,8 +72,8 @@ def _import_opt_in(allowed: bool) -> Iterator[None]:
 
 def _run(config: str, out: Path, *, backend: str | None, address: str | None,
          workers: int | None, llm: str | None, seeds: str | None, per_type: int | None,
-         limit: int | None, timeout: float | None, retry_failed: bool, progress: bool
-         ) -> RunSummary:
+         limit: int | None, timeout: float | None, retry_failed: bool, progress: bool,
+         llm_settings: dict[str, Any] | None = None) -> RunSummary:
     """Resolve the config and its command-line overrides, then run it."""
     from llm_assist.experiments.config import ConfigError, LLMSpec
     from llm_assist.experiments.runner import run_experiment
@@ -82,9 +82,11 @@ def _run(config: str, out: Path, *, backend: str | None, address: str | None,
     try:
         cfg = _resolve_config(config)
         changes: dict[str, Any] = {}
-        if llm is not None:
-            changes["llm"] = LLMSpec(preset=llm, overrides={}, cache_mode=cfg.llm.cache_mode,
-                                     cache_path=cfg.llm.cache_path)
+        if llm is not None or llm_settings:
+            base = {} if llm is not None else dict(cfg.llm.overrides)
+            changes["llm"] = LLMSpec(preset=llm or cfg.llm.preset,
+                                     overrides={**base, **(llm_settings or {})},
+                                     cache_mode=cfg.llm.cache_mode, cache_path=cfg.llm.cache_path)
         if seeds is not None:
             try:
                 changes["seeds"] = tuple(int(s) for s in seeds.split(",") if s.strip())
@@ -127,6 +129,12 @@ def benchmark(
                                                 "(default: CPU count).")] = None,
     llm: Annotated[str | None, typer.Option(help="LLM preset for the LLM planners "
                                             "(embedded, scripted, openai, ...).")] = None,
+    llm_threads: Annotated[int | None, typer.Option(min=1, help="llama.cpp threads of the "
+                                                    "embedded model.")] = None,
+    llm_batch: Annotated[int | None, typer.Option(min=1, help="llama.cpp prompt batch "
+                                                  "[tokens].")] = None,
+    llm_ctx: Annotated[int | None, typer.Option(min=256, help="llama.cpp context [tokens].")
+                       ] = None,
     seeds: Annotated[str | None, typer.Option(help="Run seeds, e.g. 0,1,2.")] = None,
     per_type: Annotated[int | None, typer.Option("--per-type", min=1, help="Built-in "
                                                  "scenarios per type.")] = None,
@@ -161,7 +169,10 @@ def benchmark(
     with _import_opt_in(allow_import):
         summary = _run(config, out, backend=backend, address=address, workers=workers, llm=llm,
                        seeds=seeds, per_type=per_type, limit=limit, timeout=timeout,
-                       retry_failed=retry_failed, progress=progress)
+                       retry_failed=retry_failed, progress=progress,
+                       llm_settings={k: v for k, v in (("n_threads", llm_threads),
+                                                       ("n_batch", llm_batch),
+                                                       ("n_ctx", llm_ctx)) if v is not None})
     print_results(out, console=console)
     failed = summary.errors + summary.timeouts + summary.crashed
     console.print(f"{summary.ran} run, {summary.skipped} already done, {failed} failed "
