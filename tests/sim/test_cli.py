@@ -171,6 +171,8 @@ def test_builtin_limit_builds_only_what_runs_and_spreads_over_types(
 
 
 def test_spread_takes_types_round_robin() -> None:
+    from llm_assist.experiments.tasks import spread_over_types
+
     items = [("a", 0), ("a", 1), ("a", 2), ("b", 0), ("b", 1), ("c", 0)]
-    assert cli._spread(items, lambda x: x[0], 4) == [("a", 0), ("b", 0), ("c", 0), ("a", 1)]
-    assert cli._spread(items, lambda x: x[0], None) == items
+    assert spread_over_types(items, lambda x: x[0], 4) == [("a", 0), ("b", 0), ("c", 0), ("a", 1)]
+    assert spread_over_types(items, lambda x: x[0], None) == items

@@ -138,7 +138,8 @@ def benchmark(
     seeds: Annotated[str | None, typer.Option(help="Run seeds, e.g. 0,1,2.")] = None,
     per_type: Annotated[int | None, typer.Option("--per-type", min=1, help="Built-in "
                                                  "scenarios per type.")] = None,
-    limit: Annotated[int | None, typer.Option(min=1, help="At most N scenarios per set.")
+    limit: Annotated[int | None, typer.Option(min=1, help="At most N scenarios per set, taken "
+                                            "round-robin over the types.")
                      ] = None,
     timeout: Annotated[float | None, typer.Option(help="Per-scenario timeout [s].")] = None,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed tasks "

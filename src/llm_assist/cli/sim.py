@@ -11,12 +11,10 @@ commands only.
 
 from __future__ import annotations
 
-import itertools
 import json
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import typer
 
@@ -25,8 +23,6 @@ from llm_assist.core.jsonio import to_json_data, write_json
 from llm_assist.sim.config import ControllerKind, SimMode, preset
 
 _FILE_FORMAT = "llm-assist-simulation-summary"
-
-T = TypeVar("T")
 
 
 def _parse_params(values: list[str]) -> dict[str, Any]:
@@ -43,18 +39,6 @@ def _parse_params(values: list[str]) -> dict[str, Any]:
     return out
 
 
-def _spread(items: list[T], kind: Callable[[T], str], limit: int | None) -> list[T]:
-    """At most ``limit`` items taken round-robin over their kinds (types), in first-seen order:
-    ``--limit 5`` samples five types rather than five scenarios of the first."""
-    if limit is None or limit >= len(items):
-        return items
-    by_kind: dict[str, list[T]] = {}
-    for item in items:
-        by_kind.setdefault(kind(item), []).append(item)
-    rounds = itertools.zip_longest(*by_kind.values())
-    return [x for row in rounds for x in row if x is not None][:limit]
-
-
 def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, seed: int,
                     limit: int | None) -> tuple[list[Any], list[str]]:
     """The scenarios to run and a note per file that could not be loaded.
@@ -62,6 +46,7 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, 
     With ``--limit``, the built-in suite generates only the scenarios that run (in memory);
     without, the whole (sub)suite is generated once into the cache and reused.
     """
+    from llm_assist.experiments.tasks import spread_over_types
     from llm_assist.world.files import DuplicateTokenError, load_folder
 
     notes: list[str] = []
@@ -78,7 +63,7 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, 
             if limit is not None:
                 plan = suite.suite_plan(per_type if per_type is not None else 20, types)
                 return [suite.generate_scenario(t, i, seed)
-                        for t, i in _spread(plan, lambda job: job[0], limit)], notes
+                        for t, i in spread_over_types(plan, lambda job: job[0], limit)], notes
             folder = suite.builtin_suite_dir(**kwargs)
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--types") from None
@@ -94,7 +79,7 @@ def _load_scenarios(source: str, types: list[str] | None, per_type: int | None, 
         raise typer.BadParameter("scenario files share tokens:\n  " + "\n  ".join(duplicates),
                                  param_hint="--scenarios")
     notes += [str(e) for e in report.errors]
-    return _spread(report.scenarios, lambda s: str(s.scenario_type), limit), notes
+    return spread_over_types(report.scenarios, lambda s: str(s.scenario_type), limit), notes
 
 
 def simulate(

@@ -9,12 +9,14 @@ makes resuming exact.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import itertools
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from llm_assist.experiments.config import (
     ConfigError,
@@ -148,6 +150,23 @@ def read_scenario_header(path: str | Path) -> tuple[str, str]:
         raise ConfigError(f"{path}: not a readable scenario file ({exc})") from None
 
 
+T = TypeVar("T")
+_SUITE_PER_TYPE = 20  # the built-in suite's scenarios per type when a set does not say
+
+
+def spread_over_types(items: Sequence[T], kind: Callable[[T], str], limit: int | None
+                      ) -> list[T]:
+    """At most ``limit`` items taken round-robin over their kinds (scenario types), kinds in
+    first-seen order: a limit of 5 samples five types rather than five scenarios of the first."""
+    if limit is None or limit >= len(items):
+        return list(items)
+    by_kind: dict[str, list[T]] = {}
+    for item in items:
+        by_kind.setdefault(kind(item), []).append(item)
+    rounds = itertools.zip_longest(*by_kind.values())
+    return [x for row in rounds for x in row if x is not None][:limit]
+
+
 def resolve_scenario_set(spec: ScenarioSetSpec, cache_dir: str | Path | None = None
                          ) -> list[ScenarioRef]:
     """The scenario files of a set, filtered and sorted by (type, token).
@@ -162,7 +181,13 @@ def resolve_scenario_set(spec: ScenarioSetSpec, cache_dir: str | Path | None = N
     from llm_assist.world.files import scenario_files
 
     if spec.kind == "builtin":
-        files = adapters.builtin_scenario_files(spec, cache_dir)
+        built = spec
+        if spec.limit is not None:  # build only about what runs: the first types, few each
+            types = adapters.builtin_types(spec)[:spec.limit]
+            per_type = -(-spec.limit // len(types))
+            cap = spec.per_type if spec.per_type is not None else _SUITE_PER_TYPE
+            built = dataclasses.replace(spec, types=tuple(types), per_type=min(per_type, cap))
+        files = adapters.builtin_scenario_files(built, cache_dir)
     else:
         assert spec.path is not None
         if not Path(spec.path).exists():
@@ -190,8 +215,7 @@ def resolve_scenario_set(spec: ScenarioSetSpec, cache_dir: str | Path | None = N
             if seen[r.scenario_type] <= spec.per_type:
                 kept.append(r)
         refs = kept
-    if spec.limit is not None:
-        refs = refs[: spec.limit]
+    refs = spread_over_types(refs, lambda r: r.scenario_type, spec.limit)
     if not refs:
         what = f" of types {list(spec.types)}" if spec.types else ""
         raise ConfigError(f"scenario set {spec.name!r}: no scenarios{what}")
