@@ -308,7 +308,7 @@ def test_zz_at_least_10000_replies_fed() -> None:
     assert FED["replies"] >= 10_000, FED
 
 
-@pytest.mark.parametrize("payload", PAYLOADS)
+@pytest.mark.parametrize("payload", PAYLOADS, ids=[f"payload{i}" for i in range(len(PAYLOADS))])
 def test_payloads_never_accepted_with_side_effects(payload: str) -> None:
     res = parse_par_reply(f"```python\n{payload}\n```")
     _check_par(res)
