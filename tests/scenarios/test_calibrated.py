@@ -155,3 +155,18 @@ def test_docs_list_the_behaviour_mix() -> None:
         assert row + " |" in doc, row
     for name in INTERPLAN_TYPES:
         assert f"| `{name}` |" in doc, name
+
+
+def test_cli_lists_and_shows_other_suites() -> None:
+    from typer.testing import CliRunner
+
+    from llm_assist.cli import app
+
+    res = CliRunner().invoke(app, ["scenarios", "list", "--suite", "interplan", "--per-type", "2"])
+    assert res.exit_code == 0, res.output
+    assert "construction_zone" in res.output and f"{2 * len(INTERPLAN_TYPES)} scenarios" in res.output
+    res = CliRunner().invoke(app, ["scenarios", "show", "val14-changing_lane-3-001"])
+    assert res.exit_code == 0, res.output
+    assert "val14-changing_lane-3-001" in res.output
+    bad = CliRunner().invoke(app, ["scenarios", "list", "--suite", "nuplan"])
+    assert bad.exit_code == 2 and "unknown built-in suite" in bad.output

@@ -88,11 +88,13 @@ def _check_suite(suite: str) -> None:
 
 def suite_generators(suite: str) -> dict[str, _types.Generator]:
     """The generators of one built-in suite (``easy``, ``val14`` or ``interplan``) by type."""
+    _check_suite(suite)
     if suite == "val14":
         return _val14.GENERATORS
     if suite == "interplan":
         return _interplan.GENERATORS
     return _types.GENERATORS
+
 
 MAX_ATTEMPTS = 12
 """Plans drawn per scenario before giving up."""
