@@ -68,6 +68,8 @@ def main() -> int:
                  for m in ("nonreactive", "reactive")}
     table = head + calibration_markdown(rows, pub, score,
                                         planners=[p.label for p in cfg.planners])
+    if args.preset == "interplan":
+        table += _band(rows)
     print(table)
     print(f"wall {time.perf_counter() - t0:.0f} s, this process CPU "
           f"{time.process_time() - c0:.0f} s, load {os.getloadavg()[0]:.2f}", file=sys.stderr)
@@ -81,6 +83,21 @@ def main() -> int:
             return 2
         args.write_doc.write_text(pattern.sub(lambda _: block, doc))
     return 0
+
+
+def _band(rows: list) -> str:
+    """interPlan's target: PDM-Closed within 35-50, IDM below it, per challenge."""
+    from llm_assist.experiments.calibration import mean_columns
+
+    out = ["", "| challenge | PDM-Closed in 35-50 | IDM below PDM-Closed |", "|---|---|---|"]
+    for mode in ("nonreactive", "reactive"):
+        pdm = mean_columns([r for r in rows if r.planner == "PDM-Closed" and r.mode == mode])
+        idm = mean_columns([r for r in rows if r.planner == "IDM" and r.mode == mode])
+        in_band = 35.0 <= pdm["score"] <= 50.0
+        below = idm["score"] < pdm["score"]
+        out.append(f"| {mode} | {pdm['score']:.1f}: {'yes' if in_band else 'no'} | "
+                   f"{idm['score']:.1f}: {'yes' if below else 'no'} |")
+    return "\n".join(out) + "\n"
 
 
 if __name__ == "__main__":

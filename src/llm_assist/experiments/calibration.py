@@ -39,6 +39,10 @@ def _fmt(x: float) -> str:
     return "–" if math.isnan(x) else f"{x:.1f}"
 
 
+def _signed(x: float) -> str:
+    return "–" if math.isnan(x) else f"{x:+.1f}"
+
+
 def calibration_markdown(
     rows: Sequence[ScenarioRow],
     published: Mapping[tuple[str, str], Sequence[float]],
@@ -66,7 +70,7 @@ def calibration_markdown(
             mode_s = "NR" if mode == "nonreactive" else "R"
             lines.append(f"| {planner} | {mode_s} | {int(ours['n'])} | "
                          + " | ".join(_fmt(v) for v in vals)
-                         + f" | {_fmt(target)} | {delta:+.1f} | {met} |")
+                         + f" | {_fmt(target)} | {_signed(delta)} | {met} |")
             pub = published.get((planner, mode))
             if pub is not None:
                 lines.append(f"| *published* | {mode_s} | | "
