@@ -101,21 +101,25 @@ def queries(threads: int) -> list[dict[str, object]]:
 def sweep() -> list[dict[str, object]]:
     """Prompt evaluation speed by threads, batch size and quantisation (no KV reuse)."""
     _, msgs = real_prompts()[0]
+
+    def fresh(tag: str) -> list[ChatMessage]:
+        # A different first line: no KV prefix is shared with the previous call.
+        return [ChatMessage.system(f"Run {tag}.\n" + msgs[0].content), msgs[1]]
+
     rows = []
-    for quant in (None, "q8_0", "q4_0"):
-        for threads in (1, 2):
-            for batch in (64, 512):
-                client = LlamaCppClient(n_threads=threads, n_batch=batch, n_ctx=2048,
-                                        cache_system_prompt=False, quantize=quant,  # type: ignore[arg-type]
-                                        on_truncated="flag")
-                try:
-                    _timed(client, msgs, None, 1)  # warm-up (model pages, first kernels)
-                    wall, cpu, ntok, _ = _timed(client, msgs, None, 1)
-                finally:
-                    client.close()
-                rows.append({"quant": quant or "q4_1 (wheel)", "threads": threads,
-                             "batch": batch, "tokens": ntok, "wall_s": wall, "cpu_s": cpu,
-                             "tok_per_s": ntok / wall, "tok_per_cpu_s": ntok / cpu})
+    grid = ((None, 1, 512), (None, 2, 512), (None, 1, 64), ("q8_0", 1, 512), ("q4_0", 1, 512))
+    for quant, threads, batch in grid:
+        client = LlamaCppClient(n_threads=threads, n_batch=batch, n_ctx=2048,
+                                cache_system_prompt=False, quantize=quant,  # type: ignore[arg-type]
+                                on_truncated="flag")
+        try:
+            _timed(client, fresh("a"), None, 1)  # warm-up (pages, first kernels)
+            wall, cpu, ntok, _ = _timed(client, fresh("b"), None, 1)
+        finally:
+            client.close()
+        rows.append({"quant": quant or "q4_1 (wheel)", "threads": threads, "batch": batch,
+                     "tokens": ntok, "wall_s": wall, "cpu_s": cpu, "tok_per_s": ntok / wall,
+                     "tok_per_cpu_s": ntok / cpu})
     return rows
 
 
