@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[2] / "src" / "llm_assist"
+MODULES_ROOT = SRC
 
 LAYERS: dict[str, int] = {
     "core": 0,

@@ -23,6 +23,16 @@ def principal_angle(angle: npt.ArrayLike) -> FloatArray:
     return np.mod(a + np.pi, 2.0 * np.pi) - np.pi
 
 
+def wrap_angle_scalar(angle: float) -> float:
+    """:func:`wrap_angle` of one angle, as a Python float."""
+    return float(wrap_angle(angle))
+
+
+def principal_angle_scalar(angle: float) -> float:
+    """:func:`principal_angle` of one angle, as a Python float."""
+    return float(principal_angle(angle))
+
+
 def rotation_matrices(heading: npt.ArrayLike) -> FloatArray:
     """Rotation matrices ``(..., 2, 2)`` for headings ``(...)``."""
     h = np.asarray(heading, dtype=np.float64)

@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from llm_assist.core.geometry import box_polygons
+from llm_assist.core.geometry import box_polygons, principal_angle
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.units import DT_US
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters
@@ -32,11 +32,6 @@ from llm_assist.world.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
 
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 # ------------------------------------------------------------------------------- log replay
@@ -304,7 +299,7 @@ class IDMPlanner(Planner):
                     j = int(hit[int(np.argmin(dist))])
                     lead = j
                     lead_dist, length_rear = float(np.min(dist)), 0.0
-                    lead_v = (speeds[j] * math.cos(_wrap(headings[j] - ego_h))) if moving[j] else 0.0
+                    lead_v = (speeds[j] * math.cos(principal_angle(headings[j] - ego_h))) if moving[j] else 0.0
             lead_ids.append(lead)
             s_star = (cfg.min_gap_to_lead_agent_m + velocity * cfg.headway_time_s
                       + velocity * (velocity - lead_v) / sqrt_ab)
@@ -323,7 +318,7 @@ class IDMPlanner(Planner):
         out = np.zeros((len(prog), len(EgoIndex)))
         out[:, EgoIndex.X] = centers[:, 0] - veh.rear_axle_to_center_m * np.cos(centers[:, 2])
         out[:, EgoIndex.Y] = centers[:, 1] - veh.rear_axle_to_center_m * np.sin(centers[:, 2])
-        out[:, EgoIndex.HEADING] = np.mod(centers[:, 2] + math.pi, _TWO_PI) - math.pi
+        out[:, EgoIndex.HEADING] = principal_angle(centers[:, 2])
         out[:, EgoIndex.VELOCITY_X] = vel
         first = lead_ids[0]
         self._last = {"target_velocity_mps": self._target,

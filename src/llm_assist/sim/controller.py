@@ -26,21 +26,15 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
+from llm_assist.core.geometry import principal_angle, principal_angle_scalar
 from llm_assist.core.indices import EgoIndex
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-_TWO_PI = 2.0 * math.pi
-
 
 class ControllerError(ValueError):
     """The controller cannot track the given trajectory (e.g. it does not cover the current time)."""
-
-
-def principal_value(angle: float) -> float:
-    """Wrap an angle to [-pi, pi) (nuPlan's ``principal_value``)."""
-    return (angle + math.pi) % _TWO_PI - math.pi
 
 
 # ------------------------------------------------------------------------------------- configs
@@ -144,7 +138,7 @@ def interpolate_poses(
     x = np.interp(q, t, poses[:, 0])
     y = np.interp(q, t, poses[:, 1])
     h = np.interp(q, t, np.unwrap(poses[:, 2]))
-    return np.column_stack([x, y, np.mod(h + math.pi, _TWO_PI) - math.pi])
+    return np.column_stack([x, y, principal_angle(h)])
 
 
 def interpolate_states(time_us: IntArray, states: FloatArray, query_us: int) -> FloatArray:
@@ -158,7 +152,7 @@ def interpolate_states(time_us: IntArray, states: FloatArray, query_us: int) -> 
         )
     out = np.array([np.interp(q, t, states[:, k]) for k in range(states.shape[1])])
     h = float(np.interp(q, t, np.unwrap(states[:, EgoIndex.HEADING])))
-    out[EgoIndex.HEADING] = principal_value(h)
+    out[EgoIndex.HEADING] = principal_angle_scalar(h)
     return out
 
 
@@ -181,7 +175,7 @@ def fit_velocity_curvature(poses: FloatArray, dt: float, config: LQRConfig) -> t
     if num < 1:
         raise ControllerError("the tracker needs a reference of at least two poses")
     dxy = np.diff(poses[:, :2], axis=0)
-    dh = np.mod(np.diff(poses[:, 2]) + math.pi, _TWO_PI) - math.pi
+    dh = principal_angle(np.diff(poses[:, 2]))
     heading = poses[:-1, 2]
     # Velocity: pentadiagonal normal equations in the profile itself (|u_k| = 1).
     proj = np.cos(heading) * dxy[:, 0] + np.sin(heading) * dxy[:, 1]
@@ -299,16 +293,16 @@ class LQRTracker:
         # Reference at now (an exact node gives the node itself, as interpolation does).
         k = int(np.searchsorted(t, now_us))
         if t[k] == now_us:
-            ref_x, ref_y, h_ref = float(x[k]), float(y[k]), principal_value(float(h[k]))
+            ref_x, ref_y, h_ref = float(x[k]), float(y[k]), principal_angle_scalar(float(h[k]))
         else:
             tf = t.astype(np.float64)
             ref_x = float(np.interp(now_us, tf, x))
             ref_y = float(np.interp(now_us, tf, y))
-            h_ref = principal_value(float(np.interp(now_us, tf, h)))
+            h_ref = principal_angle_scalar(float(np.interp(now_us, tf, h)))
         dx = float(ego_state[EgoIndex.X]) - ref_x
         dy = float(ego_state[EgoIndex.Y]) - ref_y
         lateral_error = -dx * math.sin(h_ref) + dy * math.cos(h_ref)
-        heading_error = principal_value(float(ego_state[EgoIndex.HEADING]) - h_ref)
+        heading_error = principal_angle_scalar(float(ego_state[EgoIndex.HEADING]) - h_ref)
         v0 = float(ego_state[EgoIndex.VELOCITY_X])
         steering = float(ego_state[EgoIndex.STEERING_ANGLE])
 
@@ -324,7 +318,7 @@ class LQRTracker:
             poses[:, 0] = np.interp(gf, tf, x)
             poses[:, 1] = np.interp(gf, tf, y)
             poses[:, 2] = np.interp(gf, tf, h)
-        poses[:, 2] = np.mod(poses[:, 2] + math.pi, _TWO_PI) - math.pi
+        poses[:, 2] = principal_angle(poses[:, 2])
         velocity, curvature = fit_velocity_curvature(poses, dt, cfg)
         grid_s = grid_us[:-1] / 1e6
         now_s = now_us * 1e-6
@@ -364,8 +358,8 @@ class LQRTracker:
             g0, g1 = g0 + p * g1, g1 + q * g2 - v * k * dt
         x0, x1, x2 = state
         e0 = x0 + a01 * x1 + a02 * x2 + g0
-        e1 = principal_value(x1 + a12 * x2 + g1)
-        e2 = principal_value(x2 + g2)
+        e1 = principal_angle_scalar(x1 + a12 * x2 + g1)
+        e2 = principal_angle_scalar(x2 + g2)
         q0, q1, q2 = cfg.q_lateral
         num = b0 * q0 * e0 + b1 * q1 * e1 + b2 * q2 * e2
         den = b0 * q0 * b0 + b1 * q1 * b1 + b2 * q2 * b2 + cfg.r_lateral
@@ -400,7 +394,7 @@ class KinematicBicycle:
         out = np.zeros(len(EgoIndex))
         out[EgoIndex.X] = x + vx * math.cos(h) * dt_s
         out[EgoIndex.Y] = y + vx * math.sin(h) * dt_s
-        out[EgoIndex.HEADING] = principal_value(h + yaw_dot * dt_s)
+        out[EgoIndex.HEADING] = principal_angle_scalar(h + yaw_dot * dt_s)
         out[EgoIndex.VELOCITY_X] = vx + accel * dt_s
         limit = cfg.max_steering_angle_rad
         out[EgoIndex.STEERING_ANGLE] = min(max(delta + steering_rate * dt_s, -limit), limit)

@@ -21,6 +21,7 @@ import numpy.typing as npt
 import shapely
 from shapely import STRtree
 
+from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.path import Path
 
 FloatArray = npt.NDArray[np.float64]
@@ -370,7 +371,7 @@ class Map:
         for lane_id in containing:
             base = self.lanes[lane_id].baseline
             h = base.interpolate(base.project(np.array([x, y])))[2]
-            errors.append(abs(np.arctan2(np.sin(h - heading), np.cos(h - heading))))
+            errors.append(abs(wrap_angle(h - heading)))
         return containing[int(np.argmin(errors))]
 
     def nearest_roadblock(self, x: float, y: float) -> str:

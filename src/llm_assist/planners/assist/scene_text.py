@@ -37,7 +37,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from llm_assist.core.geometry import to_global, to_local, wrap_angle
+from llm_assist.core.geometry import to_global, to_local, wrap_angle, wrap_angle_scalar
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.planners.assist.params import PAR_KEYS, ParValue, format_value
 from llm_assist.sim.planner import PlannerInput
@@ -290,7 +290,7 @@ def _lanes_at(m: Map, xy: FloatArray, heading: FloatArray) -> list[str | None]:
             for lane_id in cands:
                 base = m.lanes[lane_id].baseline
                 h = base.interpolate(base.project(xy[k]))[2]
-                errs.append(abs(math.atan2(math.sin(h - heading[k]), math.cos(h - heading[k]))))
+                errs.append(abs(wrap_angle_scalar(h - heading[k])))
             out.append(cands[int(np.argmin(errs))])
     return out
 

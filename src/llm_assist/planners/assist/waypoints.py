@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.interpolate import CubicSpline
 
+from llm_assist.core.geometry import wrap_angle, wrap_angle_scalar
 from llm_assist.core.indices import EgoIndex
 from llm_assist.core.units import DT_US
 from llm_assist.sim.planner import Trajectory
@@ -64,7 +65,7 @@ def _unwrap_headings(vel: FloatArray, h0: float, hold_speed: float) -> FloatArra
     prev = h0
     for k in range(len(vel)):  # 81 samples; the hold rule is sequential by nature
         if speed[k] >= hold_speed:
-            prev = prev + math.atan2(math.sin(raw[k] - prev), math.cos(raw[k] - prev))
+            prev = prev + wrap_angle_scalar(raw[k] - prev)
         out[k] = prev
     return out
 
@@ -126,7 +127,7 @@ def waypoints_to_trajectory(ego_state: npt.ArrayLike, t0_us: int, waypoints_xy: 
     states = np.zeros((n, len(EgoIndex)))
     states[:, EgoIndex.X] = pos[:, 0]
     states[:, EgoIndex.Y] = pos[:, 1]
-    states[:, EgoIndex.HEADING] = np.arctan2(np.sin(heading), np.cos(heading))
+    states[:, EgoIndex.HEADING] = wrap_angle(heading)
     states[:, EgoIndex.VELOCITY_X] = speed
     states[:, EgoIndex.ACCELERATION_X] = a_lon
     states[:, EgoIndex.ANGULAR_VELOCITY] = yaw_rate

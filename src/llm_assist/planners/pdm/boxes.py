@@ -22,6 +22,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from llm_assist.core.geometry import box_corners
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
@@ -156,17 +158,7 @@ def box_corners_from_rear_axle(
     c, s = np.cos(h), np.sin(h)
     cx = poses[..., 0] + rear_axle_to_center_m * c
     cy = poses[..., 1] + rear_axle_to_center_m * s
-    lon_x, lon_y = half_length_m * c, half_length_m * s
-    lat_x, lat_y = -half_width_m * s, half_width_m * c
-    corners = np.empty((*h.shape, 4, 2))
-    corners[..., 0, 0] = cx + lon_x + lat_x
-    corners[..., 0, 1] = cy + lon_y + lat_y
-    corners[..., 1, 0] = cx - lon_x + lat_x
-    corners[..., 1, 1] = cy - lon_y + lat_y
-    corners[..., 2, 0] = cx - lon_x - lat_x
-    corners[..., 2, 1] = cy - lon_y - lat_y
-    corners[..., 3, 0] = cx + lon_x - lat_x
-    corners[..., 3, 1] = cy + lon_y - lat_y
+    corners = box_corners(np.stack([cx, cy, h], -1), 2.0 * half_length_m, 2.0 * half_width_m)
     return np.stack([cx, cy], -1), corners
 
 

@@ -8,7 +8,6 @@ interpolation between the joint copies and offsetting reproduce the reference ex
 
 from __future__ import annotations
 
-import math
 from bisect import bisect_right
 from functools import cached_property
 
@@ -16,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from llm_assist.core.geometry import wrap_angle
+from llm_assist.core.geometry import wrap_angle, wrap_angle_scalar
 from llm_assist.core.indices import SE2Index
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm.kernels.paths import project_points
@@ -112,7 +111,7 @@ class PDMPath:
         prog, ux, uy, uh = self._lists
         q = min(max(s, MIN_PROGRESS_M), prog[-1])
         if len(prog) == 1:
-            return ux[0], uy[0], math.atan2(math.sin(uh[0]), math.cos(uh[0]))
+            return ux[0], uy[0], wrap_angle_scalar(uh[0])
         i = bisect_right(prog, q) - 1
         if i >= len(prog) - 1:
             x, y, h = ux[-1], uy[-1], uh[-1]
@@ -122,7 +121,7 @@ class PDMPath:
             x = (ux[i + 1] - ux[i]) / span * f + ux[i]
             y = (uy[i + 1] - uy[i]) / span * f + uy[i]
             h = (uh[i + 1] - uh[i]) / span * f + uh[i]
-        return x, y, math.atan2(math.sin(h), math.cos(h))
+        return x, y, wrap_angle_scalar(h)
 
     @cached_property
     def _lists(self) -> tuple[list[float], list[float], list[float], list[float]]:

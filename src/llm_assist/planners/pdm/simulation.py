@@ -312,13 +312,12 @@ def simulate_proposals(
     xs[0], ys[0], hs[0], vs[0] = x0[e.X], x0[e.Y], x0[e.HEADING], x0[e.VELOCITY_X]
     accs[0], deltas[0], rates[0] = x0[e.ACCELERATION_X], x0[e.STEERING_ANGLE], x0[e.STEERING_RATE]
     omegas[0], alphas[0] = x0[e.ANGULAR_VELOCITY], x0[e.ANGULAR_ACCELERATION]
-    two_pi = 2.0 * np.pi
     for k in range(m):
         x, y, h, v, delta = xs[k], ys[k], hs[k], vs[k], deltas[k]
         ex, ey = x - rx[k], y - ry[k]
         e_lat = ey * r_cos[k] - ex * r_sin[k]
         dh = h - rh[k]
-        e_h = np.arctan2(np.sin(dh), np.cos(dh))
+        e_h = wrap_angle(dh)
         u = lon_gain * (v - v_ref[k])
         vu = dt * u
         vv, vvu, uu = v * v, v * vu, vu * vu
@@ -330,11 +329,11 @@ def simulate_proposals(
         g0 = -(dt * dt) * (vv * ksum[2, k] + vvu * ksum[3, k] + uu * ksum[4, k])
         err0 = e_lat + alpha * e_h + cc * delta + g0
         err1 = e_h + alpha * inv_l * delta + g1
-        err1 = np.arctan2(np.sin(err1), np.cos(err1))
+        err1 = wrap_angle(err1)
         num = ql0 * bb0 * err0 + ql1 * bb1 * err1
         den = ql0 * bb0 * bb0 + ql1 * bb1 * bb1 + (ql2 * b2 * b2 + tracker.r_lateral)
         if ql2:
-            num = num + ql2 * b2 * np.arctan2(np.sin(delta), np.cos(delta))
+            num = num + ql2 * b2 * wrap_angle(delta)
         steer = -num / den
         if any_stop_ref[k]:
             stop = stop_ref[k] & (v <= tracker.stopping_velocity_mps)
@@ -348,7 +347,7 @@ def simulate_proposals(
         xs[k + 1] = x + v * np.cos(h) * dt
         ys[k + 1] = y + v * np.sin(h) * dt
         hh = h + v * np.tan(delta) * inv_l * dt
-        hs[k + 1] = np.mod(hh + np.pi, two_pi) - np.pi
+        hs[k + 1] = principal_angle(hh)
         v_new = v + acc * dt
         vs[k + 1] = v_new
         d_new = np.minimum(np.maximum(delta + rate * dt, -max_steer), max_steer)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from llm_assist.core.geometry import wrap_angle_scalar
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -85,7 +87,7 @@ def bezier_connector(
         t0 = (rhs[0] * d1[1] - rhs[1] * d1[0]) / den
         t1 = (d0[0] * rhs[1] - d0[1] * rhs[0]) / den
         if 0 < t0 < 3.0 * chord and 0 < t1 < 3.0 * chord:
-            angle = abs(np.arctan2(np.sin(h1 - h0), np.cos(h1 - h0)))
+            angle = abs(wrap_angle_scalar(h1 - h0))
             factor = 4.0 / 3.0 * np.tan(angle / 4.0) / max(np.tan(angle / 2.0), 1e-6)
             k0, k1 = factor * t0, factor * t1
     c0, c1 = p0 + k0 * d0, p1 - k1 * d1

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.core.geometry import box_corners, wrap_angle
 from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.core.units import DT_S
@@ -295,7 +296,7 @@ def connector_crossings(m: Map) -> dict[tuple[str, str], FloatArray]:
                 p = np.array([pt.x, pt.y])
                 hi = ci.baseline.interpolate(ci.baseline.project(p))[2]
                 hj = cj.baseline.interpolate(cj.baseline.project(p))[2]
-                ang = abs(np.arctan2(np.sin(hi - hj), np.cos(hi - hj)))
+                ang = abs(wrap_angle(hi - hj))
                 if np.deg2rad(20) < ang < np.deg2rad(160):
                     out[(ci.id, cj.id)] = p
                     out[(cj.id, ci.id)] = p
@@ -573,7 +574,7 @@ def simulate(
         st = out_states[t]
         st[:, AgentIndex.X] = centre[:, 0]
         st[:, AgentIndex.Y] = centre[:, 1]
-        st[:, AgentIndex.HEADING] = np.arctan2(np.sin(hdg), np.cos(hdg))
+        st[:, AgentIndex.HEADING] = wrap_angle(hdg)
         st[:, AgentIndex.LENGTH] = length
         st[:, AgentIndex.WIDTH] = width
         st[:, AgentIndex.VELOCITY_X] = v * np.cos(hdg)
@@ -868,16 +869,10 @@ def box_overlaps(
 
 
 def _corners(states: FloatArray, inflate_m: float) -> FloatArray:
-    h = states[..., AgentIndex.HEADING]
-    c, s_ = np.cos(h), np.sin(h)
+    """Box corners of ``(..., 7)`` object states, each half-size grown by ``inflate_m``."""
     hl = states[..., AgentIndex.LENGTH] / 2 + inflate_m
     hw = states[..., AgentIndex.WIDTH] / 2 + inflate_m
-    x, y = states[..., AgentIndex.X], states[..., AgentIndex.Y]
-    sx = np.array([1.0, -1.0, -1.0, 1.0])
-    sy = np.array([1.0, 1.0, -1.0, -1.0])
-    px = x[..., None] + sx * hl[..., None] * c[..., None] - sy * hw[..., None] * s_[..., None]
-    py = y[..., None] + sx * hl[..., None] * s_[..., None] + sy * hw[..., None] * c[..., None]
-    return np.stack([px, py], -1)
+    return box_corners(states[..., :3], 2.0 * hl, 2.0 * hw)
 
 
 def colliding_pairs(

@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.signal import savgol_filter
 
+from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.indices import EgoIndex
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters, translate_along_heading
 
@@ -111,7 +112,7 @@ def ego_states_from_poses(
     out = np.zeros((len(t), len(EgoIndex)))
     out[:, EgoIndex.X] = poses[:, 0]
     out[:, EgoIndex.Y] = poses[:, 1]
-    out[:, EgoIndex.HEADING] = np.arctan2(np.sin(h), np.cos(h))
+    out[:, EgoIndex.HEADING] = wrap_angle(h)
     out[:, EgoIndex.VELOCITY_X] = vx
     out[:, EgoIndex.VELOCITY_Y] = vy
     out[:, EgoIndex.ACCELERATION_X] = ax

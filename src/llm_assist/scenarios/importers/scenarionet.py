@@ -36,6 +36,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.core.units import KMH_TO_MPS, MPH_TO_MPS, US_PER_S
@@ -409,7 +410,7 @@ def _track_arrays(track: Mapping[str, Any], n: int, where: str) -> tuple[np.ndar
     states = np.zeros((n, len(AgentIndex)))
     states[:, AgentIndex.X] = pos[:, 0]
     states[:, AgentIndex.Y] = pos[:, 1]
-    states[:, AgentIndex.HEADING] = np.arctan2(np.sin(heading), np.cos(heading))
+    states[:, AgentIndex.HEADING] = wrap_angle(heading)
     states[:, AgentIndex.LENGTH] = length
     states[:, AgentIndex.WIDTH] = width
     states[:, AgentIndex.VELOCITY_X] = vel[:, 0]

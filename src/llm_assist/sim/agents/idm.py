@@ -40,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from llm_assist.core.geometry import box_polygons
+from llm_assist.core.geometry import box_corners, box_polygons, principal_angle
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.sim.agents.base import AgentsModel
 from llm_assist.sim.agents.idm_path import AgentPath, path_from_states, polyline_curvature
@@ -62,17 +62,12 @@ _SMALL_BATCH = 6
 _BUFFER_SLACK = 1.05
 """GEOS may simplify a buffered line by up to 1 % of the distance; bounds allow 5 %."""
 
-_TWO_PI = 2.0 * math.pi
 _EMPTY = shapely.Polygon()
 
 
 def _clip(x: Any, lo: Any, hi: Any) -> Any:
     """``np.clip`` without its Python-level wrapper (this runs hundreds of times per step)."""
     return np.minimum(np.maximum(x, lo), hi)
-
-
-def _principal(angle: FloatArray) -> FloatArray:
-    return np.mod(angle + math.pi, _TWO_PI) - math.pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,20 +99,6 @@ class AgentUpdate:
 
 
 # ------------------------------------------------------------------------------ box helpers
-def _corners(pose: FloatArray, length: FloatArray, width: FloatArray) -> FloatArray:
-    """Corners ``(n, 4, 2)`` of oriented boxes ``(n, 3)`` (FL, RL, RR, FR)."""
-    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-    lx, ly = length / 2.0 * c, length / 2.0 * s
-    wx, wy = -width / 2.0 * s, width / 2.0 * c
-    x, y = pose[:, 0], pose[:, 1]
-    out = np.empty((len(pose), 4, 2))
-    out[:, 0, 0], out[:, 0, 1] = x + lx + wx, y + ly + wy
-    out[:, 1, 0], out[:, 1, 1] = x - lx + wx, y - ly + wy
-    out[:, 2, 0], out[:, 2, 1] = x - lx - wx, y - ly - wy
-    out[:, 3, 0], out[:, 3, 1] = x + lx - wx, y + ly - wy
-    return out
-
-
 def _box_bounds(pose: FloatArray, length: FloatArray, width: FloatArray) -> FloatArray:
     """Bounding boxes ``(n, 4)`` (xmin, ymin, xmax, ymax) of oriented boxes ``(n, 3)``."""
     c, s = np.abs(np.cos(pose[:, 2])), np.abs(np.sin(pose[:, 2]))
@@ -253,7 +234,7 @@ class _PathStore:
         for col, arr in enumerate((self.x, self.y, self.h)):
             v0 = arr[i]
             out[:, col] = np.where(at_end, arr[last], (arr[i + 1] - v0) / ds * dp + v0)
-        out[:, 2] = _principal(out[:, 2])
+        out[:, 2] = principal_angle(out[:, 2])
         return out
 
     def vertex(self, rows: IntArray, idx: IntArray) -> FloatArray:
@@ -484,7 +465,7 @@ class IDMAgents(AgentsModel):
                 continue
             lane, prog = start
             snapped = np.array([self._nearest_pose(lane, float(state[0]), float(state[1]))])
-            box = shapely.polygons(_corners(snapped, state[AgentIndex.LENGTH:AgentIndex.LENGTH + 1],
+            box = shapely.polygons(box_corners(snapped, state[AgentIndex.LENGTH:AgentIndex.LENGTH + 1],
                                             state[AgentIndex.WIDTH:AgentIndex.WIDTH + 1])[0])
             if bool(np.any(shapely.intersects(box, np.array(check, dtype=object)))):
                 dropped.append(token)
@@ -548,7 +529,7 @@ class IDMAgents(AgentsModel):
                          float(ego[EgoIndex.Y]) + self._ego_offset * math.sin(h), h])
 
     def _ego_polygon(self, ego: FloatArray) -> Any:
-        corners = _corners(self._ego_center(ego)[None, :], np.array([self._ego_length]),
+        corners = box_corners(self._ego_center(ego)[None, :], np.array([self._ego_length]),
                            np.array([self._ego_width]))
         return shapely.polygons(corners[0])
 
@@ -686,7 +667,7 @@ class IDMAgents(AgentsModel):
                 act=act, near=near, cover=cover, tspan=tspan, bounded=bounded,
                 old=self._occ.copy(),
                 old_pose=self._pose.copy(), old_velocity=self._velocity.copy(),
-                fixed_parts=np.asarray(shapely.polygons(_corners(fixed_pose, fixed_len, fixed_wid))),
+                fixed_parts=np.asarray(shapely.polygons(box_corners(fixed_pose, fixed_len, fixed_wid))),
                 fixed_bbox=_box_bounds(fixed_pose, fixed_len, fixed_wid),
                 fixed_ids=["ego", *(s.tracks.tokens[k] for k in ol)],
                 fixed_moving=np.concatenate([[True], np.zeros(len(ol), dtype=bool)]),
@@ -824,7 +805,7 @@ class IDMAgents(AgentsModel):
         if len(todo) <= _SMALL_BATCH:  # a few: plain Python beats array set-up
             self._materialise_few(occ, todo)
             return
-        corners = _corners(occ.pose[todo], self._length[todo], w * 2.0)
+        corners = box_corners(occ.pose[todo], self._length[todo], w * 2.0)
         pieces = np.empty(len(todo), dtype=object)
         current = occ.version[todo] == self._store.version[todo]  # made on the current path
         rect = np.zeros(len(todo), dtype=bool)
@@ -1008,7 +989,7 @@ class IDMAgents(AgentsModel):
         lead = search.best_key[idx] < np.inf
         distance = np.where(lead, search.best_d[idx], self._end[agents] - self._progress[agents])
         length_rear = np.where(lead, 0.0, self._length[agents] / 2.0)
-        rel = _principal(search.lead_heading[idx] - step.old_pose[agents, 2])
+        rel = principal_angle(search.lead_heading[idx] - step.old_pose[agents, 2])
         v_lead = np.where(lead & search.lead_moving[idx], search.lead_speed[idx] * np.cos(rel), 0.0)
         leads = [search.lead_id[i] for i in idx.tolist()]
         self._idm_step(agents, distance, v_lead, length_rear, step.tspan)

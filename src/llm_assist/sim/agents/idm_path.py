@@ -24,16 +24,12 @@ from bisect import bisect_left, bisect_right
 import numpy as np
 import numpy.typing as npt
 
+from llm_assist.core.geometry import principal_angle_scalar
+
 FloatArray = npt.NDArray[np.float64]
 
-_TWO_PI = 2.0 * math.pi
 _PARALLEL_TOL = 1e-12
 """Cross product of unit directions below which two segments count as parallel."""
-
-
-def wrap(angle: FloatArray) -> FloatArray:
-    """Wrap angles to [-pi, pi) (nuPlan's ``principal_value``)."""
-    return np.mod(angle + math.pi, _TWO_PI) - math.pi
 
 
 class AgentPath:
@@ -82,17 +78,17 @@ class AgentPath:
         s = self._s
         if progress >= self.end or progress <= self.start:
             i = len(s) - 1 if progress >= self.end else 0
-            return self._x[i], self._y[i], (self._hu[i] + math.pi) % _TWO_PI - math.pi
+            return self._x[i], self._y[i], principal_angle_scalar(self._hu[i])
         i = bisect_right(s, progress) - 1
         s0, s1 = s[i], s[i + 1]
         if progress == s0:
-            return self._x[i], self._y[i], (self._hu[i] + math.pi) % _TWO_PI - math.pi
+            return self._x[i], self._y[i], principal_angle_scalar(self._hu[i])
         dp = progress - s0
         ds = s1 - s0
         x = (self._x[i + 1] - self._x[i]) / ds * dp + self._x[i]
         y = (self._y[i + 1] - self._y[i]) / ds * dp + self._y[i]
         h = (self._hu[i + 1] - self._hu[i]) / ds * dp + self._hu[i]
-        return x, y, (h + math.pi) % _TWO_PI - math.pi
+        return x, y, principal_angle_scalar(h)
 
     def to_go(self, progress: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The path from ``progress`` (inside the path) on: ``trim_path_up_to_progress``.
