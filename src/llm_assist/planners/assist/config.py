@@ -8,7 +8,9 @@ Presets (:data:`PRESETS`):
 * ``embedded`` (the default with the in-process model): sized for a 135M model on two cores:
   the compact scene and prompts (:mod:`compact`, at most 600 tokens per query with the model's
   tokenizer), one query per call with a short rationale, the stall triggers beside the score
-  gate, and PAR choices held until the trigger clears (at most ``persist_steps``).
+  gate, PAR choices held until the trigger clears (at most ``persist_steps``), and the
+  emergency brake kept under PDM's control (in the demo SmolLM2 switched it off before a
+  pedestrian: 68.8 -> 0).
 * ``improved`` (the default with any other backend): ``paper`` plus the absolute triggers
   (stuck with a free route, blocked by a static obstacle, low progress against the free
   route, emergency brake), PDM's diagnosis line, the joint comparison of candidates, and
@@ -248,6 +250,7 @@ PRESETS: Mapping[str, AssistConfig] = MappingProxyType({
     "paper": _PAPER,
     "embedded": _PAPER.replace(
         max_queries=1, max_tokens=96, timeout_s=30.0, max_reason_chars=60,
+        llm_controls_brake=False,
         feedback_table=False, include_score_table=False, scene_format="compact",
         comparison="joint",
         persist="until_clear", trigger=_STALLS,
