@@ -9,8 +9,7 @@ Presets (:data:`PRESETS`):
   the compact scene and prompts (:mod:`compact`, at most 600 tokens per query with the model's
   tokenizer), one query per call with a short rationale, the stall triggers beside the score
   gate, PAR choices held until the trigger clears (at most ``persist_steps``), and the
-  emergency brake kept under PDM's control (in the demo SmolLM2 switched it off before a
-  pedestrian: 68.8 -> 0).
+  emergency brake kept under PDM's control (a 135M model should not switch it off).
 * ``improved`` (the default with any other backend): ``paper`` plus the absolute triggers
   (stuck with a free route, blocked by a static obstacle, low progress against the free
   route, emergency brake), PDM's diagnosis line, the joint comparison of candidates, and
