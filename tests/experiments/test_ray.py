@@ -20,15 +20,21 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[Any]:
-    """One local Ray cluster (2 CPUs) for the module: starting one takes seconds."""
+    """One local Ray cluster (2 CPUs, loopback) for the module: starting one takes seconds.
+
+    The end-to-end configs name planners by import path, which needs the opt-in; Ray's workers
+    take their environment from the cluster, so it is set before the cluster starts."""
     import ray
 
     from llm_assist.experiments.runner import RAY_SYSTEM_CONFIG
+    from llm_assist.planners.registry import ALLOW_IMPORT_ENV
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             _node_ip_address="127.0.0.1", _system_config=dict(RAY_SYSTEM_CONFIG))
-    yield ray
-    ray.shutdown()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(ALLOW_IMPORT_ENV, "1")
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                 _node_ip_address="127.0.0.1", _system_config=dict(RAY_SYSTEM_CONFIG))
+        yield ray
+        ray.shutdown()
 
 
 def _view(results: Path) -> dict[str, tuple]:
