@@ -124,7 +124,7 @@ def test_the_embedded_model_local_vs_ray_through_the_shared_cache(ray_cluster: A
     folder = write_tiny_suite(tmp_path / "suite", 1, num_iterations=5)  # 4 steps, 4 calls
     cfg = ExperimentConfig(
         "embedded", planners=(PlannerSpec("llm_assist_par", label="PAR", params={
-            "config": {"max_queries": 1, "trigger": {"always": True},
+            "config": {"max_queries": 1, "trigger": {"always": True}, "persist": "step",
                        "include_score_table": False, "scene": {"max_entities": 2}}}),),
         modes=("reactive",), scenarios=(ScenarioSetSpec(kind="folder", path=str(folder)),),
         llm=LLMSpec(preset="embedded", cache_mode="record",

@@ -28,8 +28,10 @@ from llm_assist.world.scenario import Scenario
 from tests.importers.replay import imported, log_replay_history
 from tests.support.paths import shared_data_dir
 
-MAX_IMPORT_S = 3.0
-"""CPU seconds per sample: load, lane graph, drivable area, expert kinematics, type tags."""
+MAX_IMPORT_S = 10.0
+"""CPU seconds per sample (load, lane graph, drivable area, expert kinematics, type tags): a
+guard against pathological slow-downs, not a benchmark. Imports take 1-3.3 s CPU here, and CPU
+time itself drifts by tens of percent on a shared machine, so a tight bound only flakes."""
 
 
 def _files(pattern: str) -> list[Path]:
