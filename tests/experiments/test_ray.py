@@ -26,13 +26,12 @@ def ray_cluster() -> Iterator[Any]:
     take their environment from the cluster, so it is set before the cluster starts."""
     import ray
 
-    from llm_assist.experiments.runner import RAY_SYSTEM_CONFIG
+    from llm_assist.experiments.ray_executor import init_local_ray
     from llm_assist.planners.registry import ALLOW_IMPORT_ENV
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(ALLOW_IMPORT_ENV, "1")
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                 _node_ip_address="127.0.0.1", _system_config=dict(RAY_SYSTEM_CONFIG))
+        init_local_ray(ray, num_cpus=2)
         yield ray
         ray.shutdown()
 

@@ -54,6 +54,12 @@ def _ray_entry(payload: bytes, sys_path: list[str]) -> Iterator[Any]:
 RAY_SYSTEM_CONFIG: dict[str, int] = {"worker_register_timeout_seconds": 600}
 
 
+def init_local_ray(ray: Any, num_cpus: int | None) -> None:
+    """Start a local Ray cluster on loopback with :data:`RAY_SYSTEM_CONFIG`."""
+    ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
+             _node_ip_address="127.0.0.1", _system_config=dict(RAY_SYSTEM_CONFIG))
+
+
 @dataclass
 class _RayFlight:
     task: Task
@@ -94,9 +100,7 @@ class RayExecutor:
                     ray.init(address=self.address, include_dashboard=False,
                              log_to_driver=False)
                 else:
-                    ray.init(num_cpus=self.workers, include_dashboard=False,
-                             log_to_driver=False, _node_ip_address="127.0.0.1",
-                             _system_config=dict(RAY_SYSTEM_CONFIG))
+                    init_local_ray(ray, self.workers)
             started_here = True
         try:
             yield from self._run(ray, deque(tasks))

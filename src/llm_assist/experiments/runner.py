@@ -26,7 +26,7 @@ from typing import Any
 from llm_assist.experiments.config import ConfigError, ExperimentConfig
 from llm_assist.experiments.execute import run_scenario_task
 from llm_assist.experiments.local_pool import LocalPool, TaskFn
-from llm_assist.experiments.ray_executor import RAY_SYSTEM_CONFIG, RayExecutor
+from llm_assist.experiments.ray_executor import RayExecutor
 from llm_assist.experiments.rows import ScenarioRow
 from llm_assist.experiments.store import ResultsStore
 from llm_assist.experiments.tasks import (
@@ -38,7 +38,6 @@ from llm_assist.experiments.tasks import (
 from llm_assist.experiments.validate import validate_experiment
 
 __all__ = [
-    "RAY_SYSTEM_CONFIG",
     "LocalPool",
     "RayExecutor",
     "RunSummary",
