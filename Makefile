@@ -65,11 +65,11 @@ lock: $(UV)
 	$(UV) pip compile pyproject.toml $(LOCK_FLAGS) $(LOCK_ARGS) -o $(LOCK)
 
 # Headless Chromium checks the HTML report in a test; installed from Debian when we can (root +
-# apt). Without it that one test fails with a message naming the package.
+# apt). Without it that one test skips, naming the package to install.
 system-deps:
 	@command -v chromium >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ] && \
 		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
-		|| echo "note: chromium not installed; the report browser test needs it"; }
+		|| echo "note: chromium not installed; the report browser test will skip"; }
 
 demo: $(STAMP)
 	$(VENV)/bin/llm-assist demo
