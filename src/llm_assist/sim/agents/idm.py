@@ -43,31 +43,26 @@ import shapely
 from llm_assist.core.geometry import box_corners, box_polygons, principal_angle
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.sim.agents.base import AgentsModel
-from llm_assist.sim.agents.idm_path import AgentPath, path_from_states, polyline_curvature
+from llm_assist.sim.agents.idm_geometry import AgentShapes, LeadSearch
+from llm_assist.sim.agents.idm_lanes import LaneCache, nearest_pose, starting_segment
+from llm_assist.sim.agents.idm_path import AgentPath, path_from_states
+from llm_assist.sim.agents.idm_store import (
+    EMPTY,
+    SMALL_BATCH,
+    Occupancy,
+    PathStore,
+    box_bounds,
+    box_gap,
+    clip,
+    cols,
+)
 from llm_assist.sim.config import IDMAgentsConfig
-from llm_assist.world.map import Lane, Layer, Map
 from llm_assist.world.scenario import Observation, Scenario, Tracks
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 ObjArray = npt.NDArray[np.object_]
-
-_HEADING_LOOKAHEAD_M = 0.5
-"""Distance along a baseline used for the heading of a snapped pose (nuPlan's map objects)."""
-
-_SMALL_BATCH = 6
-"""Below this many footprints, polygons are set up one by one instead of with arrays."""
-
-_BUFFER_SLACK = 1.05
-"""GEOS may simplify a buffered line by up to 1 % of the distance; bounds allow 5 %."""
-
-_EMPTY = shapely.Polygon()
-
-
-def _clip(x: Any, lo: Any, hi: Any) -> Any:
-    """``np.clip`` without its Python-level wrapper (this runs hundreds of times per step)."""
-    return np.minimum(np.maximum(x, lo), hi)
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,293 +93,6 @@ class AgentUpdate:
     route: tuple[str, ...]
 
 
-# ------------------------------------------------------------------------------ box helpers
-def _box_bounds(pose: FloatArray, length: FloatArray, width: FloatArray) -> FloatArray:
-    """Bounding boxes ``(n, 4)`` (xmin, ymin, xmax, ymax) of oriented boxes ``(n, 3)``."""
-    c, s = np.abs(np.cos(pose[:, 2])), np.abs(np.sin(pose[:, 2]))
-    ex = length / 2.0 * c + width / 2.0 * s
-    ey = length / 2.0 * s + width / 2.0 * c
-    return _cols(pose[:, 0] - ex, pose[:, 1] - ey, pose[:, 0] + ex, pose[:, 1] + ey)
-
-
-def _max_abs_cos_sin(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """max |cos h| and max |sin h| over each heading interval ``[lo, hi]``."""
-    wide = hi - lo >= math.pi
-    has_cos_peak = np.floor(hi / math.pi) > np.floor(lo / math.pi) - (np.mod(lo, math.pi) == 0)
-    slo, shi = lo - math.pi / 2, hi - math.pi / 2
-    has_sin_peak = np.floor(shi / math.pi) > np.floor(slo / math.pi) - (np.mod(slo, math.pi) == 0)
-    cmax = np.where(wide | has_cos_peak, 1.0, np.maximum(np.abs(np.cos(lo)), np.abs(np.cos(hi))))
-    smax = np.where(wide | has_sin_peak, 1.0, np.maximum(np.abs(np.sin(lo)), np.abs(np.sin(hi))))
-    return cmax, smax
-
-
-def _cols(first: FloatArray, *rest: Any) -> FloatArray:
-    """Columns ``(n,)`` side by side as ``(n, k)`` (cheaper than ``column_stack``); the first must
-    be an array, the others may be scalars."""
-    out = np.empty((len(first), 1 + len(rest)))
-    out[:, 0] = first
-    for i, c in enumerate(rest, start=1):
-        out[:, i] = c
-    return out
-
-
-def _lines(pieces: list[FloatArray]) -> ObjArray:
-    """Shapely line strings from vertex arrays, in one call."""
-    lengths = [len(p) for p in pieces]
-    return np.asarray(shapely.linestrings(np.vstack(pieces),
-                                          indices=np.repeat(np.arange(len(pieces)), lengths)))
-
-
-def _rectangles(a: FloatArray, b: FloatArray, radius: FloatArray) -> FloatArray:
-    """Corners ``(n, 4, 2)`` of the flat-capped buffers of segments ``a -> b`` ``(n, 2)``."""
-    d = b - a
-    length = np.hypot(d[:, 0], d[:, 1])
-    safe = np.where(length > 0, length, 1.0)
-    nx, ny = -d[:, 1] / safe * radius, d[:, 0] / safe * radius
-    out = np.empty((len(a), 4, 2))
-    out[:, 0, 0], out[:, 0, 1] = a[:, 0] + nx, a[:, 1] + ny
-    out[:, 1, 0], out[:, 1, 1] = a[:, 0] - nx, a[:, 1] - ny
-    out[:, 2, 0], out[:, 2, 1] = b[:, 0] - nx, b[:, 1] - ny
-    out[:, 3, 0], out[:, 3, 1] = b[:, 0] + nx, b[:, 1] + ny
-    return out
-
-
-# ------------------------------------------------------------------------------ path store
-class _PathStore:
-    """Every agent's path concatenated into flat arrays, for vectorised poses, bounds and
-    straight pieces: arc lengths, coordinates, unwrapped headings and the straight-run id of each
-    vertex's outgoing segment. A row's vertices are found by ``searchsorted`` on a global key
-    (arc length + a per-row base), so queries cost O(agents · log vertices). The store is rebuilt
-    whenever a path changes (route extensions, rare)."""
-
-    def __init__(self, paths: list[AgentPath]) -> None:
-        self.paths = list(paths)
-        self.version = np.zeros(len(paths), dtype=np.int64)
-        self._rebuild()
-
-    def set(self, k: int, path: AgentPath) -> None:
-        self.paths[k] = path
-        self.version[k] += 1
-        self._dirty = True
-
-    def _rebuild(self) -> None:
-        paths = self.paths
-        n = np.array([len(p.s) for p in paths], dtype=np.int64)
-        self.n_vertices = n
-        self.offset = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
-        span = max((p.end - p.start for p in paths), default=0.0) + 1.0
-        self.base = span * np.arange(len(paths), dtype=np.float64)
-        # One padding element at the end keeps every reduceat index in range.
-        def cat(values: list[np.ndarray], pad: float) -> np.ndarray:
-            return np.concatenate([*values, [pad]]) if values else np.array([pad])
-        self.s = cat([p.s for p in paths], np.inf)
-        self.key = cat([p.s + self.base[k] for k, p in enumerate(paths)], np.inf)
-        self.x = cat([p.x for p in paths], 0.0)
-        self.y = cat([p.y for p in paths], 0.0)
-        self.h = cat([p.heading_unwrapped for p in paths], 0.0)
-        self.run = cat([np.append(p.runs, -1) for p in paths], -1).astype(np.int64)
-        self._dirty = False
-
-    def _fresh(self) -> None:
-        if self._dirty:
-            self._rebuild()
-
-    def count(self, rows: IntArray, p: FloatArray, *, strict: bool = False) -> IntArray:
-        """Vertices of each row with ``s <= p`` (``strict``: ``s < p``): bisect right / left."""
-        self._fresh()
-        found = np.searchsorted(self.key, p + self.base[rows], side="left" if strict else "right")
-        return _clip(found - self.offset[rows], 0, self.n_vertices[rows])
-
-    def _ranges(self, rows: IntArray, lo: FloatArray, hi: FloatArray) -> tuple[IntArray, IntArray]:
-        """Flat index ranges ``[a, b)`` of the vertices of ``[lo, hi]`` and the ones bracketing it."""
-        self._fresh()
-        n = self.n_vertices[rows]
-        first = np.maximum(self.count(rows, lo, strict=True) - 1, 0)
-        last = np.minimum(self.count(rows, hi), n - 1)
-        return self.offset[rows] + first, self.offset[rows] + np.maximum(last, first) + 1
-
-    def bounds(self, rows: IntArray, lo: FloatArray, hi: FloatArray, *,
-               headings: bool = False) -> FloatArray:
-        """Bounding boxes ``(n, 4)`` (xmin, ymin, xmax, ymax) of the path pieces ``[lo, hi]``
-        (with bracketing vertices); with ``headings``, two more columns: the smallest and largest
-        unwrapped heading over the piece."""
-        a, b = self._ranges(rows, lo, hi)
-        idx = np.empty(2 * len(a), dtype=np.int64)
-        idx[0::2], idx[1::2] = a, b
-        out = np.empty((len(a), 6 if headings else 4))
-        out[:, 0] = np.minimum.reduceat(self.x, idx)[0::2]
-        out[:, 1] = np.minimum.reduceat(self.y, idx)[0::2]
-        out[:, 2] = np.maximum.reduceat(self.x, idx)[0::2]
-        out[:, 3] = np.maximum.reduceat(self.y, idx)[0::2]
-        if headings:
-            out[:, 4] = np.minimum.reduceat(self.h, idx)[0::2]
-            out[:, 5] = np.maximum.reduceat(self.h, idx)[0::2]
-        return out
-
-    def poses(self, rows: IntArray, p: FloatArray) -> FloatArray:
-        """Poses ``(n, 3)`` at arc lengths inside the paths (``AgentPath.state`` arithmetic)."""
-        self._fresh()
-        n = self.n_vertices[rows]
-        i = self.offset[rows] + _clip(self.count(rows, p) - 1, 0, n - 2)
-        last = self.offset[rows] + n - 1
-        s0 = self.s[i]
-        dp, ds = p - s0, self.s[i + 1] - s0
-        at_end = p >= self.s[last]
-        out = np.empty((len(rows), 3))
-        for col, arr in enumerate((self.x, self.y, self.h)):
-            v0 = arr[i]
-            out[:, col] = np.where(at_end, arr[last], (arr[i + 1] - v0) / ds * dp + v0)
-        out[:, 2] = principal_angle(out[:, 2])
-        return out
-
-    def vertex(self, rows: IntArray, idx: IntArray) -> FloatArray:
-        """Vertices ``(n, 2)`` by index within their row."""
-        self._fresh()
-        f = self.offset[rows] + idx
-        return _cols(self.x[f], self.y[f])
-
-    def runs(self, rows: IntArray, idx: IntArray) -> IntArray:
-        """Straight-run ids of segments by index within their row."""
-        self._fresh()
-        return self.run[self.offset[rows] + idx]
-
-
-# ------------------------------------------------------------------------------- occupancy
-class _Occupancy:
-    """Every agent's occupancy entry: its snapped box (before its first update) or its projected
-    footprint, as parameters with lazily built polygons (``part0`` the footprint's path piece or
-    the box, ``part1`` the footprint's box or empty) and a bounding box."""
-
-    def __init__(self, n: int) -> None:
-        self.is_footprint = np.zeros(n, dtype=bool)
-        self.start = np.zeros(n)
-        self.end = np.zeros(n)
-        self.pose = np.zeros((n, 3))
-        self.version = np.zeros(n, dtype=np.int64)  # path version the footprint was made on
-        self.paths: list[AgentPath | None] = [None] * n
-        self.part0: ObjArray = np.full(n, None, dtype=object)
-        self.part1: ObjArray = np.full(n, None, dtype=object)
-        self.bbox = np.zeros((n, 4))
-
-    def copy(self) -> _Occupancy:
-        out = _Occupancy.__new__(_Occupancy)
-        for name in ("is_footprint", "start", "end", "pose", "version", "part0", "part1", "bbox"):
-            setattr(out, name, getattr(self, name).copy())
-        out.paths = list(self.paths)
-        return out
-
-
-# --------------------------------------------------------------------------------- lanes
-class _LaneCache:
-    """Per-map data of lanes the agents need (discrete paths, start curvature, stop lines)."""
-
-    def __init__(self, scn_map: Map) -> None:
-        self.map = scn_map
-        self._discrete: dict[str, tuple[FloatArray, FloatArray, FloatArray]] = {}
-        self._curvature: dict[str, float] = {}
-        self._stop_lines: dict[str, list[tuple[str, Any]]] = {}
-        segs = [np.max(np.hypot(*np.diff(lane.baseline.xy, axis=0).T))
-                for lane in scn_map.lanes.values() if len(lane.baseline) > 1]
-        self.max_segment_m = float(max(segs)) if segs else 0.0
-
-    def discrete_path(self, lane: Lane) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Baseline vertices and their headings (each pointing to the next vertex)."""
-        out = self._discrete.get(lane.id)
-        if out is None:
-            xy = lane.baseline.xy
-            d = np.diff(xy, axis=0)
-            h = np.arctan2(d[:, 1], d[:, 0]) if len(d) else np.zeros(0)
-            h = np.append(h, h[-1] if len(h) else 0.0)
-            out = (xy[:, 0].copy(), xy[:, 1].copy(), h)
-            self._discrete[lane.id] = out
-        return out
-
-    def start_curvature(self, lane: Lane) -> float:
-        """|curvature| of a baseline at its start (3-point circle, 2 m spacing)."""
-        k = self._curvature.get(lane.id)
-        if k is None:
-            k = abs(polyline_curvature(lane.baseline.xy, 0.0))
-            self._curvature[lane.id] = k
-        return k
-
-    def stop_lines(self, lane: Lane) -> list[tuple[str, Any]]:
-        """Stop lines ``(id, polygon)`` of a signalised connector: those of its traffic light that
-        intersect its baseline, else the one nearest to the baseline start."""
-        out = self._stop_lines.get(lane.id)
-        if out is None:
-            areas = self.map.areas.get(Layer.STOP_LINE, {})
-            cands = [(sid, areas[sid].polygon) for sid in lane.stop_line_ids if sid in areas]
-            line = lane.baseline.linestring
-            out = [c for c in cands if c[1].intersects(line)]
-            if not out and cands:
-                start = shapely.Point(lane.baseline.xy[0])
-                out = [min(cands, key=lambda c: c[1].distance(start))]
-            self._stop_lines[lane.id] = out
-        return out
-
-
-def _box_gap(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance between axis-aligned boxes ``(n, 4)`` (0 where they overlap): a lower bound of
-    the distance between any shapes inside them."""
-    gx = np.maximum(0.0, np.maximum(b[:, 0] - a[:, 2], a[:, 0] - b[:, 2]))
-    gy = np.maximum(0.0, np.maximum(b[:, 1] - a[:, 3], a[:, 1] - b[:, 3]))
-    return np.hypot(gx, gy)
-
-
-class _Search:
-    """The nearest corridor-intersecting entry of each agent, over successive groups of
-    candidate pairs. Candidates are evaluated in rounds, smallest box-distance bound first; a
-    candidate whose bound exceeds the agent's best distance can neither win nor tie."""
-
-    def __init__(self, corridors: ObjArray, own0: ObjArray, own1: ObjArray, own_box: FloatArray
-                 ) -> None:
-        n = len(corridors)
-        self.corridors, self.own0, self.own1, self.own_box = corridors, own0, own1, own_box
-        self.best_d = np.full(n, np.inf)
-        self.best_key = np.full(n, np.inf)  # occupancy order of the best entry (ties)
-        self.lead_id: list[str | None] = [None] * n
-        self.lead_moving = np.zeros(n, dtype=bool)
-        self.lead_speed = np.zeros(n)
-        self.lead_heading = np.zeros(n)
-
-    def run(self, owner: IntArray, part0: ObjArray, part1: ObjArray, box: FloatArray,
-            key: FloatArray, ids: list[str], moving: BoolArray, speed: FloatArray,
-            heading: FloatArray) -> None:
-        """Consider candidate pairs (``owner``: agent index of each)."""
-        if not len(owner):
-            return
-        bound = _box_gap(self.own_box[owner], box)
-        order = np.lexsort((key, bound, owner))  # per agent, smallest bound first
-        pending = np.ones(len(owner), dtype=bool)
-        while True:
-            live = pending & (bound <= self.best_d[owner])
-            if not live.any():
-                return
-            # This round: per agent, its live pairs with the smallest bound (ties together).
-            cand = order[live[order]]
-            first = np.ones(len(cand), dtype=bool)
-            first[1:] = owner[cand[1:]] != owner[cand[:-1]]
-            group_start = np.maximum.accumulate(np.where(first, np.arange(len(cand)), 0))
-            pick = cand[bound[cand] <= bound[cand][group_start]]
-            pending[pick] = False
-            corridor = self.corridors[owner[pick]]
-            hit = shapely.intersects(part0[pick], corridor) | shapely.intersects(part1[pick], corridor)
-            pick = pick[hit]
-            if not len(pick):
-                continue
-            o0, o1 = self.own0[owner[pick]], self.own1[owner[pick]]
-            d = np.nanmin(np.stack([shapely.distance(o0, part0[pick]),
-                                    shapely.distance(o0, part1[pick]),
-                                    shapely.distance(o1, part0[pick]),
-                                    shapely.distance(o1, part1[pick])]), axis=0)
-            for q, dq in zip(pick.tolist(), d.tolist(), strict=True):
-                a = int(owner[q])
-                if dq < self.best_d[a] or (dq == self.best_d[a] and key[q] < self.best_key[a]):
-                    self.best_d[a], self.best_key[a] = dq, key[q]
-                    self.lead_id[a] = ids[q]
-                    self.lead_moving[a], self.lead_speed[a] = moving[q], speed[q]
-                    self.lead_heading[a] = heading[q]
-
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _Step:
@@ -395,7 +103,7 @@ class _Step:
     cover: FloatArray
     tspan: float
     bounded: FloatArray
-    old: _Occupancy
+    old: Occupancy
     old_pose: FloatArray
     old_velocity: FloatArray
     fixed_parts: ObjArray  # the ego, then the open-loop objects
@@ -405,6 +113,7 @@ class _Step:
     fixed_speed: FloatArray
     fixed_heading: FloatArray
     stop_lines: dict[int, list[tuple[str, Any]]]
+
 
 
 class IDMAgents(AgentsModel):
@@ -430,7 +139,7 @@ class IDMAgents(AgentsModel):
         """Spawn the agents from the vehicles of iteration 0 of ``scenario``."""
         cfg = self.config
         self._scenario = scenario
-        self._lanes = _LaneCache(scenario.map)
+        self._lanes = LaneCache(scenario.map)
         self._iteration = 0
         self._records: list[tuple[tuple[str, ...], npt.NDArray[np.int8], FloatArray]] = []
         self._observation: Observation | None = None
@@ -459,12 +168,12 @@ class IDMAgents(AgentsModel):
         for j in np.flatnonzero(valid0 & (tracks.types == ObjectType.VEHICLE)):
             state = tracks.states[obs_idx, j]
             token = tracks.tokens[j]
-            start = self._starting_segment(float(state[0]), float(state[1]), float(state[2]))
+            start = starting_segment(self._lanes, float(state[0]), float(state[1]), float(state[2]))
             if start is None:
                 dropped.append(token)
                 continue
             lane, prog = start
-            snapped = np.array([self._nearest_pose(lane, float(state[0]), float(state[1]))])
+            snapped = np.array([nearest_pose(lane, float(state[0]), float(state[1]))])
             box = shapely.polygons(box_corners(snapped, state[AgentIndex.LENGTH:AgentIndex.LENGTH + 1],
                                             state[AgentIndex.WIDTH:AgentIndex.WIDTH + 1])[0])
             if bool(np.any(shapely.intersects(box, np.array(check, dtype=object)))):
@@ -499,7 +208,7 @@ class IDMAgents(AgentsModel):
         self._routes = routes
         self._active = np.ones(n, dtype=bool)
         self._paths: list[AgentPath] = list(paths)
-        self._store = _PathStore(paths)
+        self._store = PathStore(paths)
         self._start = np.array([p.start for p in paths], dtype=np.float64)
         self._end = np.array([p.end for p in paths], dtype=np.float64)
         self._seg = np.array([max(self._lanes.max_segment_m, p.max_segment_m) for p in paths],
@@ -508,11 +217,12 @@ class IDMAgents(AgentsModel):
         self._end_limit = np.array([lane.speed_limit_mps or 0.0 for lane in lanes], np.float64)
         self._signalised = [{lane.id} if lane.has_traffic_light else set() for lane in lanes]
         rows = np.arange(n)
-        self._pose = (self._store.poses(rows, _clip(self._progress, self._start, self._end))
+        self._pose = (self._store.poses(rows, clip(self._progress, self._start, self._end))
                       if n else np.zeros((0, 3)))
-        self._occ = _Occupancy(n)
+        self._occ = Occupancy(n)
+        self._shapes = AgentShapes(self._length, self._width, self._store, self._paths)
         for k, box in enumerate(boxes):
-            self._occ.part0[k], self._occ.part1[k] = box, _EMPTY
+            self._occ.part0[k], self._occ.part1[k] = box, EMPTY
         if n:
             self._occ.bbox[:] = shapely.bounds(np.array(boxes, dtype=object))
         self.spawned = tuple(tokens)
@@ -533,38 +243,6 @@ class IDMAgents(AgentsModel):
                            np.array([self._ego_width]))
         return shapely.polygons(corners[0])
 
-    def _starting_segment(self, x: float, y: float, heading: float) -> tuple[Lane, float] | None:
-        """The lane (or connector, inside an intersection) under a vehicle, by closest raw
-        heading difference, and the progress of the vehicle centre along it."""
-        m = self._lanes.map
-        ids = m.objects_at_point(Layer.LANE, x, y)
-        if not ids:
-            if not m.points_in_layer(Layer.INTERSECTION, [[x, y]])[0]:
-                return None
-            ids = m.objects_at_point(Layer.LANE_CONNECTOR, x, y)
-            if not ids:
-                return None
-        lanes = [m.lanes[i] for i in ids]
-        diffs = [abs(self._nearest_pose(lane, x, y)[2] - heading) for lane in lanes]
-        best = lanes[int(np.argmin(diffs))]
-        prog = float(shapely.line_locate_point(best.baseline.linestring, shapely.Point(x, y)))
-        return best, prog
-
-    @staticmethod
-    def _nearest_pose(lane: Lane, x: float, y: float) -> tuple[float, float, float]:
-        """Nearest baseline point with the heading towards the point 0.5 m further (or from the
-        point 0.5 m before, at the end)."""
-        line = lane.baseline.linestring
-        arc = float(shapely.line_locate_point(line, shapely.Point(x, y)))
-        p1 = shapely.line_interpolate_point(line, arc)
-        p2 = shapely.line_interpolate_point(line, arc + _HEADING_LOOKAHEAD_M)
-        x1, y1 = shapely.get_x(p1), shapely.get_y(p1)
-        x2, y2 = shapely.get_x(p2), shapely.get_y(p2)
-        if x1 == x2 and y1 == y2:
-            p0 = shapely.line_interpolate_point(line, arc - _HEADING_LOOKAHEAD_M)
-            return float(x1), float(y1), math.atan2(y1 - shapely.get_y(p0), x1 - shapely.get_x(p0))
-        return float(x1), float(y1), math.atan2(y2 - y1, x2 - x1)
-
     # ------------------------------------------------------------------------------ observing
     def observation(self) -> Observation:
         """The agents (creation order) and the logged open-loop objects of this iteration."""
@@ -574,7 +252,7 @@ class IDMAgents(AgentsModel):
         act = np.flatnonzero(self._active)
         pose = self._pose[act]
         v = self._velocity[act]
-        agents = _cols(
+        agents = cols(
             pose[:, 0], pose[:, 1], pose[:, 2], self._length[act], self._width[act],
             v * np.cos(pose[:, 2]), v * np.sin(pose[:, 2]),
         ) if len(act) else np.zeros((0, len(AgentIndex)))
@@ -646,7 +324,13 @@ class IDMAgents(AgentsModel):
         ol = np.flatnonzero(s.tracks.valid[nxt] & self._open_loop_mask)
         ol_states = s.tracks.states[nxt, ol]
         bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
-        near, cover = self._near_entries(act, bounded, tspan, ego_c, ol_states)
+        fixed_pose = np.vstack([ego_c[None, :], ol_states[:, :3]])
+        fixed_len = np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]])
+        fixed_wid = np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]])
+        fixed_bbox = box_bounds(fixed_pose, fixed_len, fixed_wid)
+        near, cover = self._shapes.near_entries(
+            act, self._progress, self._velocity, self._start, self._end, self._occ.bbox, bounded,
+            fixed_bbox, tspan, self.config.accel_max_mps2, self.config.headway_time_s)
         interacting: BoolArray = np.asarray(near.any(axis=1), dtype=bool)
         stop_lines: dict[int, list[tuple[str, Any]]] = {}
         if red:
@@ -660,15 +344,12 @@ class IDMAgents(AgentsModel):
         step = None
         rows = np.flatnonzero(interacting)
         if len(rows):
-            fixed_pose = np.vstack([ego_c[None, :], ol_states[:, :3]])
-            fixed_len = np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]])
-            fixed_wid = np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]])
             step = _Step(
                 act=act, near=near, cover=cover, tspan=tspan, bounded=bounded,
                 old=self._occ.copy(),
                 old_pose=self._pose.copy(), old_velocity=self._velocity.copy(),
                 fixed_parts=np.asarray(shapely.polygons(box_corners(fixed_pose, fixed_len, fixed_wid))),
-                fixed_bbox=_box_bounds(fixed_pose, fixed_len, fixed_wid),
+                fixed_bbox=fixed_bbox,
                 fixed_ids=["ego", *(s.tracks.tokens[k] for k in ol)],
                 fixed_moving=np.concatenate([[True], np.zeros(len(ol), dtype=bool)]),
                 fixed_speed=np.concatenate([[math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
@@ -692,7 +373,7 @@ class IDMAgents(AgentsModel):
         # could still be nearer.
         if step is not None:
             self._exact(rows, step)
-        self._footprint_bounds(act)
+        self._shapes.footprint_bounds(self._occ, act, self._pose)
         if self.record_updates:
             order = {tok: i for i, tok in enumerate(self._tokens)}
             self.last_updates.sort(key=lambda u: order[u.token])
@@ -745,171 +426,6 @@ class IDMAgents(AgentsModel):
                     out.setdefault(sid, (sid, poly))
         return list(out.values())
 
-    # -------------------------------------------------------------------------- broad phase
-    def _near_entries(self, act: IntArray, bounded: FloatArray, tspan: float, ego_c: FloatArray,
-                      ol_states: FloatArray) -> tuple[BoolArray, FloatArray]:
-        """``(agents, entries)``: may the entry (agents, then the ego, then the open-loop
-        objects) touch the agent's corridor? Conservative: False means it cannot. Also returns
-        the boxes ``(agents, 4)`` covering each agent's entry before and after this update."""
-        cfg = self.config
-        pad = self._store
-        lk, wk, vk = self._length[act], self._width[act], self._velocity[act]
-        half_w = wk / 2.0 * _BUFFER_SLACK + 1e-6
-        start, end = self._start[act], self._end[act]
-        # Three path pieces per agent, bounded together: its corridor (from its bounded progress
-        # to the end), the longest footprint it can have after this update, and the stretch its
-        # box centre can move along.
-        n_act = len(act)
-        p = self._progress[act]
-        v_max = vk + cfg.accel_max_mps2 * tspan
-        c_lo, c_hi = bounded[act], _clip(p + vk * tspan, start, end)
-        lo = np.concatenate([c_lo, _clip(p - lk / 2.0, start, end), c_lo])
-        hi = np.concatenate([np.full(n_act, np.inf),
-                             _clip(p + vk * tspan + lk / 2.0 + cfg.headway_time_s * v_max, start, end),
-                             c_hi])
-        rows3 = np.concatenate([act, act, act])
-        piece = pad.bounds(rows3, lo, hi, headings=True)
-        piece[: 2 * n_act, :2] -= np.concatenate([half_w, half_w])[:, None]
-        piece[: 2 * n_act, 2:4] += np.concatenate([half_w, half_w])[:, None]
-        corridor, new = piece[:n_act, :4], piece[n_act : 2 * n_act, :4]
-        centres = piece[2 * n_act :, :4]
-        h_lo, h_hi = piece[2 * n_act :, 4], piece[2 * n_act :, 5]
-        cmax, smax = _max_abs_cos_sin(h_lo, h_hi)
-        ex = lk / 2.0 * cmax + wk / 2.0 * smax + 1e-6
-        ey = lk / 2.0 * smax + wk / 2.0 * cmax + 1e-6
-        old = self._occ.bbox[act]
-        cover = _cols(
-            np.minimum.reduce([old[:, 0], new[:, 0], centres[:, 0] - ex]),
-            np.minimum.reduce([old[:, 1], new[:, 1], centres[:, 1] - ey]),
-            np.maximum.reduce([old[:, 2], new[:, 2], centres[:, 2] + ex]),
-            np.maximum.reduce([old[:, 3], new[:, 3], centres[:, 3] + ey]),
-        )
-        fixed = _box_bounds(np.vstack([ego_c[None, :], ol_states[:, :3]]),
-                            np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]]),
-                            np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]]))
-        entries = np.vstack([cover, fixed])
-        near = ((entries[None, :, 2] >= corridor[:, None, 0])
-                & (entries[None, :, 0] <= corridor[:, None, 2])
-                & (entries[None, :, 3] >= corridor[:, None, 1])
-                & (entries[None, :, 1] <= corridor[:, None, 3]))
-        near[np.arange(len(act)), np.arange(len(act))] = False
-        return near, cover
-
-    # ---------------------------------------------------------------------------- geometry
-    def _materialise(self, occ: _Occupancy, agents: IntArray) -> None:
-        """Build the polygons of the footprints of ``agents`` in ``occ`` that have none yet."""
-        todo = agents[occ.part0[agents] == None]  # noqa: E711 (element-wise on an object array)
-        if not len(todo):
-            return
-        w = self._width[todo] / 2.0
-        if len(todo) <= _SMALL_BATCH:  # a few: plain Python beats array set-up
-            self._materialise_few(occ, todo)
-            return
-        corners = box_corners(occ.pose[todo], self._length[todo], w * 2.0)
-        pieces = np.empty(len(todo), dtype=object)
-        current = occ.version[todo] == self._store.version[todo]  # made on the current path
-        rect = np.zeros(len(todo), dtype=bool)
-        quads = np.zeros((len(todo), 4, 2))
-        if current.any():
-            sel = np.flatnonzero(current)
-            rows = todo[sel]
-            ok, q = self._trim_rectangles(rows, occ.start[rows], occ.end[rows], w[sel])
-            rect[sel[ok]] = True
-            quads[sel[ok]] = q[ok]
-        polys = np.asarray(shapely.polygons(np.concatenate([corners, quads[rect]])))
-        boxes, rects = polys[: len(todo)], polys[len(todo):]
-        pieces[rect] = rects
-        curved = np.flatnonzero(~rect)
-        if len(curved):
-            xy = []
-            for i in curved.tolist():
-                path = occ.paths[int(todo[i])]
-                assert path is not None
-                _, piece_xy = path.trim_piece(float(occ.start[todo[i]]), float(occ.end[todo[i]]),
-                                              float(w[i]))
-                xy.append(piece_xy)
-            pieces[curved] = shapely.buffer(_lines(xy), w[curved], cap_style="flat")
-        occ.part0[todo] = pieces
-        occ.part1[todo] = boxes
-
-    def _materialise_few(self, occ: _Occupancy, todo: IntArray) -> None:
-        """``_materialise`` for a few footprints, one at a time (same geometry)."""
-        quads: list[FloatArray] = []
-        curved: list[FloatArray] = []
-        curved_w: list[float] = []
-        plan: list[tuple[int, int]] = []  # (box index, piece index; < 0: curved)
-        for k in todo.tolist():
-            path = occ.paths[k]
-            assert path is not None
-            w = float(self._width[k]) / 2.0
-            rect, xy = path.trim_piece(float(occ.start[k]), float(occ.end[k]), w)
-            box_i = len(quads)
-            x, y, h = occ.pose[k].tolist()
-            c, sn = math.cos(h), math.sin(h)
-            half_l = float(self._length[k]) / 2.0
-            lx, ly, wx, wy = half_l * c, half_l * sn, -w * sn, w * c
-            quads.append(np.array([[x + lx + wx, y + ly + wy], [x - lx + wx, y - ly + wy],
-                                   [x - lx - wx, y - ly - wy], [x + lx - wx, y + ly - wy]]))
-            if rect is not None:
-                plan.append((box_i, len(quads)))
-                quads.append(rect)
-            else:
-                plan.append((box_i, -1 - len(curved)))
-                curved.append(xy)
-                curved_w.append(w)
-        polys = shapely.polygons(np.stack(quads))
-        buffers = (shapely.buffer(_lines(curved), np.array(curved_w), cap_style="flat")
-                   if curved else [])
-        for k, (box_i, piece_i) in zip(todo.tolist(), plan, strict=True):
-            occ.part1[k] = polys[box_i]
-            occ.part0[k] = polys[piece_i] if piece_i >= 0 else buffers[-1 - piece_i]
-
-    def _trim_rectangles(self, rows: IntArray, start: FloatArray, end: FloatArray,
-                         radius: FloatArray) -> tuple[BoolArray, FloatArray]:
-        """``trim_path`` pieces of the current paths as rectangles where they are straight:
-        (straight mask, corners ``(n, 4, 2)``)."""
-        pad = self._store
-        front = pad.count(rows, start)
-        n = pad.n_vertices[rows]
-        tail = pad.count(rows, end, strict=True) - 1
-        last_two, first_two = front >= n, tail < 0
-        a = pad.poses(rows, start)[:, :2]
-        b = pad.poses(rows, end)[:, :2]
-        first = np.maximum(front - 1, 0)
-        last = np.minimum(np.maximum(tail, front - 1), n - 2)
-        a = np.where(last_two[:, None], pad.vertex(rows, n - 2),
-                     np.where(first_two[:, None], pad.vertex(rows, np.zeros_like(n)), a))
-        b = np.where(last_two[:, None], pad.vertex(rows, n - 1),
-                     np.where(first_two[:, None], pad.vertex(rows, np.ones_like(n)), b))
-        first = np.where(last_two, n - 2, np.where(first_two, 0, first))
-        last = np.where(last_two, n - 2, np.where(first_two, 0, last))
-        straight = ((pad.runs(rows, first) == pad.runs(rows, last))
-                    & (np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]) > 0))
-        return straight, _rectangles(a, b, radius)
-
-    def _corridors(self, agents: IntArray, bounded: FloatArray) -> ObjArray:
-        """Corridor polygons (flat-capped buffers of the paths ahead) of ``agents``."""
-        pad = self._store
-        front = pad.count(agents, bounded)
-        n = pad.n_vertices[agents]
-        w = self._width[agents] / 2.0
-        at_end = front >= n
-        a = np.where(at_end[:, None], pad.vertex(agents, n - 2),
-                     pad.poses(agents, bounded)[:, :2])
-        b = pad.vertex(agents, n - 1)
-        first = np.where(at_end, n - 2, front - 1)
-        straight = ((pad.runs(agents, first) == pad.runs(agents, n - 2))
-                    & (np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]) > 0))
-        out = np.empty(len(agents), dtype=object)
-        if straight.any():
-            out[straight] = shapely.polygons(_rectangles(a[straight], b[straight], w[straight]))
-        curved = np.flatnonzero(~straight)
-        if len(curved):
-            xy = [self._paths[int(agents[i])].to_go_piece(float(bounded[i]), float(w[i]))[1]
-                  for i in curved.tolist()]
-            out[curved] = shapely.buffer(_lines(xy), w[curved], cap_style="flat")
-        return out
-
     # -------------------------------------------------------------------------------- waves
     def _exact(self, rows: IntArray, step: _Step) -> None:
         """Lead search with polygons and IDM step of the agents ``act[rows]``."""
@@ -920,10 +436,10 @@ class IDMAgents(AgentsModel):
         is_agent = col < na
         j = np.where(is_agent, act[np.minimum(col, na - 1)], -1)
         newer = is_agent & (j < agents[pr])  # earlier agents: seen after their update
-        corridors = self._corridors(agents, step.bounded[agents])
+        corridors = self._shapes.corridors(agents, step.bounded[agents])
         old = step.old
-        self._materialise(old, np.unique(np.concatenate([agents, j[is_agent & ~newer]])))
-        search = _Search(corridors, old.part0[agents], old.part1[agents], old.bbox[agents])
+        self._shapes.materialise(old, np.unique(np.concatenate([agents, j[is_agent & ~newer]])))
+        search = LeadSearch(corridors, old.part0[agents], old.part1[agents], old.bbox[agents])
 
         # Entries independent of the order, and the stop lines of red connectors on the route.
         ind = np.flatnonzero(~newer)
@@ -931,7 +447,7 @@ class IDMAgents(AgentsModel):
         fx = np.where(is_agent[ind], 0, col[ind] - na)
         ag = is_agent[ind]
         p0 = np.where(ag, old.part0[jj], step.fixed_parts[fx])
-        p1 = np.where(ag, old.part1[jj], _EMPTY)
+        p1 = np.where(ag, old.part1[jj], EMPTY)
         box = np.where(ag[:, None], old.bbox[jj], step.fixed_bbox[fx])
         speed = np.where(ag, step.old_velocity[jj], step.fixed_speed[fx])
         heading = np.where(ag, step.old_pose[jj, 2], step.fixed_heading[fx])
@@ -946,7 +462,7 @@ class IDMAgents(AgentsModel):
             polys = np.array([e[2] for e in extra], dtype=object)
             owner = np.concatenate([owner, [e[0] for e in extra]]).astype(np.int64)
             p0 = np.concatenate([p0, polys])
-            p1 = np.concatenate([p1, np.full(len(extra), _EMPTY, dtype=object)])
+            p1 = np.concatenate([p1, np.full(len(extra), EMPTY, dtype=object)])
             box = np.vstack([box, shapely.bounds(polys)])
             speed = np.concatenate([speed, np.zeros(len(extra))])
             heading = np.concatenate([heading, np.zeros(len(extra))])
@@ -958,7 +474,7 @@ class IDMAgents(AgentsModel):
         # Earlier agents that could still be nearer (their updated box is covered by ``cover``).
         nw = np.flatnonzero(newer)
         own_box = old.bbox[agents]
-        bound = _box_gap(own_box[pr[nw]], step.cover[col[nw]])
+        bound = box_gap(own_box[pr[nw]], step.cover[col[nw]])
         nw = nw[bound <= search.best_d[pr[nw]]]
         pos = np.full(na, -1, dtype=np.int64)
         pos[rows] = np.arange(m)
@@ -977,14 +493,14 @@ class IDMAgents(AgentsModel):
             mine = nw[wave_of_pair == lv]
             if len(mine):
                 jn = j[mine]
-                self._materialise(self._occ, np.unique(jn))
+                self._shapes.materialise(self._occ, np.unique(jn))
                 search.run(pr[mine], self._occ.part0[jn], self._occ.part1[jn], step.cover[col[mine]],
                            col[mine].astype(np.float64), [self._tokens[a] for a in jn.tolist()],
                            np.ones(len(mine), dtype=bool), self._velocity[jn], self._pose[jn, 2])
             wave = np.flatnonzero(level == lv)
             self._finish(agents[wave], search, wave, step)
 
-    def _finish(self, agents: IntArray, search: _Search, idx: IntArray, step: _Step) -> None:
+    def _finish(self, agents: IntArray, search: LeadSearch, idx: IntArray, step: _Step) -> None:
         """IDM step of agents whose lead search is complete (``idx`` into the search arrays)."""
         lead = search.best_key[idx] < np.inf
         distance = np.where(lead, search.best_d[idx], self._end[agents] - self._progress[agents])
@@ -995,19 +511,6 @@ class IDMAgents(AgentsModel):
         self._idm_step(agents, distance, v_lead, length_rear, step.tspan)
         self._after_steps(agents, leads, distance, v_lead, length_rear)
 
-    def _footprint_bounds(self, agents: IntArray) -> None:
-        """Bounding boxes of the footprints made in this update: the path piece (with bracketing
-        vertices) buffered, and the box."""
-        occ = self._occ
-        half_w = self._width[agents] / 2.0 * _BUFFER_SLACK + 1e-6
-        piece = self._store.bounds(agents, occ.start[agents], occ.end[agents])
-        box = _box_bounds(self._pose[agents], self._length[agents], self._width[agents])
-        occ.bbox[agents] = _cols(
-            np.minimum(piece[:, 0] - half_w, box[:, 0]), np.minimum(piece[:, 1] - half_w, box[:, 1]),
-            np.maximum(piece[:, 2] + half_w, box[:, 2]), np.maximum(piece[:, 3] + half_w, box[:, 3]),
-        )
-
-    # ------------------------------------------------------------------------------ updates
     def _idm_step(self, agents: IntArray, lead_distance: FloatArray, lead_velocity: FloatArray,
                   length_rear: FloatArray, tspan: float) -> None:
         """Forward-Euler IDM step from position 0 (nuPlan's ``solve_forward_euler_idm_policy``),
@@ -1020,24 +523,24 @@ class IDMAgents(AgentsModel):
         v_dot = a * (1.0 - (v / self._target[agents]) ** cfg.acceleration_exponent
                      - (s_star / s_alpha) ** 2)
         self._progress[agents] += tspan * v
-        self._velocity[agents] = np.maximum(v + tspan * _clip(v_dot, -b, a), 0.0)
+        self._velocity[agents] = np.maximum(v + tspan * clip(v_dot, -b, a), 0.0)
 
     def _after_steps(self, agents: IntArray, leads: list[str | None], distance: FloatArray,
                      v_lead: FloatArray, length_rear: FloatArray) -> None:
         """New poses and footprints of agents after their IDM step; record the updates."""
         p, v = self._progress[agents], self._velocity[agents]
         start, end = self._start[agents], self._end[agents]
-        if len(agents) <= _SMALL_BATCH:
+        if len(agents) <= SMALL_BATCH:
             for k in agents.tolist():
                 path = self._paths[k]
                 self._pose[k] = path.state(path.clamp(float(self._progress[k])))
         else:
-            self._pose[agents] = self._store.poses(agents, _clip(p, start, end))
+            self._pose[agents] = self._store.poses(agents, clip(p, start, end))
         length = self._length[agents]
         occ = self._occ
         occ.is_footprint[agents] = True
-        occ.start[agents] = _clip(p - length / 2.0, start, end)
-        occ.end[agents] = _clip(p + length / 2.0 + v * self.config.headway_time_s, start, end)
+        occ.start[agents] = clip(p - length / 2.0, start, end)
+        occ.end[agents] = clip(p + length / 2.0 + v * self.config.headway_time_s, start, end)
         occ.pose[agents] = self._pose[agents]
         occ.version[agents] = self._store.version[agents]
         occ.part0[agents] = None
