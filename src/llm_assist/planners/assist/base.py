@@ -18,16 +18,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
-import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from llm_assist.llm.client import LLMClient
-from llm_assist.llm.config import LLMConfig, make_client
+from llm_assist.llm.config import LLMConfig
 from llm_assist.llm.errors import (
     LLMConstraintUnsupportedError,
     LLMError,
@@ -36,13 +35,14 @@ from llm_assist.llm.errors import (
 )
 from llm_assist.llm.types import ChatMessage, Completion, OutputConstraint, SamplingParams
 from llm_assist.planners.assist.breaker import CircuitBreaker
+from llm_assist.planners.assist.candidates import Candidate, select
+from llm_assist.planners.assist.clients import SHARED_CLIENTS, ClientPool, clear_client_cache
 from llm_assist.planners.assist.config import AssistConfig
-from llm_assist.planners.assist.params import ParValue
-from llm_assist.planners.assist.pdm_view import PDMOutcome, ProposalScores
+from llm_assist.planners.assist.param_search import HeldChoice
+from llm_assist.planners.assist.pdm_view import PDMBackend, PDMOutcome, ProposalScores
 from llm_assist.planners.assist.prompts import prompt_hash
 from llm_assist.planners.assist.reasoning_log import (
     CallRecord,
-    CandidateRecord,
     QueryRecord,
     ReasoningLog,
 )
@@ -55,108 +55,11 @@ __all__ = ["AssistPlannerBase", "Candidate", "clear_client_cache", "derive_seed"
 
 _log = logging.getLogger(__name__)
 
-_CLIENTS: dict[LLMConfig, LLMClient] = {}
-_CLIENTS_LOCK = threading.Lock()
-
-
-def clear_client_cache() -> None:
-    """Forget the shared clients built from configs (closing those that can be closed)."""
-    with _CLIENTS_LOCK:
-        for c in _CLIENTS.values():
-            close = getattr(c, "close", None)
-            if callable(close):
-                close()
-        _CLIENTS.clear()
-
-
-def _shared_client(config: LLMConfig) -> LLMClient:
-    """One client per config per process: a local model is loaded once, not per scenario."""
-    with _CLIENTS_LOCK:
-        client = _CLIENTS.get(config)
-        if client is None:
-            client = make_client(config)
-            _CLIENTS[config] = client
-        return client
-
 
 def derive_seed(base: int, iteration: int, query: int) -> int:
     """A reproducible per-(step, query) seed in [0, 2**31)."""
     h = hashlib.sha256(f"{base}:{iteration}:{query}".encode()).digest()
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
-
-
-@dataclass(frozen=True, eq=False)
-class Candidate:
-    """A candidate trajectory of one triggered step.
-
-    Attributes:
-        index: 0 = PDM's default; then in the order produced.
-        source: ``"pdm"``, ``"llm"`` or ``"search"``.
-        trajectory: The trajectory, or None when the candidate failed.
-        score: Its predicted score, or None when it failed.
-        reference_score: PDM's default score in the same evaluation.
-        metrics: Sub-scores.
-        cleared: Whether it resolves the triggers.
-        emergency_brake: Whether the brake fired for it.
-        args: PAR parameters, if any.
-        waypoints: UNC waypoints (scene frame), if any.
-        outcome: The PDM evaluation, if any (its score table feeds back to the LLM).
-        query: The query that produced it.
-        error: Why it failed.
-        own_score: With the joint comparison, the score from its own evaluation (``score``
-            is then the joint one).
-    """
-
-    index: int
-    source: str
-    trajectory: Trajectory | None = None
-    score: float | None = None
-    reference_score: float | None = None
-    metrics: Mapping[str, float] = field(default_factory=dict)
-    cleared: bool = False
-    emergency_brake: bool = False
-    args: Mapping[str, ParValue] | None = None
-    waypoints: tuple[tuple[float, float], ...] | None = None
-    outcome: PDMOutcome | None = None
-    query: int | None = None
-    error: str | None = None
-    own_score: float | None = None
-
-    @property
-    def ok(self) -> bool:
-        """Whether it produced a scored trajectory."""
-        return self.trajectory is not None and self.score is not None
-
-    @property
-    def eligible(self) -> bool:
-        """Scored and at least as good as PDM's default in the same evaluation."""
-        if not self.ok:
-            return False
-        assert self.score is not None
-        ref = self.reference_score
-        return ref is None or self.score >= ref - 1e-12
-
-    def record(self) -> CandidateRecord:
-        """The log form."""
-        args = None if self.args is None else {k: list(v) if isinstance(v, tuple) else v
-                                                for k, v in self.args.items()}
-        return CandidateRecord(self.index, self.source, self.query, args, self.waypoints,
-                               self.score, self.reference_score, dict(self.metrics),
-                               self.cleared, self.emergency_brake, self.error, self.own_score)
-
-
-def select(candidates: Sequence[Candidate]) -> int:
-    """Index (into ``candidates``) of the choice: eligible, clearing first, best, earliest."""
-    best = 0
-    key: tuple[bool, float] | None = None
-    for i, c in enumerate(candidates):
-        if not c.eligible:
-            continue
-        assert c.score is not None
-        k = (c.cleared, c.score)
-        if key is None or k > key:
-            best, key = i, k
-    return best
 
 
 @dataclass
@@ -207,17 +110,23 @@ class AssistPlannerBase(Planner):
     """Common base of PAR, UNC, LLM-only and search-assist.
 
     Args:
-        client: An LLM client, an :class:`LLMConfig` to build one (shared per process), or
-            None for the default config (the embedded local model).
+        client: An LLM client, an :class:`LLMConfig` to build one from ``clients``, or None
+            for the default config (the embedded local model).
         config: Planner settings.
+        pdm: The PDM backend the candidates are scored with (None: the planner has no PDM).
+        clients: Where clients built from configs come from (default: the process's pool,
+            so a local model loads once, not per scenario).
     """
 
     name = "llm_assist_base"
 
     def __init__(self, client: LLMClient | LLMConfig | None = None,
-                 config: AssistConfig | None = None) -> None:
+                 config: AssistConfig | None = None, pdm: PDMBackend | None = None,
+                 clients: ClientPool | None = None) -> None:
         super().__init__()
         self.config = config or AssistConfig()
+        self.pdm = pdm
+        self.clients = clients if clients is not None else SHARED_CLIENTS
         self._client_spec = client
         self._client: LLMClient | None = client if not isinstance(client, LLMConfig | None) \
             else None
@@ -276,7 +185,7 @@ class AssistPlannerBase(Planner):
         if self._client is None and self._client_error is None:
             spec = self._client_spec if isinstance(self._client_spec, LLMConfig) else LLMConfig()
             try:
-                self._client = _shared_client(spec)
+                self._client = self.clients.get(spec)
             except Exception as exc:  # a missing backend must not stop the simulation
                 self._client_error = f"{type(exc).__name__}: {exc}"
                 _log.warning("%s: LLM backend unavailable, PDM-Closed drives alone: %s",
@@ -309,6 +218,15 @@ class AssistPlannerBase(Planner):
             a.wall_s = wall
         self.breaker.record(any(a.fatal for a in out))
         return out
+
+    def report_held(self, held: HeldChoice | None) -> Trajectory | None:
+        """Report a held choice of an earlier call; its trajectory, or None without one."""
+        if held is None:
+            return None
+        self._report["held"] = held.to_dict()
+        if held.args:
+            self._report["chosen_source"] = "held"
+        return held.candidate.trajectory
 
     def llm_blocked(self) -> bool:
         """Whether the circuit breaker is open: this triggered step drives on PDM alone."""
@@ -421,13 +339,13 @@ class AssistPlannerBase(Planner):
                candidates: list[Candidate]) -> list[Candidate]:
         """Re-score every scored candidate's trajectory in one PDM evaluation (common progress
         normalisation); candidates keep their own score as ``own_score``."""
-        pdm = getattr(self, "pdm", None)
+        pdm = self.pdm
         ok = [i for i, c in enumerate(candidates) if c.ok]
-        if pdm is None or not hasattr(pdm, "score_trajectories") or ok[:1] != [0]:
+        if pdm is None or ok[:1] != [0]:
             return candidates
+        trajectories = [t for t in (candidates[i].trajectory for i in ok) if t is not None]
         try:
-            joint = pdm.score_trajectories(planner_input,
-                                           [candidates[i].trajectory for i in ok])
+            joint = pdm.score_trajectories(planner_input, trajectories)
         except Exception:  # fall back to the paper's own-score comparison
             _log.exception("%s: joint scoring failed; comparing own scores", self.name)
             return candidates

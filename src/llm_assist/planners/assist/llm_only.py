@@ -15,6 +15,7 @@ from llm_assist.llm.client import LLMClient
 from llm_assist.llm.config import LLMConfig
 from llm_assist.llm.types import ChatMessage, OutputConstraint
 from llm_assist.planners.assist.base import AssistPlannerBase, Candidate, QueryOutcome
+from llm_assist.planners.assist.clients import ClientPool
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.parsing import parse_unc_reply
 from llm_assist.planners.assist.prompts import SystemPrompt, unc_system_prompt
@@ -35,13 +36,14 @@ class LLMOnlyPlanner(AssistPlannerBase):
     Args:
         client: LLM client or config (None: the embedded local model).
         config: Planner settings (the trigger is replaced by "always"; default 1 query/step).
+        clients: Where a client built from a config comes from (default: the process's pool).
     """
 
     name: ClassVar[str] = "llm_only"
 
     def __init__(self, client: LLMClient | LLMConfig | None = None,
-                 config: AssistConfig | None = None) -> None:
-        super().__init__(client, config or AssistConfig(max_queries=1))
+                 config: AssistConfig | None = None, clients: ClientPool | None = None) -> None:
+        super().__init__(client, config or AssistConfig(max_queries=1), None, clients)
         self.trigger = Trigger(TriggerConfig(total_below=None, collision_below=None,
                                              drivable_below=None, ttc_below=None,
                                              comfort_below=None, always=True))

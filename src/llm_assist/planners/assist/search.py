@@ -16,14 +16,15 @@ from typing import ClassVar
 
 import numpy as np
 
-from llm_assist.planners.assist.base import QueryOutcome, derive_seed
+from llm_assist.planners.assist.base import AssistPlannerBase, QueryOutcome, derive_seed
 from llm_assist.planners.assist.config import AssistConfig
-from llm_assist.planners.assist.par import ParameterSearchMixin
+from llm_assist.planners.assist.param_search import ParameterSearch, default_pdm_backend
 from llm_assist.planners.assist.params import PAR_SPECS, ParamKind, ParValue
 from llm_assist.planners.assist.pdm_view import PDMBackend
-from llm_assist.sim.planner import PlannerInput, Trajectory
+from llm_assist.sim.planner import PlannerInitialization, PlannerInput, Trajectory
+from llm_assist.world.scenario import Scenario
 
-__all__ = ["DEFAULT_SCHEDULE", "SearchAssistPlanner", "random_args"]
+__all__ = ["DEFAULT_SCHEDULE", "ParameterSchedule", "SearchAssistPlanner", "random_args"]
 
 DEFAULT_SCHEDULE: tuple[Mapping[str, ParValue], ...] = (
     MappingProxyType({"speed_limit_fraction": (0.1, 0.2, 0.3, 0.4, 0.5)}),
@@ -59,8 +60,38 @@ def random_args(rng: np.random.Generator, include_brake: bool = True) -> dict[st
     return out
 
 
-class SearchAssistPlanner(ParameterSearchMixin):
-    """The search-assist control.
+class ParameterSchedule:
+    """The search strategy: where the control's parameter sets come from.
+
+    Args:
+        kind: ``"random"`` (seeded uniform draws over the PAR ranges) or ``"schedule"``
+            (``schedule`` cycled by query index).
+        seed: The base seed of the random draws.
+        include_brake: Whether random draws may set the emergency-brake flag.
+        schedule: The fixed parameter sets.
+    """
+
+    def __init__(self, kind: str, seed: int, include_brake: bool,
+                 schedule: Sequence[Mapping[str, ParValue]] = DEFAULT_SCHEDULE) -> None:
+        if not schedule:
+            raise ValueError("the search schedule must not be empty")
+        self.kind = kind
+        self.seed = seed
+        self.include_brake = include_brake
+        self.schedule = tuple(schedule)
+
+    def draw(self, iteration: int, query: int) -> dict[str, ParValue]:
+        """The parameter changes of one query (deterministic in seed, step and query)."""
+        if self.kind == "schedule":
+            return dict(self.schedule[query % len(self.schedule)])
+        rng = np.random.default_rng(derive_seed(self.seed, iteration, query))
+        return random_args(rng, self.include_brake)
+
+
+class SearchAssistPlanner(AssistPlannerBase):
+    """The search-assist control: a :class:`ParameterSchedule` (``self.strategy``) proposes,
+    the composed :class:`~llm_assist.planners.assist.param_search.ParameterSearch`
+    (``self.search``) evaluates and holds, exactly as for PAR.
 
     Args:
         config: Planner settings (``search``: ``"random"`` or ``"schedule"``; ``seed``).
@@ -69,36 +100,40 @@ class SearchAssistPlanner(ParameterSearchMixin):
     """
 
     name: ClassVar[str] = "search_assist"
+    pdm: PDMBackend
 
     def __init__(self, config: AssistConfig | None = None, pdm: PDMBackend | None = None,
                  schedule: Sequence[Mapping[str, ParValue]] = DEFAULT_SCHEDULE) -> None:
-        super().__init__(None, config, pdm)
-        if not schedule:
-            raise ValueError("the search schedule must not be empty")
-        self.schedule = tuple(schedule)
+        super().__init__(None, config, pdm if pdm is not None else default_pdm_backend())
+        self.search = ParameterSearch(self.pdm, self.config, self.trigger, self.name)
+        self.strategy = ParameterSchedule(self.config.search, self.config.seed,
+                                          self.config.llm_controls_brake, schedule)
+
+    def initialize(self, initialization: PlannerInitialization,
+                   scenario: Scenario | None = None) -> None:
+        """Start a scenario (PDM, trigger, log)."""
+        self.search.initialize(initialization, scenario)
+        self._start(initialization, scenario)
 
     def draw(self, iteration: int, query: int) -> dict[str, ParValue]:
-        """The parameter changes of one query (deterministic in seed, step and query)."""
-        if self.config.search == "schedule":
-            return dict(self.schedule[query % len(self.schedule)])
-        rng = np.random.default_rng(derive_seed(self.config.seed, iteration, query))
-        return random_args(rng, self.config.llm_controls_brake)
+        """The parameter changes of one query (:meth:`ParameterSchedule.draw`)."""
+        return self.strategy.draw(iteration, query)
 
     def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
         """PDM's trajectory, or the best searched one when triggered."""
-        outcome0, decision, cand0 = self.pdm_step(planner_input)
-        held = self.held_candidate(planner_input, decision, cand0)
-        if held is not None and held.trajectory is not None:
-            return held.trajectory
+        outcome0, decision, cand0 = self.search.step(planner_input)
+        self._base_report(outcome0, decision, self.pdm.report())
+        held = self.report_held(self.search.held(planner_input, decision, cand0))
+        if held is not None:
+            return held
         if not decision.fired:
             return outcome0.trajectory
 
         def propose(q: int, index: int) -> QueryOutcome:
-            values = self.draw(planner_input.iteration, q)
-            return QueryOutcome(self.evaluate_args(planner_input, decision, values, index, q,
-                                                   "search", cand0))
+            values = self.strategy.draw(planner_input.iteration, q)
+            return QueryOutcome(self.search.evaluate(planner_input, decision, values, index, q,
+                                                     "search", cand0))
 
         chosen = self._run_loop(planner_input, decision, cand0, propose, "")
-        self.hold(chosen)
+        self.search.hold(chosen)
         return chosen.trajectory if chosen.trajectory is not None else outcome0.trajectory
-

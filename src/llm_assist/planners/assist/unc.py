@@ -19,8 +19,9 @@ from llm_assist.llm.client import LLMClient
 from llm_assist.llm.config import LLMConfig
 from llm_assist.llm.types import ChatMessage, OutputConstraint
 from llm_assist.planners.assist.base import AssistPlannerBase, Candidate, QueryOutcome, diagnosis
+from llm_assist.planners.assist.clients import ClientPool
 from llm_assist.planners.assist.config import AssistConfig
-from llm_assist.planners.assist.par import default_pdm_backend, outcome_candidate
+from llm_assist.planners.assist.param_search import default_pdm_backend, outcome_candidate
 from llm_assist.planners.assist.parsing import UncReply, parse_unc_reply
 from llm_assist.planners.assist.pdm_view import PDMBackend, PDMOutcome, ProposalScores
 from llm_assist.planners.assist.prompts import SystemPrompt, unc_feedback, unc_system_prompt
@@ -51,14 +52,17 @@ class LLMAssistUNC(AssistPlannerBase):
         client: LLM client or config (None: the embedded local model).
         config: Planner settings.
         pdm: PDM backend (None: a default PDM-Closed).
+        clients: Where a client built from a config comes from (default: the process's pool).
     """
 
     name: ClassVar[str] = "llm_assist_unc"
+    pdm: PDMBackend
 
     def __init__(self, client: LLMClient | LLMConfig | None = None,
-                 config: AssistConfig | None = None, pdm: PDMBackend | None = None) -> None:
-        super().__init__(client, config)
-        self.pdm = pdm if pdm is not None else default_pdm_backend()
+                 config: AssistConfig | None = None, pdm: PDMBackend | None = None,
+                 clients: ClientPool | None = None) -> None:
+        super().__init__(client, config, pdm if pdm is not None else default_pdm_backend(),
+                         clients)
         self._system: SystemPrompt | None = None
 
     def initialize(self, initialization: PlannerInitialization,
@@ -99,7 +103,8 @@ class LLMAssistUNC(AssistPlannerBase):
         if not decision.fired or self.llm_blocked():
             return outcome0.trajectory
         cfg = self.config
-        cand0 = outcome_candidate(0, "pdm", outcome0, decision, self, outcome0.scores.best_score)
+        cand0 = outcome_candidate(0, "pdm", outcome0, decision, self.trigger,
+                                  outcome0.scores.best_score)
         desc = describe_scene(planner_input, self.initialization.map,
                               self.initialization.route_roadblock_ids, cfg.scene, self.namer)
         text = format_scene(desc, cfg.scene, None,
