@@ -1,7 +1,7 @@
 """Compiled kernels against the numpy reference, measured in the same run (one core).
 
 Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_kernels.py [--steps 30] [--sweeps 1]
-[--suite 14] [--jit] [--profile]``
+[--agents 60] [--suite 14] [--jit] [--profile]``
 
 Every case runs both paths alternately on the same inputs (the reference through
 ``llm_assist.core.jit.numpy_reference``) and reports CPU time (``time.process_time``) per step,
@@ -10,7 +10,8 @@ trust, absolute times scale with the load (printed with the ``numpy op`` yardsti
 one 15-element multiply: about 0.3-0.5 us on an idle modern core).
 
 Cases: PDM-Closed with 15 proposals and 1, 10 and 50 other cars on a straight road; the paper's
-8505-proposal sweep with 50 cars; ``--suite N``: PDM-Closed closed loop (non-reactive) on the
+8505-proposal sweep with 50 cars; the reactive IDM agents' update (``--agents``: simulator
+observation model only, logged ego) on the built-in scenes with 10 and 56 vehicles; ``--suite N``: PDM-Closed closed loop (non-reactive) on the
 first N Val14 types of the built-in suite, one scenario each, full length. ``--jit`` measures
 the first-call cost in fresh processes: with an empty kernel cache (compilation) and with the
 cache just written (loading). ``--profile`` prints cProfile's top functions of the compiled path.
@@ -33,6 +34,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -123,6 +125,43 @@ def bench_sweep(obs: Observation, repeats: int) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in out.items()}
 
 
+AGENT_SCENES = (("starting_straight_traffic_light_intersection_traversal", 10),
+                ("near_multiple_vehicles", 56))
+"""Built-in Val14 scenes (seed 100, index 0) for the reactive-agent rows, with their vehicles."""
+
+
+def _update(agents: Any, i: int, ego: np.ndarray) -> None:
+    agents.update(i, i + 1, ego)
+    agents.observation()
+
+
+def bench_agents(scenario_type: str, steps: int) -> dict[str, np.ndarray]:
+    """CPU and wall [ms] of consecutive reactive-agent updates (``IDMAgents.update`` and the
+    observation), both paths alternately per step, the ego driving its log."""
+    from llm_assist.scenarios.builtin.suite import generate_scenario
+    from llm_assist.sim.agents.idm import IDMAgents
+
+    s = generate_scenario(scenario_type, 0, seed=100)
+    fast, ref = IDMAgents(), IDMAgents()
+    fast.reset(s)
+    ref.reset(s)
+    out: dict[str, list[float]] = {"cpu": [], "wall": [], "cpu_np": [], "wall_np": []}
+    for i in range(min(steps, s.num_iterations - 2)):
+        ego = s.ego_states[s.index(i)]
+
+        w, c = _timed(lambda i=i, ego=ego: _update(fast, i, ego))  # type: ignore[misc]
+        with numpy_reference():
+            w_np, c_np = _timed(lambda i=i, ego=ego: _update(ref, i, ego))  # type: ignore[misc]
+        if i:  # the first update may load the kernels
+            out["cpu"].append(c)
+            out["wall"].append(w)
+            out["cpu_np"].append(c_np)
+            out["wall_np"].append(w_np)
+    if not np.array_equal(fast.observation().states, ref.observation().states):
+        raise SystemExit(f"{scenario_type}: compiled and numpy agents differ")
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def bench_suite(n_types: int) -> dict[str, float]:
     """Total CPU [s] of closed-loop PDM-Closed runs (non-reactive) on built-in scenarios."""
     from llm_assist.scenarios.builtin.suite import SCENARIO_TYPES, generate_scenario
@@ -181,6 +220,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=30, help="planning steps per case")
     parser.add_argument("--sweeps", type=int, default=1, help="repetitions of the 8505 sweep")
+    parser.add_argument("--agents", type=int, default=60, help="reactive-agent updates per scene")
     parser.add_argument("--suite", type=int, default=0, help="built-in Val14 types to simulate")
     parser.add_argument("--jit", action="store_true", help="measure the first-call cost")
     parser.add_argument("--profile", action="store_true", help="cProfile the compiled path")
@@ -204,6 +244,10 @@ def main() -> None:
     dense = traffic(50, 60.0, seed=1)
     if args.sweeps > 0:
         print(_row("8505 proposals, 50 agents", bench_sweep(dense, args.sweeps)), flush=True)
+    if args.agents > 0:
+        for scene, n in AGENT_SCENES:
+            print(_row(f"reactive agents, {n} vehicles", bench_agents(scene, args.agents)),
+                  flush=True)
     if args.suite > 0:
         t = bench_suite(args.suite)
         print(f"suite, {args.suite} scenarios ({int(t['steps'])} steps): compiled {t['cpu']:.1f} s "

@@ -9,10 +9,16 @@ with numpy's error model (division by zero gives inf/nan, as in numpy). Compiled
 cached on disk outside the repository, by default in ``$XDG_CACHE_HOME/llm-assist/numba``
 (``~/.cache/llm-assist/numba``) unless ``NUMBA_CACHE_DIR`` is set, so the first-call compile is
 paid once per machine: later processes, pool and Ray workers load the cache.
+
+numba checks only the source file of the kernel it loads, not the kernels it calls from other
+modules, so a changed helper would be served stale. The cache therefore lives in a subfolder
+named after a hash of every kernel source file (modules under a ``kernels`` folder or named
+``*_kernel*.py``): changing any of them starts a fresh cache.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -32,19 +38,33 @@ NUMPY_REFERENCE_ENV = "LLM_ASSIST_NUMPY_REFERENCE"
 """Environment variable: ``1`` runs the numpy reference instead of the compiled kernels."""
 
 
+def _kernel_sources_key() -> str:
+    """Hash of the package's kernel source files (paths and contents)."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        if path.parent.name == "kernels" or "_kernel" in path.stem:
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def cache_dir() -> Path:
-    """Where compiled kernels are cached (``NUMBA_CACHE_DIR`` wins)."""
+    """Where compiled kernels are cached: ``NUMBA_CACHE_DIR`` (else the user cache folder), in a
+    subfolder per version of the kernel sources."""
     env = os.environ.get("NUMBA_CACHE_DIR")
     if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "llm-assist" / "numba"
+        base = Path(env)
+    else:
+        home = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        base = Path(home) / "llm-assist" / "numba"
+    return base / f"src-{_kernel_sources_key()}"
 
-
-# numba reads its configuration when first imported, so the cache location is set before.
-os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
 
 import numba  # noqa: E402
+
+# Read when a cached kernel is declared (not only at numba's import): set before any is.
+numba.config.CACHE_DIR = str(cache_dir())  # type: ignore[attr-defined]
 
 F = TypeVar("F", bound=Callable[..., Any])
 

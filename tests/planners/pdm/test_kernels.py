@@ -102,7 +102,7 @@ def test_workers_load_the_compiled_cache(tmp_path: Path) -> None:
     code = (
         "from tests.planners.pdm.test_kernels import _warm; import sys; sys.exit(_warm())"
     )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir())}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir().parent)}  # the child adds the key
     env.pop(NUMPY_REFERENCE_ENV, None)
     root = Path(__file__).resolve().parents[3]
     env["PYTHONPATH"] = os.pathsep.join([str(root / "src"), str(root)])

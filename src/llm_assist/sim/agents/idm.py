@@ -42,7 +42,9 @@ import shapely
 
 from llm_assist.core.geometry import box_corners, box_polygons, principal_angle
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
+from llm_assist.core.jit import compiled_enabled
 from llm_assist.sim.agents.base import AgentsModel
+from llm_assist.sim.agents.idm_compiled import CompiledAgents, PassResult
 from llm_assist.sim.agents.idm_geometry import AgentShapes, LeadSearch
 from llm_assist.sim.agents.idm_lanes import LaneCache, nearest_pose, starting_segment
 from llm_assist.sim.agents.idm_path import AgentPath, path_from_states
@@ -221,6 +223,7 @@ class IDMAgents(AgentsModel):
                       if n else np.zeros((0, 3)))
         self._occ = Occupancy(n)
         self._shapes = AgentShapes(self._length, self._width, self._store, self._paths)
+        self._compiled = CompiledAgents(n, self._shapes, cfg)
         for k, box in enumerate(boxes):
             self._occ.part0[k], self._occ.part1[k] = box, EMPTY
         if n:
@@ -341,6 +344,28 @@ class IDMAgents(AgentsModel):
                         stop_lines[r] = lines
                         interacting[r] = True
 
+        fixed_ids = ["ego", *(s.tracks.tokens[k] for k in ol)]
+        fixed_moving = np.concatenate([[True], np.zeros(len(ol), dtype=bool)])
+        fixed_speed = np.concatenate([[math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
+                                                  float(ego_state[EgoIndex.VELOCITY_Y]))],
+                                      np.zeros(len(ol))])
+        fixed_heading = np.concatenate([[float(ego_state[EgoIndex.HEADING])], np.zeros(len(ol))])
+        fixed_corners = box_corners(fixed_pose, fixed_len, fixed_wid)
+        if compiled_enabled():
+            done = self._compiled.run(
+                act=act, near=near, cover=cover, interacting=interacting, occ=self._occ,
+                bounded=bounded, fixed_corners=fixed_corners, fixed_bbox=fixed_bbox,
+                fixed_moving=fixed_moving, fixed_speed=fixed_speed, fixed_heading=fixed_heading,
+                stop_lines=stop_lines, tspan=tspan, progress=self._progress,
+                velocity=self._velocity, pose=self._pose, length=self._length, width=self._width,
+                target=self._target)
+            if done is not None:
+                self._shapes.footprint_bounds(self._occ, act, self._pose)
+                if self.record_updates:
+                    self._record_pass(act, done, fixed_ids, stop_lines)
+                return
+        self._compiled.forget(act)
+
         step = None
         rows = np.flatnonzero(interacting)
         if len(rows):
@@ -348,15 +373,12 @@ class IDMAgents(AgentsModel):
                 act=act, near=near, cover=cover, tspan=tspan, bounded=bounded,
                 old=self._occ.copy(),
                 old_pose=self._pose.copy(), old_velocity=self._velocity.copy(),
-                fixed_parts=np.asarray(shapely.polygons(box_corners(fixed_pose, fixed_len, fixed_wid))),
+                fixed_parts=np.asarray(shapely.polygons(fixed_corners)),
                 fixed_bbox=fixed_bbox,
-                fixed_ids=["ego", *(s.tracks.tokens[k] for k in ol)],
-                fixed_moving=np.concatenate([[True], np.zeros(len(ol), dtype=bool)]),
-                fixed_speed=np.concatenate([[math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
-                                                        float(ego_state[EgoIndex.VELOCITY_Y]))],
-                                            np.zeros(len(ol))]),
-                fixed_heading=np.concatenate([[float(ego_state[EgoIndex.HEADING])],
-                                              np.zeros(len(ol))]),
+                fixed_ids=fixed_ids,
+                fixed_moving=fixed_moving,
+                fixed_speed=fixed_speed,
+                fixed_heading=fixed_heading,
                 stop_lines=stop_lines,
             )
 
@@ -377,6 +399,21 @@ class IDMAgents(AgentsModel):
         if self.record_updates:
             order = {tok: i for i, tok in enumerate(self._tokens)}
             self.last_updates.sort(key=lambda u: order[u.token])
+
+    def _record_pass(self, act: IntArray, done: PassResult, fixed_ids: list[str],
+                     stop_lines: dict[int, list[tuple[str, Any]]]) -> None:
+        """``last_updates`` of a compiled pass (creation order)."""
+        n = len(act)
+        stop_ids = [f"stop_line_{sid}" for r in sorted(stop_lines) for sid, _ in stop_lines[r]]
+        for r, k in enumerate(act.tolist()):
+            key = int(done.lead_key[r])
+            lead = (None if key < 0 else self._tokens[int(act[key])] if key < n
+                    else fixed_ids[key - n] if key < n + len(fixed_ids)
+                    else stop_ids[key - n - len(fixed_ids)])
+            distance, v_lead, rear = done.lead[r].tolist()
+            self.last_updates.append(AgentUpdate(
+                self._tokens[k], lead, distance, v_lead, rear, float(self._progress[k]),
+                float(self._velocity[k]), float(self._target[k]), tuple(self._routes[k])))
 
     def _lights(self, index: int) -> tuple[set[str], set[str]]:
         """Green and red connector ids at a time index."""

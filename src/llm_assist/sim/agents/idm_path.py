@@ -144,7 +144,7 @@ class AgentPath:
         ax, ay = float(xy[0, 0]), float(xy[0, 1])
         bx, by = float(xy[-1, 0]), float(xy[-1, 1])
         dx, dy = bx - ax, by - ay
-        length = math.hypot(dx, dy)
+        length = float(np.hypot(dx, dy))  # libm's, as the vectorised rectangles (and kernels)
         if length <= 0.0:
             return None
         nx, ny = -dy / length * radius, dx / length * radius

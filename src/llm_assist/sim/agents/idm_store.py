@@ -118,11 +118,18 @@ class PathStore:
         self.y = cat([p.y for p in paths], 0.0)
         self.h = cat([p.heading_unwrapped for p in paths], 0.0)
         self.run = cat([np.append(p.runs, -1) for p in paths], -1).astype(np.int64)
+        self.table = np.vstack([self.s, self.x, self.y, self.h])
         self._dirty = False
 
     def _fresh(self) -> None:
         if self._dirty:
             self._rebuild()
+
+    def kernel_arrays(self) -> tuple[FloatArray, IntArray, IntArray, IntArray]:
+        """``(4, total)`` arc length, x, y, unwrapped heading; run ids; each row's first vertex
+        and vertex count (the compiled update's path table)."""
+        self._fresh()
+        return self.table, self.run, self.offset, self.n_vertices
 
     def count(self, rows: IntArray, p: FloatArray, *, strict: bool = False) -> IntArray:
         """Vertices of each row with ``s <= p`` (``strict``: ``s < p``): bisect right / left."""

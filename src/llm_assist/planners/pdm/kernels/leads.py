@@ -7,8 +7,8 @@ ego footprint at ``t - 1`` (the path at the IDM progress), centre-distance pruni
 box-to-box distances, polygon distances to red lights, the nearest candidate (first minimum in
 candidate order) and the reference's shared lead buffer (``lead_buffer_leak``).
 
-Polygon distances follow GEOS's ``DistanceOp`` (containment of a first vertex, then the
-smallest segment-to-segment distance) with its point-to-segment formula.
+Polygon distances are :func:`llm_assist.core.polygon_kernels.polygon_distance` (GEOS's
+``DistanceOp``).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.jit import njit
+from llm_assist.core.polygon_kernels import polygon_distance
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -62,76 +63,6 @@ def box_distance(ax: float, ay: float, ac: float, as_: float, al: float, aw: flo
             d = math.sqrt(eu * eu + ew * ew)
             if d < best:
                 best = d
-    return best
-
-
-@njit
-def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    """GEOS ``Distance::pointToSegment``."""
-    if ax == bx and ay == by:
-        return math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
-    len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
-    r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2
-    if r <= 0.0:
-        return math.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
-    if r >= 1.0:
-        return math.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
-    s = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2
-    return abs(s) * math.sqrt(len2)
-
-
-@njit
-def _segment_segment(ax: float, ay: float, bx: float, by: float,
-                     cx: float, cy: float, dx: float, dy: float) -> float:
-    """GEOS ``Distance::segmentToSegment`` (0 when the segments cross)."""
-    if ax == bx and ay == by:
-        return _point_segment(ax, ay, cx, cy, dx, dy)
-    if cx == dx and cy == dy:
-        return _point_segment(dx, dy, ax, ay, bx, by)
-    crossing = False
-    if not (max(ax, bx) < min(cx, dx) or max(cx, dx) < min(ax, bx)
-            or max(ay, by) < min(cy, dy) or max(cy, dy) < min(ay, by)):
-        denom = (bx - ax) * (dy - cy) - (by - ay) * (dx - cx)
-        if denom != 0.0:
-            r = ((ay - cy) * (dx - cx) - (ax - cx) * (dy - cy)) / denom
-            s = ((ay - cy) * (bx - ax) - (ax - cx) * (by - ay)) / denom
-            crossing = 0.0 <= r <= 1.0 and 0.0 <= s <= 1.0
-    if crossing:
-        return 0.0
-    return min(_point_segment(ax, ay, cx, cy, dx, dy), _point_segment(bx, by, cx, cy, dx, dy),
-               _point_segment(cx, cy, ax, ay, bx, by), _point_segment(dx, dy, ax, ay, bx, by))
-
-
-@njit
-def _inside_or_on(px: float, py: float, ring: FloatArray) -> bool:
-    """Whether a point lies in or on a closed ring ``(n, 2)`` (crossing number)."""
-    inside = False
-    n = ring.shape[0]
-    for i in range(n - 1):
-        x1, y1, x2, y2 = ring[i, 0], ring[i, 1], ring[i + 1, 0], ring[i + 1, 1]
-        if _point_segment(px, py, x1, y1, x2, y2) == 0.0:
-            return True
-        if (y1 > py) != (y2 > py):
-            xc = x1 + (py - y1) * (x2 - x1) / (y2 - y1)
-            if px < xc:
-                inside = not inside
-    return inside
-
-
-@njit
-def polygon_distance(a: FloatArray, b: FloatArray) -> float:
-    """Distance of two polygons given as closed rings ``(n, 2)``, ``(m, 2)`` (0 if they meet)."""
-    if _inside_or_on(a[0, 0], a[0, 1], b) or _inside_or_on(b[0, 0], b[0, 1], a):
-        return 0.0
-    best = math.inf
-    for i in range(a.shape[0] - 1):
-        for j in range(b.shape[0] - 1):
-            d = _segment_segment(a[i, 0], a[i, 1], a[i + 1, 0], a[i + 1, 1],
-                                 b[j, 0], b[j, 1], b[j + 1, 0], b[j + 1, 1])
-            if d < best:
-                best = d
-                if d == 0.0:
-                    return 0.0
     return best
 
 

@@ -1,0 +1,66 @@
+"""The compiled reactive-agent update equals the numpy reference (waves with shapely polygons):
+same observations bit for bit and the same leads, on a dense built-in scene, one whose bent
+footprints make the pass stop for GEOS buffers, and a red stop line; and the compiled polygon
+predicates equal shapely's on buffered paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from llm_assist.core.indices import TrafficLightStatus
+from llm_assist.core.jit import numpy_reference
+from llm_assist.core.polygon_kernels import polygon_distance, polygon_intersects
+from llm_assist.scenarios.builtin.suite import generate_scenario
+from llm_assist.sim.agents.idm import IDMAgents
+from llm_assist.world.scenario import Scenario
+from tests.sim.scenes import road_scenario
+
+G, R = TrafficLightStatus.GREEN, TrafficLightStatus.RED
+
+
+def _scene(name: str) -> Scenario:
+    if name == "red_stop_line":
+        return road_scenario(vehicles=[("car", 40.0, 0.0, 10.0), ("car2", 20.0, 0.0, 10.0)],
+                             light=[G] * 25 + [R] * 125)
+    return generate_scenario(name, 0, seed=100)
+
+
+@pytest.mark.parametrize(("name", "steps"), [("near_multiple_vehicles", 25),
+                                             ("high_magnitude_speed", 25),
+                                             ("red_stop_line", 60)])
+def test_compiled_agents_equal_the_numpy_reference(name: str, steps: int) -> None:
+    scenario = _scene(name)
+    fast, ref = IDMAgents(record_updates=True), IDMAgents(record_updates=True)
+    fast.reset(scenario)
+    ref.reset(scenario)
+    leads: set[str | None] = set()
+    for k in range(1, steps + 1):
+        ego = scenario.ego_states[scenario.index(k - 1)]
+        fast.update(k - 1, k, ego)
+        with numpy_reference():
+            ref.update(k - 1, k, ego)
+        a, b = fast.observation(), ref.observation()
+        assert a.tokens == b.tokens
+        np.testing.assert_array_equal(a.states, b.states, err_msg=f"iteration {k}")
+        assert fast.last_updates == ref.last_updates, f"iteration {k}"
+        leads.update(u.lead_id for u in fast.last_updates)
+    assert len(leads - {None}) > 0  # the scenes have leads
+    if name == "red_stop_line":
+        assert "stop_line_sl0" in leads
+
+
+def test_polygon_predicates_equal_shapely_on_buffered_paths() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(150):
+        pts = np.cumsum(rng.normal(0, 1.5, (rng.integers(2, 12), 2)), axis=0)
+        a = shapely.buffer(shapely.LineString(pts), rng.uniform(0.5, 1.5), cap_style="flat")
+        centre = pts[rng.integers(len(pts))] + rng.normal(0, 3, 2)
+        b = shapely.Polygon(centre + rng.normal(0, 1.2, (4, 2))).convex_hull
+        if a.geom_type != "Polygon" or len(a.interiors) or b.geom_type != "Polygon":
+            continue
+        ra, rb = np.asarray(a.exterior.coords), np.asarray(b.exterior.coords)
+        assert polygon_intersects(ra, rb) == shapely.intersects(a, b)
+        assert polygon_intersects(rb, ra) == shapely.intersects(a, b)
+        assert polygon_distance(ra, rb) == shapely.distance(a, b)
