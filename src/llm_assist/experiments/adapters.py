@@ -6,7 +6,6 @@ functions, so a change in a lower layer's API is a change here only.
 
 from __future__ import annotations
 
-import inspect
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -120,36 +119,33 @@ def planner_factory(name: str) -> Callable[..., Planner]:
         raise ConfigError(f"planner {name!r}: cannot import ({exc})") from None
 
 
-ASSIST_PLANNERS = frozenset({"llm_assist_par", "llm_assist_unc", "llm_only", "search_assist"})
-"""Registered planners built by ``planners.assist.factory``: ``config`` (an ``AssistConfig``
-mapping, which carries the seed) and, except for the search control, ``llm``."""
-
-
 def planner_kwargs(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
                    ) -> dict[str, Any]:
-    """The factory keyword arguments of one task: the spec's params plus seed and LLM."""
+    """The factory keyword arguments of one task: the spec's params plus seed and LLM.
+
+    The planner registry's :class:`~llm_assist.planners.registry.PlannerNeeds` say where they
+    go: the seed as a ``seed`` keyword or into the ``config`` mapping, the LLM as ``llm``. A
+    planner that declares nothing (a plugin, an import path) gets ``seed`` only when its spec
+    says ``seeded = true`` and ``llm`` only when its spec names an LLM preset. Values in the
+    spec's params win.
+    """
+    from llm_assist.planners.registry import planner_needs
+
+    needs = planner_needs(spec.name)
     kwargs: dict[str, Any] = dict(spec.params)
-    if spec.name in ASSIST_PLANNERS:
-        config = dict(kwargs.get("config") or {})
-        if seed is not None:
-            config.setdefault("seed", seed)
-        kwargs["config"] = config
-        if spec.name != "search_assist" and llm is not None:
-            kwargs.setdefault("llm", llm)
-        return kwargs
-    factory = planner_factory(spec.name)
-    try:
-        params = inspect.signature(factory).parameters
-    except (TypeError, ValueError):
-        return kwargs
-    # Only factories that name ``seed`` get one: ``**kwargs`` often forwards to a config.
-    if seed is not None and "seed" in params and "seed" not in kwargs:
-        kwargs["seed"] = seed
-    if llm is not None:
-        for key in ("llm", "llm_config"):
-            if key in params and key not in kwargs:
-                kwargs[key] = llm
-                break
+    if needs is None:
+        wants_seed, wants_llm = spec.seeded is True, spec.llm is not None
+    else:
+        wants_seed, wants_llm = needs.seed == "kwarg", needs.llm
+        if needs.seed == "config":
+            config = dict(kwargs.get("config") or {})
+            if seed is not None:
+                config.setdefault("seed", seed)
+            kwargs["config"] = config
+    if seed is not None and wants_seed:
+        kwargs.setdefault("seed", seed)
+    if llm is not None and wants_llm:
+        kwargs.setdefault("llm", llm)
     return kwargs
 
 

@@ -45,7 +45,6 @@ from llm_assist.core.jsonio import canonical_json, dumps, strict_json_data, to_j
 
 __all__ = [
     "BACKENDS",
-    "DETERMINISTIC_PLANNERS",
     "MODES",
     "ConfigError",
     "ExperimentConfig",
@@ -68,10 +67,6 @@ SUBSETS: tuple[Subset, ...] = ("default", "hard", "all")
 BUILTIN_SUITES: tuple[str, ...] = ("easy", "val14", "interplan")
 """The built-in suites (``scenarios.builtin.suite.SUITES``; repeated here so configs validate
 without importing the generators)."""
-
-DETERMINISTIC_PLANNERS = frozenset({"log_replay", "idm", "constant_velocity", "pdm_closed"})
-"""Planners whose result does not depend on the run seed: they run once per scenario."""
-
 
 class ConfigError(ValueError):
     """An invalid experiment configuration; the message names the offending field."""
@@ -97,8 +92,11 @@ class PlannerSpec:
         params: Keyword arguments for the planner factory (JSON values only).
         llm: LLM preset for this planner only (the architecture ablation); ``None``: the
             experiment's LLM.
-        seeded: Whether results depend on the run seed; ``None`` infers it (the rule-based
-            baselines and PDM-Closed run once per scenario, everything else once per seed).
+        seeded: Whether results depend on the run seed; ``None``: what the planner registry
+            says (:class:`~llm_assist.planners.registry.PlannerNeeds`: the rule-based
+            baselines and PDM-Closed run once per scenario, the LLM-Assist planners once per
+            seed); a planner that declares nothing (a plugin, an import path) runs once per
+            seed, and gets the seed as a ``seed`` keyword only when this is ``true``.
     """
 
     name: str
@@ -123,7 +121,10 @@ class PlannerSpec:
         """Whether the planner runs once per seed."""
         if self.seeded is not None:
             return self.seeded
-        return self.name not in DETERMINISTIC_PLANNERS
+        from llm_assist.planners.registry import planner_needs
+
+        needs = planner_needs(self.name)
+        return needs is None or needs.seeded
 
     def identity(self) -> dict[str, Any]:
         """What makes two planner specs produce the same results (not the label)."""

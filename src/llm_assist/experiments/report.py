@@ -139,20 +139,28 @@ def _fmt(v: Any) -> str:
 def pick_comparison(config: ExperimentConfig, records: Sequence[Mapping[str, Any]], *,
                     candidate: str | None = None, baseline: str | None = None
                     ) -> Comparison | None:
-    """The candidate (default: the first LLM-Assist PAR planner, else the first LLM planner)
-    and the baseline (default: the table's baseline, else the first PDM-Closed) to compare."""
+    """The candidate and the baseline to compare.
+
+    Defaults come from the planner registry (``PlannerNeeds.candidate_rank`` / ``baseline``):
+    the candidate is the last present planner of the best-ranked kind (LLM-Assist PAR, then
+    UNC, search-assist, LLM-only), the baseline the table's, else the first PDM-Closed.
+    """
+    from llm_assist.planners.registry import PlannerNeeds, planner_needs
+
+    declared = {p.name: planner_needs(p.name) or PlannerNeeds() for p in config.planners}
     labels = [p.label for p in config.planners]
     present = {r["planner"] for r in records}
     if candidate is None:
-        for name in ("llm_assist_par", "llm_assist_unc", "search_assist", "llm_only"):
-            found = [p.label for p in config.planners if p.name == name and p.label in present]
-            if found:
-                candidate = found[-1]
-                break
+        ranked = [(rank, i, p.label) for i, p in enumerate(config.planners)
+                  if p.label in present
+                  and (rank := declared[p.name].candidate_rank) is not None]
+        if ranked:
+            best = min(r for r, _, _ in ranked)
+            candidate = [label for r, _, label in ranked if r == best][-1]
     if baseline is None:
         baseline = config.table.baseline
         if baseline is None or baseline == candidate:
-            found = [p.label for p in config.planners if p.name == "pdm_closed"]
+            found = [p.label for p in config.planners if declared[p.name].baseline]
             baseline = found[0] if found else None
     if candidate is None or baseline is None or candidate == baseline:
         return None

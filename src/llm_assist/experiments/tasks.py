@@ -28,7 +28,6 @@ from llm_assist.experiments.config import (
 )
 
 __all__ = [
-    "LLM_PLANNERS",
     "ScenarioRef",
     "Task",
     "expand_tasks",
@@ -36,10 +35,6 @@ __all__ = [
     "read_scenario_header",
     "resolve_scenario_set",
 ]
-
-LLM_PLANNERS = frozenset({"llm_assist_par", "llm_assist_unc", "llm_only"})
-"""Registered planners that query an LLM (their task id includes the LLM backend)."""
-
 
 @dataclass(frozen=True, slots=True)
 class ScenarioRef:
@@ -98,8 +93,13 @@ class Task:
 
 
 def uses_llm(planner: PlannerSpec) -> bool:
-    """Whether the planner's results depend on the LLM backend."""
-    return planner.llm is not None or planner.name in LLM_PLANNERS or ":" in planner.name
+    """Whether the planner's results depend on the LLM backend: the registry says it queries
+    one, its spec names an LLM preset, or it declares nothing (a plugin or import path: the
+    safe assumption keys its results by the backend)."""
+    from llm_assist.planners.registry import planner_needs
+
+    needs = planner_needs(planner.name)
+    return planner.llm is not None or needs is None or needs.llm
 
 
 def llm_identity(llm: Any) -> dict[str, Any] | None:

@@ -2,7 +2,13 @@
 
 Register a planner class (or any callable returning a ``Planner``) with ``register_planner``; a
 planner living in a heavy module can be registered lazily by import path with
-``register_lazy("name", "package.module:Factory")``, which imports it on first use.
+``register_lazy("name", "package.module:Factory")``, which imports it on first use. Each entry
+says what the planner needs from a run (:class:`PlannerNeeds`: an LLM, a seed and how it is
+passed, its config type); the experiment runner, reports and task ids read that instead of
+lists of names. Planners registered without needs, of plugins and of import paths declare
+nothing: an experiment runs them once per seed and keys their results by the LLM backend (the
+safe assumptions), and passes them an ``llm`` or ``seed`` keyword only when their spec asks
+(``llm = "<preset>"``, ``seeded = true``).
 
 Names coming from configs and the command line are data. They resolve (:func:`resolve_planner`)
 to registered planners, to planners of installed plugins (entry points in the group
@@ -16,20 +22,70 @@ from __future__ import annotations
 import importlib
 import os
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any
+from typing import Any, Literal
 
 from llm_assist.planners.baselines import ConstantVelocityPlanner, IDMPlanner, LogReplayPlanner
 from llm_assist.sim.planner import Planner
 
 PlannerFactory = Callable[..., Planner]
 
+SeedRoute = Literal["none", "kwarg", "config"]
+
+
+@dataclass(frozen=True, slots=True)
+class PlannerNeeds:
+    """What a planner needs from a run.
+
+    Attributes:
+        llm: Its factory takes ``llm`` (a preset name, config or client) and its results depend
+            on the LLM backend (task ids then include the backend).
+        seed: How a run seed reaches it: ``"none"`` (deterministic: one run per scenario),
+            ``"kwarg"`` (a ``seed`` keyword) or ``"config"`` (the ``seed`` field of its
+            ``config`` mapping); seeded planners run once per experiment seed.
+        config: ``module:Class`` of the settings behind its ``config`` keyword (None: none).
+        candidate_rank: Preference as the default candidate of a report's comparison (lower
+            first; None: never the default candidate).
+        baseline: The default baseline of a report's comparison.
+    """
+
+    llm: bool = False
+    seed: SeedRoute = "none"
+    config: str | None = None
+    candidate_rank: int | None = None
+    baseline: bool = False
+
+    def __post_init__(self) -> None:
+        if self.seed not in ("none", "kwarg", "config"):
+            raise ValueError(f"PlannerNeeds.seed must be none, kwarg or config, got {self.seed!r}")
+        if self.seed == "config" and self.config is None:
+            raise ValueError("PlannerNeeds.seed='config' needs a config type")
+
+    @property
+    def seeded(self) -> bool:
+        """Whether results depend on the run seed."""
+        return self.seed != "none"
+
+    def config_type(self) -> type | None:
+        """The config class (imported now), or None."""
+        if self.config is None:
+            return None
+        module_name, _, attr = self.config.partition(":")
+        cls: type = getattr(importlib.import_module(module_name), attr)
+        return cls
+
+
 PLANNERS: dict[str, PlannerFactory] = {}
 """Every registered planner by name."""
 
+NEEDS: dict[str, PlannerNeeds] = {}
+"""What the registered planners that declare it need (:func:`planner_needs`)."""
 
-def register_planner(name: str, factory: PlannerFactory, *, overwrite: bool = False) -> None:
-    """Add a planner factory under ``name``.
+
+def register_planner(name: str, factory: PlannerFactory, *, needs: PlannerNeeds | None = None,
+                     overwrite: bool = False) -> None:
+    """Add a planner factory under ``name``, with what it needs (None: undeclared).
 
     Raises:
         ValueError: if the name is taken (unless ``overwrite``) or empty.
@@ -39,9 +95,14 @@ def register_planner(name: str, factory: PlannerFactory, *, overwrite: bool = Fa
     if name in PLANNERS and not overwrite:
         raise ValueError(f"planner {name!r} is already registered")
     PLANNERS[name] = factory
+    if needs is None:
+        NEEDS.pop(name, None)
+    else:
+        NEEDS[name] = needs
 
 
-def register_lazy(name: str, target: str, *, overwrite: bool = False) -> None:
+def register_lazy(name: str, target: str, *, needs: PlannerNeeds | None = None,
+                  overwrite: bool = False) -> None:
     """Register ``module:attribute`` under ``name``, imported when first used."""
     module_name, sep, attr = target.partition(":")
     if not sep or not module_name or not attr:
@@ -52,7 +113,13 @@ def register_lazy(name: str, target: str, *, overwrite: bool = False) -> None:
         return made
 
     factory.__doc__ = f"Lazily imported {target}."
-    register_planner(name, factory, overwrite=overwrite)
+    register_planner(name, factory, needs=needs, overwrite=overwrite)
+
+
+def planner_needs(name: str) -> PlannerNeeds | None:
+    """What the planner called ``name`` needs, or None where nothing is declared (a plugin, an
+    import path, a planner registered without needs)."""
+    return NEEDS.get(name)
 
 
 PLUGIN_GROUP = "llm_assist.planners"
@@ -146,15 +213,27 @@ def make_planner(name: str, **kwargs: Any) -> Planner:
     return planner
 
 
-register_planner("log_replay", LogReplayPlanner)
-register_planner("idm", IDMPlanner)
-register_planner("constant_velocity", ConstantVelocityPlanner)
+register_planner("log_replay", LogReplayPlanner, needs=PlannerNeeds())
+register_planner("idm", IDMPlanner,
+                 needs=PlannerNeeds(config="llm_assist.planners.baselines:IDMPlannerConfig"))
+register_planner("constant_velocity", ConstantVelocityPlanner, needs=PlannerNeeds())
 
 # PDM-Closed (lazy: keeps the registry import light).
-register_lazy("pdm_closed", "llm_assist.planners.pdm.factory:make_pdm_closed")
+register_lazy("pdm_closed", "llm_assist.planners.pdm.factory:make_pdm_closed",
+              needs=PlannerNeeds(config="llm_assist.planners.pdm.config:PDMClosedConfig",
+                                 baseline=True))
 
-# LLM-Assist planners (lazy: the LLM backends load only when one is built).
-register_lazy("llm_assist_par", "llm_assist.planners.assist.factory:make_par")
-register_lazy("llm_assist_unc", "llm_assist.planners.assist.factory:make_unc")
-register_lazy("llm_only", "llm_assist.planners.assist.factory:make_llm_only")
-register_lazy("search_assist", "llm_assist.planners.assist.factory:make_search")
+# LLM-Assist planners (lazy: the LLM backends load only when one is built). The seed is a
+# field of their AssistConfig; the report compares PAR first, then UNC, search, LLM-only.
+_ASSIST_CONFIG = "llm_assist.planners.assist.config:AssistConfig"
+register_lazy("llm_assist_par", "llm_assist.planners.assist.factory:make_par",
+              needs=PlannerNeeds(llm=True, seed="config", config=_ASSIST_CONFIG,
+                                 candidate_rank=0))
+register_lazy("llm_assist_unc", "llm_assist.planners.assist.factory:make_unc",
+              needs=PlannerNeeds(llm=True, seed="config", config=_ASSIST_CONFIG,
+                                 candidate_rank=1))
+register_lazy("search_assist", "llm_assist.planners.assist.factory:make_search",
+              needs=PlannerNeeds(seed="config", config=_ASSIST_CONFIG, candidate_rank=2))
+register_lazy("llm_only", "llm_assist.planners.assist.factory:make_llm_only",
+              needs=PlannerNeeds(llm=True, seed="config", config=_ASSIST_CONFIG,
+                                 candidate_rank=3))
