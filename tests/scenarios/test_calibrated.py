@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from llm_assist.core.indices import EgoIndex
+from llm_assist.core.indices import EgoIndex, ObjectType
 from llm_assist.metrics.interplan import interplan_metrics
 from llm_assist.scenarios import (
     INTERPLAN_TYPES,
@@ -170,3 +170,65 @@ def test_cli_lists_and_shows_other_suites() -> None:
     assert "val14-changing_lane-3-001" in res.output
     bad = CliRunner().invoke(app, ["scenarios", "list", "--suite", "nuplan"])
     assert bad.exit_code == 2 and "unknown built-in suite" in bad.output
+
+
+def test_all_way_stop_makes_major_drivers_stop() -> None:
+    """At a stop-sign junction the major-road drivers that can still stop get a stop sign and
+    lose their right of way; signalised junctions are left alone."""
+    from llm_assist.scenarios.builtin import types as easy
+
+    done = signalised = 0
+    for k in range(12):
+        rng = np.random.default_rng(k)
+        spec = easy.GENERATORS["starting_left_turn"](rng)
+        after = bh.all_way_stop(spec, rng)
+        if spec.light_ids:
+            assert after is spec
+            signalised += 1
+            continue
+        if after is spec:
+            continue
+        changed = [(a, b) for a, b in zip(spec.vehicles, after.vehicles, strict=True) if a != b]
+        assert len(changed) == after.details["all_way_stop"] > 0
+        for old, new in changed:
+            assert old.priority == 1 and not old.stop_signs
+            assert new.priority == 0 and len(new.stop_signs) == 1
+            line, dwell = new.stop_signs[0]
+            assert bh.STOP_DWELL.lo <= dwell <= bh.STOP_DWELL.hi
+            room = line - new.s_m - new.length_m / 2
+            assert room >= new.v_mps**2 / (2 * bh.STOP_DECEL_MPS2) + 1.0
+        done += 1
+    assert done >= 2 and signalised >= 2
+
+
+def test_human_traffic_pulls_away_harder_than_reactive_agents() -> None:
+    from llm_assist.scenarios.builtin import types as easy
+
+    rng = np.random.default_rng(3)
+    spec = easy.GENERATORS["stationary_in_traffic"](rng)
+    after = bh.human_traffic(spec, rng)
+    accel = [v.driver.accel_mps2 for v in after.vehicles]
+    assert min(accel) >= bh.TRAFFIC_ACCEL.lo
+    assert all(b.driver.accel_mps2 >= a.driver.accel_mps2
+               for a, b in zip(spec.vehicles, after.vehicles, strict=True))
+
+
+def test_interplan_stopped_vehicle_stays_put_under_reactive_agents() -> None:
+    """The warning triangle keeps the stopped vehicle where it is when it becomes a reactive
+    IDM agent (without it the agent drives off and the family is easy in CLS-R)."""
+    from llm_assist.sim.agents.idm import IDMAgents
+
+    s = generate_scenario("stopped_vehicle", 0, SEED, "interplan")
+    tri = s.tracks.tokens.index("triangle_000")
+    blocker = next(t for t in s.tracks.tokens if t.startswith("parked_"))
+    agents = IDMAgents()
+    agents.reset(s)
+    assert blocker in agents.spawned
+    start = agents.observation().states[agents.observation().tokens.index(blocker)].copy()
+    ego = s.expert_iterations
+    for i in range(40):
+        agents.update(i, i + 1, ego[i])
+    obs = agents.observation()
+    now = obs.states[obs.tokens.index(blocker)]
+    assert np.hypot(*(now[:2] - start[:2])) < 0.05
+    assert s.tracks.types[tri] == ObjectType.TRAFFIC_CONE

@@ -71,7 +71,7 @@ SUITES: tuple[str, ...] = ("easy", "val14", "interplan")
 
 DEFAULT_SUITE = "easy"
 
-SUITE_VERSIONS = {"easy": GENERATOR_VERSION, "val14": "val14-2", "interplan": "interplan-1"}
+SUITE_VERSIONS = {"easy": GENERATOR_VERSION, "val14": "val14-3", "interplan": "interplan-2"}
 """Generator version per suite (bumped whenever its scenarios change for the same seed)."""
 
 

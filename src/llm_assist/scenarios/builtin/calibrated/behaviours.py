@@ -44,7 +44,7 @@ class Range:
 # ==================================================================================== experts
 EXPERT_SPEED = Range(0.96, 1.08)
 """Desired speed of a human expert as a fraction of the limit (PDM-Closed targets at most 1.0)."""
-EXPERT_ACCEL = Range(1.4, 2.0)
+EXPERT_ACCEL = Range(1.6, 2.4)
 EXPERT_HEADWAY = Range(0.9, 1.5)
 EXPERT_JERK = Range(3.0, 4.5)
 EXPERT_LAT = Range(2.6, 3.4)
@@ -53,7 +53,7 @@ EXPERT_PED_LOOKAHEAD = Range(2.5, 3.5)
 
 def human_expert(spec: Spec, rng: np.random.Generator, speed: Range = EXPERT_SPEED, *,
                  corners: bool = True) -> Spec:
-    """A human expert: desired speed ``speed`` x limit, accel 1.4-2.0 m/s^2, headway 0.9-1.5 s,
+    """A human expert: desired speed ``speed`` x limit, accel 1.6-2.4 m/s^2, headway 0.9-1.5 s,
     jerk 3-4.5 m/s^3, curve lateral acceleration 2.6-3.4 m/s^2 (``corners``; at junctions the
     type's own, since tight turns taken faster are more than a log-replay tracker follows),
     yields 2.5-3.5 s before a pedestrian. Scenario-specific slow experts (factor below 0.9) are
@@ -82,15 +82,21 @@ def human_expert(spec: Spec, rng: np.random.Generator, speed: Range = EXPERT_SPE
 
 TRAFFIC_SPEED = Range(1.0, 1.12)
 """Multiplier on a background driver's desired speed (people drive at or above the limit)."""
+TRAFFIC_ACCEL = Range(1.4, 2.4)
+"""How hard every driver pulls away [m/s^2] (at least its own; nuPlan's IDM agents: 1.0)."""
 
 
 def human_traffic(spec: Spec, rng: np.random.Generator, speed: Range = TRAFFIC_SPEED,
-                  headway: Range = Range(0.8, 1.0)) -> Spec:
-    """Background drivers (not the scenario's essential actors, not capped ones) drive
-    ``speed`` x faster and keep ``headway`` x their time gap. nuPlan's reactive IDM agents
-    drive at the limit, so logged traffic above it is what separates the two challenges."""
+                  headway: Range = Range(0.8, 1.0), accel: Range = TRAFFIC_ACCEL) -> Spec:
+    """Every driver pulls away at ``accel`` (queues clear the way people's do); background
+    drivers (not the scenario's essential actors, not capped ones) also drive ``speed`` x
+    faster and keep ``headway`` x their time gap. nuPlan's reactive IDM agents drive at the
+    limit and accelerate at 1 m/s^2, so a logged expert that follows such traffic closely runs
+    into them in the reactive challenge: what separates the two challenges there."""
     out = []
     for v in spec.vehicles:
+        a = max(v.driver.accel_mps2, accel.draw(rng))
+        v = replace(v, driver=replace(v.driver, accel_mps2=a))
         if v.essential or np.isfinite(v.max_speed_mps) or v.holds:
             out.append(v)
             continue
@@ -245,6 +251,40 @@ def hard_brake(spec: Spec, rng: np.random.Generator) -> Spec:
                                                            "decel_mps2": round(decel, 2)}})
 
 
+# ============================================================================= all-way stops
+STOP_DWELL = Range(0.8, 2.0)
+"""How long a driver stands at an all-way stop sign before going by arrival order [s]."""
+STOP_DECEL_MPS2 = 2.2
+"""A major-road driver farther than its stopping distance at this deceleration (+1 m) from the
+line stops; a nearer one keeps its right of way."""
+
+
+def all_way_stop(spec: Spec, rng: np.random.Generator) -> Spec:
+    """A stop-sign junction becomes an all-way stop, as most of nuPlan's unsignalised US
+    intersections are: drivers on the major arms that can still stop comfortably also stop
+    (dwell ``STOP_DWELL``) and then go by arrival order (the simulation's conflict rules), so
+    in the log they wait for the expert. nuPlan's reactive IDM agents know no stop signs: they
+    drive through at the limit, which is what the reactive challenge tests here. No-op at
+    signalised junctions or where the expert has no stop sign."""
+    if spec.light_ids or not spec.ego_stop_signs:
+        return spec
+    out, changed = [], 0
+    for v in spec.vehicles:
+        if v.priority < 1 or v.stop_signs or not v.lanes:
+            out.append(v)
+            continue
+        line = spec.map.lanes[v.lanes[0]].baseline.length - 0.3
+        d = line - v.s_m - v.length_m / 2
+        if d < v.v_mps**2 / (2 * STOP_DECEL_MPS2) + 1.0:
+            out.append(v)
+            continue
+        out.append(replace(v, stop_signs=((line, STOP_DWELL.draw(rng)),), priority=0))
+        changed += 1
+    if not changed:
+        return spec
+    return replace(spec, vehicles=out, details={**spec.details, "all_way_stop": changed})
+
+
 # ================================================================================= tailgaters
 TAILGATE_HEADWAY = Range(0.5, 0.9)
 
@@ -365,6 +405,7 @@ __all__ = [
     "Driver",
     "Range",
     "Vehicle",
+    "all_way_stop",
     "cut_in",
     "hard_brake",
     "human_expert",

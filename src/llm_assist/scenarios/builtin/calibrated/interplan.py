@@ -28,6 +28,12 @@ GENERATORS: dict[str, Generator] = {}
 
 DENSITY_VARIANTS = ("conservative", "assertive", "mixed")
 
+TRIANGLE_M = 0.45
+"""Side of the warning triangle set out before a stopped vehicle [m]."""
+TRIANGLE_GAP_M = 0.8
+"""Its gap to the vehicle's front [m]: under nuPlan's 1 m IDM jam distance, so a reactive
+agent spawned from the stopped vehicle does not move off."""
+
 
 def _register(name: str) -> Callable[[Generator], Generator]:
     def deco(fn: Generator) -> Generator:
@@ -90,6 +96,14 @@ def interplan_stopped_vehicle(rng: np.random.Generator) -> Spec:
     half = float(front[AgentIndex.LENGTH]) / 2
     tip = [round(float(front[AgentIndex.X] + half * np.cos(h)), 3),
            round(float(front[AgentIndex.Y] + half * np.sin(h)), 3)]
+    # A warning triangle just ahead of it: a broken-down vehicle stays put in the reactive
+    # challenge too (nuPlan's IDM agents keep their jam gap to a static object in their lane
+    # instead of driving the stopped vehicle away).
+    d = TRIANGLE_GAP_M + TRIANGLE_M / 2
+    pose = (tip[0] + d * np.cos(h), tip[1] + d * np.sin(h), h)
+    triangle = traffic.static_object("triangle_000", ObjectType.TRAFFIC_CONE, pose,
+                                     TRIANGLE_M, TRIANGLE_M, len(blocker.states))
+    spec = replace(spec, fixed=[*spec.fixed, triangle])
     return _tagged(spec, "hard_stopped_vehicle_blocking_lane", "stopped_vehicle",
                    metric="passed_stopped_vehicle", pass_xy=tip, blocker=kind)
 

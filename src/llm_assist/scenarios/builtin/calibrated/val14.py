@@ -28,6 +28,7 @@ Behaviour = Callable[[Spec, np.random.Generator], Spec]
 
 OPTIONAL: Mapping[str, Behaviour] = MappingProxyType({
     "permissive": bh.permissive_lights,
+    "all_way_stop": bh.all_way_stop,
     "cut_in": bh.cut_in,
     "hard_brake": bh.hard_brake,
     "tailgater": bh.tailgater,
@@ -37,7 +38,7 @@ OPTIONAL: Mapping[str, Behaviour] = MappingProxyType({
 """The behaviours a type may add, by name (applied in this order)."""
 
 _LEAD = {"cut_in": 0.4, "hard_brake": 0.5, "tailgater": 0.3, "jaywalker": 0.1}
-_JUNCTION = {"permissive": 0.8, "tailgater": 0.3, "jaywalker": 0.2, "cyclist": 0.1}
+_JUNCTION = {"permissive": 0.8, "all_way_stop": 0.9, "tailgater": 0.3, "jaywalker": 0.2, "cyclist": 0.1}
 
 MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
     "starting_left_turn": _JUNCTION,
