@@ -1,7 +1,9 @@
-"""One definition each: angle wrapping, box corners and the JSON encoding of non-finite numbers.
+"""One definition each: angle wrapping, box corners, IDM acceleration and the JSON encoding of
+non-finite numbers.
 
-The numba kernels (``planners/pdm/kernels``) are exempt: compiled code cannot call the numpy
-helpers, so they restate the formulas next to a compiled-vs-numpy test.
+The numba kernels (``planners/pdm/kernels``, ``sim/agents/idm_kernel``) are exempt: compiled
+code cannot call the numpy helpers, so they restate the formulas next to a compiled-vs-numpy
+test.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import re
 
 from tests.architecture.graph import MODULES_ROOT, modules
 
-EXEMPT = ("llm_assist.planners.pdm.kernels",)
+EXEMPT = ("llm_assist.planners.pdm.kernels", "llm_assist.sim.agents.idm_kernel")
 MODULES = [m for m in modules() if not m.name.startswith(EXEMPT)]
 
 ANGLE_WRAP = re.compile(r"arctan2\(\s*np\.sin|atan2\(\s*math\.sin|%\s*_?TWO_PI|"
@@ -33,6 +35,16 @@ def test_angle_wrapping_lives_in_core_geometry() -> None:
     bad = [f"{m.name}:{n}" for m in MODULES if m.name != "llm_assist.core.geometry"
            for n, line in _code_lines(str(m.path), m.path.read_text()) if ANGLE_WRAP.search(line)]
     assert not bad, f"use core.geometry.wrap_angle / principal_angle: {bad}"
+
+
+IDM_DESIRED_GAP = re.compile(r"\(\s*2(\.0)?\s*\*\s*(np|math)\.sqrt\(|sqrt_ab|root_ab")
+
+
+def test_idm_acceleration_lives_in_core_idm() -> None:
+    bad = [f"{m.name}:{n}" for m in MODULES if m.name != "llm_assist.core.idm"
+           for n, line in _code_lines(str(m.path), m.path.read_text())
+           if IDM_DESIRED_GAP.search(line)]
+    assert not bad, f"use core.idm (idm_acceleration / idm_interaction_term): {bad}"
 
 
 def test_box_corners_live_in_core_geometry() -> None:
@@ -70,7 +82,8 @@ def test_the_helpers_exist_once() -> None:
         for node in ast.walk(m.tree):
             if isinstance(node, ast.FunctionDef) and node.name in (
                     "wrap_angle", "principal_angle", "box_corners", "json_number",
-                    "finite_or_none", "safe_file_name", "to_json_data"):
+                    "finite_or_none", "safe_file_name", "to_json_data", "idm_acceleration",
+                    "idm_desired_gap", "check_range"):
                 defs.setdefault(node.name, []).append(m.name)
     assert all(len(v) == 1 for v in defs.values()), defs
     assert MODULES_ROOT.is_dir()

@@ -23,6 +23,7 @@ import numpy.typing as npt
 import shapely
 
 from llm_assist.core.geometry import box_polygons, principal_angle
+from llm_assist.core.idm import idm_acceleration_scalar
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.units import DT_US
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters
@@ -278,7 +279,6 @@ class IDMPlanner(Planner):
         velocity = float(ego[EgoIndex.VELOCITY_X])
         dt = cfg.planned_trajectory_sample_interval_s
         horizon = cfg.planned_trajectory_samples * dt
-        sqrt_ab = 2.0 * math.sqrt(cfg.accel_max_mps2 * cfg.decel_max_mps2)
         prog = [progress]
         vel = [velocity]
         ego_poly = footprint
@@ -301,11 +301,10 @@ class IDMPlanner(Planner):
                     lead_dist, length_rear = float(np.min(dist)), 0.0
                     lead_v = (speeds[j] * math.cos(principal_angle(headings[j] - ego_h))) if moving[j] else 0.0
             lead_ids.append(lead)
-            s_star = (cfg.min_gap_to_lead_agent_m + velocity * cfg.headway_time_s
-                      + velocity * (velocity - lead_v) / sqrt_ab)
-            s_alpha = max(lead_dist - length_rear, cfg.min_gap_to_lead_agent_m)
-            v_dot = cfg.accel_max_mps2 * (1.0 - (velocity / self._target) ** 4
-                                          - (s_star / s_alpha) ** 2)
+            v_dot = idm_acceleration_scalar(
+                velocity, lead_v, lead_dist - length_rear, self._target,
+                cfg.min_gap_to_lead_agent_m, cfg.headway_time_s, cfg.accel_max_mps2,
+                cfg.decel_max_mps2, 4.0)
             progress += dt * velocity
             velocity = max(velocity + dt * min(max(-cfg.decel_max_mps2, v_dot),
                                                cfg.accel_max_mps2), 0.0)

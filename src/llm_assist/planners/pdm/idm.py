@@ -6,12 +6,12 @@ into it with their ``longitudinal_idx``; the step is vectorised over every propo
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from llm_assist.core.idm import idm_acceleration, idm_acceleration_scalar
 from llm_assist.planners.pdm.params import IDM_PARAM_NAMES, PDMParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -120,21 +120,11 @@ def idm_step(
         New progress and speed.
     """
     v = velocity_mps
-    s_star = min_gap_m + v * headway_s + v * (v - lead_velocity_mps) / (
-        2.0 * np.sqrt(accel_max_mps2 * decel_max_mps2))
-    if clamp_desired_gap:
-        s_star = np.maximum(s_star, 0.0)
-    gap = np.maximum(lead_progress_m - progress_m - lead_rear_length_m, min_gap_m)
-    if np.all(target_velocity_mps > 0):
-        free = (v / target_velocity_mps) ** exponent
-    else:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            # v0 = 0 (the reference divides by zero): standing still is the free-road
-            # equilibrium (ratio 1), any motion brakes fully.
-            ratio = np.where(target_velocity_mps > 0, v / target_velocity_mps,
-                             np.where(v == 0, 1.0, np.inf))
-            free = ratio**exponent
-    dv = accel_max_mps2 * (1.0 - free - (s_star / gap) ** 2)
+    # v0 = 0 (the reference divides by zero): standing still is the free-road equilibrium.
+    dv = idm_acceleration(v, lead_velocity_mps, lead_progress_m - progress_m - lead_rear_length_m,
+                          target_velocity_mps, min_gap_m, headway_s, accel_max_mps2,
+                          decel_max_mps2, exponent, clamp="total" if clamp_desired_gap else "none",
+                          zero_target="stand")
     dv = np.minimum(np.maximum(dv, -decel_max_mps2), accel_max_mps2)
     new_v = v + dt_s * dv
     if clamp_velocity:
@@ -161,17 +151,10 @@ def idm_step_scalar(
 ) -> tuple[float, float]:
     """:func:`idm_step` for one proposal in plain floats (the output extension loop)."""
     v = velocity_mps
-    s_star = min_gap_m + v * headway_s + v * (v - lead_velocity_mps) / (
-        2.0 * math.sqrt(accel_max_mps2 * decel_max_mps2))
-    if clamp_desired_gap:
-        s_star = max(s_star, 0.0)
-    gap = max(lead_progress_m - progress_m - lead_rear_length_m, min_gap_m)
-    if target_velocity_mps > 0:
-        ratio = v / target_velocity_mps
-    else:
-        ratio = 1.0 if v == 0 else math.inf
-    free = ratio**exponent if math.isfinite(ratio) else math.inf
-    dv = accel_max_mps2 * (1.0 - free - (s_star / gap) ** 2)
+    dv = idm_acceleration_scalar(
+        v, lead_velocity_mps, lead_progress_m - progress_m - lead_rear_length_m,
+        target_velocity_mps, min_gap_m, headway_s, accel_max_mps2, decel_max_mps2, exponent,
+        clamp="total" if clamp_desired_gap else "none", zero_target="stand")
     dv = min(max(dv, -decel_max_mps2), accel_max_mps2)
     new_v = v + dt_s * dv
     if clamp_velocity:

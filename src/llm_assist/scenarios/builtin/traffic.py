@@ -29,6 +29,7 @@ import numpy.typing as npt
 import shapely
 
 from llm_assist.core.geometry import box_corners, wrap_angle
+from llm_assist.core.idm import idm_interaction_term
 from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.core.units import DT_S
@@ -761,9 +762,9 @@ def _idm_term(
     v: FloatArray, v_lead: FloatArray, gap: FloatArray, s0: FloatArray, headway: FloatArray,
     a: FloatArray, b: FloatArray,
 ) -> FloatArray:
-    """IDM interaction term ``(s*/s)^2`` (s* clamped at 0 so a faster leader never brakes)."""
-    s_star = s0 + np.maximum(v * headway + v * (v - v_lead) / (2 * np.sqrt(a * b)), 0.0)
-    return (s_star / np.maximum(gap, 0.05)) ** 2
+    """IDM interaction term ``(s*/s)^2`` (the dynamic part of s* clamped at 0, so a faster
+    leader never pulls; the gap floored at 5 cm)."""
+    return idm_interaction_term(v, v_lead, gap, s0, headway, a, b, "dynamic", 0.05)
 
 
 def _kinematic_decel(v: FloatArray, v_lead: FloatArray, gap: FloatArray) -> FloatArray:

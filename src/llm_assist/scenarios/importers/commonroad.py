@@ -38,6 +38,7 @@ import numpy.typing as npt
 import shapely
 
 from llm_assist.core.geometry import wrap_angle
+from llm_assist.core.idm import idm_free_road_term, idm_interaction_term
 from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.core.units import DT_S, KMH_TO_MPS, NUM_HISTORY_SAMPLES, US_PER_S
@@ -538,12 +539,11 @@ def _idm_progress(path: Path, s0: float, speed: float, t_grid: FloatArray, track
         out[k] = s_e
         gap = fr[k, :, 0] - half_l[k] - s_e - vehicle.half_length_m
         ahead = on_path[k] & ~ignore & (gap > -0.5)
-        acc = 1.5 * (1.0 - (v / desired) ** 4)
+        acc = 1.5 * (1.0 - float(idm_free_road_term(v, desired, 4.0)))
         if ahead.any():
             j = int(np.flatnonzero(ahead)[np.argmin(gap[ahead])])
-            dv = v - lead_speed[k, j]
-            s_star = 2.0 + v * 1.5 + v * dv / (2.0 * np.sqrt(1.5 * 2.0))
-            acc -= 1.5 * (max(s_star, 0.0) / max(gap[j], 0.1)) ** 2
+            acc -= 1.5 * float(idm_interaction_term(v, float(lead_speed[k, j]), float(gap[j]),
+                                                    2.0, 1.5, 1.5, 2.0, "total", 0.1))
         acc = max(acc, -8.0)
         v_next = max(0.0, v + acc * DT_S)
         s_e += 0.5 * (v + v_next) * DT_S

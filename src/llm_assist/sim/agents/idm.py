@@ -41,6 +41,7 @@ import numpy.typing as npt
 import shapely
 
 from llm_assist.core.geometry import box_corners, box_polygons, principal_angle
+from llm_assist.core.idm import idm_acceleration
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.sim.agents.base import AgentsModel
@@ -555,10 +556,9 @@ class IDMAgents(AgentsModel):
         cfg = self.config
         v = self._velocity[agents]
         s0, a, b = cfg.min_gap_to_lead_agent_m, cfg.accel_max_mps2, cfg.decel_max_mps2
-        s_star = s0 + v * cfg.headway_time_s + (v * (v - lead_velocity)) / (2.0 * math.sqrt(a * b))
-        s_alpha = np.maximum(lead_distance - length_rear, s0)
-        v_dot = a * (1.0 - (v / self._target[agents]) ** cfg.acceleration_exponent
-                     - (s_star / s_alpha) ** 2)
+        v_dot = idm_acceleration(v, lead_velocity, lead_distance - length_rear,
+                                 self._target[agents], s0, cfg.headway_time_s, a, b,
+                                 cfg.acceleration_exponent)
         self._progress[agents] += tspan * v
         self._velocity[agents] = np.maximum(v + tspan * clip(v_dot, -b, a), 0.0)
 
