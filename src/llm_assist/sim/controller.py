@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
+from llm_assist.core.checks import check_non_negative, check_positive, check_range
 from llm_assist.core.geometry import principal_angle, principal_angle_scalar
 from llm_assist.core.indices import EgoIndex
 
@@ -71,31 +72,30 @@ class LQRConfig:
     wheel_base_m: float = 3.089
 
     def __post_init__(self) -> None:
-        if self.tracking_horizon < 1:
-            raise ValueError("LQRConfig.tracking_horizon must be >= 1")
-        if not self.discretization_time_s > 0:
-            raise ValueError("LQRConfig.discretization_time_s must be > 0")
+        check_range("LQRConfig", "tracking_horizon", self.tracking_horizon, lo=1)
+        check_positive(self, "discretization_time_s", "q_longitudinal", "r_longitudinal",
+                       "r_lateral", "jerk_penalty", "curvature_rate_penalty",
+                       "initial_curvature_penalty", "wheel_base_m")
         if round(self.discretization_time_s * 1e6) <= 0:
             raise ValueError("LQRConfig.discretization_time_s is below one microsecond")
-        if len(self.q_lateral) != 3 or min(self.q_lateral) < 0:
+        if len(self.q_lateral) != 3:
             raise ValueError("LQRConfig.q_lateral must be three non-negative weights")
-        for name in ("q_longitudinal", "r_longitudinal", "r_lateral", "jerk_penalty",
-                     "curvature_rate_penalty", "initial_curvature_penalty", "wheel_base_m"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"LQRConfig.{name} must be > 0")
-        if self.stopping_proportional_gain < 0 or self.stopping_velocity_mps < 0:
-            raise ValueError("LQRConfig stopping gain and velocity must be >= 0")
+        for i, q in enumerate(self.q_lateral):
+            check_range("LQRConfig", f"q_lateral[{i}]", q, lo=0.0)
+        check_non_negative(self, "stopping_proportional_gain", "stopping_velocity_mps")
 
 
 @dataclass(frozen=True, slots=True)
 class BicycleConfig:
-    """Kinematic bicycle motion model parameters (nuPlan ``kinematic_bicycle_model.yaml``).
+    """Kinematic bicycle motion model parameters (nuPlan ``kinematic_bicycle_model.yaml``),
+    for the simulator's ego and PDM-Closed's proposal simulation alike.
 
     Attributes:
         max_steering_angle_rad: Tire angle limit (applied after the rate is stored).
         accel_time_constant_s: First-order lag of the acceleration command.
         steering_angle_time_constant_s: First-order lag of the steering command.
-        wheel_base_m: Rear to front axle.
+        wheel_base_m: Rear to front axle (the simulator's; PDM-Closed takes the wheel base of
+            the vehicle it plans for).
     """
 
     max_steering_angle_rad: float = math.pi / 3.0
@@ -104,12 +104,10 @@ class BicycleConfig:
     wheel_base_m: float = 3.089
 
     def __post_init__(self) -> None:
-        if not 0 < self.max_steering_angle_rad < math.pi / 2:
-            raise ValueError("BicycleConfig.max_steering_angle_rad must be in (0, pi/2)")
-        if self.accel_time_constant_s < 0 or self.steering_angle_time_constant_s < 0:
-            raise ValueError("BicycleConfig time constants must be >= 0")
-        if not self.wheel_base_m > 0:
-            raise ValueError("BicycleConfig.wheel_base_m must be > 0")
+        check_range("BicycleConfig", "max_steering_angle_rad", self.max_steering_angle_rad,
+                    lo=0.0, hi=math.pi / 2, lo_open=True, hi_open=True)
+        check_non_negative(self, "accel_time_constant_s", "steering_angle_time_constant_s")
+        check_positive(self, "wheel_base_m")
 
 
 # ------------------------------------------------------------------------- trajectory sampling

@@ -17,8 +17,10 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
+from llm_assist.core.checks import check_non_negative, check_positive
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters
 from llm_assist.planners.pdm.params import PDMParams
+from llm_assist.sim.controller import BicycleConfig
 
 __all__ = [
     "FAITHFUL",
@@ -44,20 +46,6 @@ def _check(cond: bool, owner: str, name: str, value: Any, rule: str) -> None:
         raise ValueError(f"{owner}.{name} must be {rule}, got {value!r}")
 
 
-def _positive(owner: object, *names: str) -> None:
-    for n in names:
-        v = getattr(owner, n)
-        _check(isinstance(v, int | float) and math.isfinite(v) and v > 0,
-               type(owner).__name__, n, v, "finite and > 0")
-
-
-def _non_negative(owner: object, *names: str) -> None:
-    for n in names:
-        v = getattr(owner, n)
-        _check(isinstance(v, int | float) and math.isfinite(v) and v >= 0,
-               type(owner).__name__, n, v, "finite and >= 0")
-
-
 @dataclass(frozen=True, slots=True)
 class SamplingConfig:
     """Time grid of proposals, output and forecast (spec §1.3).
@@ -78,7 +66,7 @@ class SamplingConfig:
     ttc_horizon_steps: int = 10
 
     def __post_init__(self) -> None:
-        _positive(self, "dt_s", "proposal_num_poses", "trajectory_num_poses", "forecast_stride")
+        check_positive(self, "dt_s", "proposal_num_poses", "trajectory_num_poses", "forecast_stride")
         for n in ("proposal_num_poses", "trajectory_num_poses", "forecast_stride",
                   "ttc_horizon_steps"):
             _check(isinstance(getattr(self, n), int), "SamplingConfig", n, getattr(self, n),
@@ -124,8 +112,8 @@ class ObservationConfig:
     max_static_objects: int = 50
 
     def __post_init__(self) -> None:
-        _non_negative(self, "map_radius_m", "max_vehicles", "max_pedestrians", "max_bicycles",
-                      "max_static_objects")
+        check_non_negative(self, "map_radius_m", "max_vehicles", "max_pedestrians", "max_bicycles",
+                           "max_static_objects")
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,10 +139,10 @@ class RouteConfig:
     loop_overlap_area_m2: float = 1.0
 
     def __post_init__(self) -> None:
-        _positive(self, "candidate_patch_half_size_m", "heading_error_thresh_rad",
-                  "displacement_thresh_m", "search_depth_backward", "search_depth_forward",
-                  "centerline_search_depth")
-        _non_negative(self, "loop_overlap_area_m2")
+        check_positive(self, "candidate_patch_half_size_m", "heading_error_thresh_rad",
+                       "displacement_thresh_m", "search_depth_backward", "search_depth_forward",
+                       "centerline_search_depth")
+        check_non_negative(self, "loop_overlap_area_m2")
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,7 +158,7 @@ class IDMConfig:
     leading_agent_update_rate: int = 2
 
     def __post_init__(self) -> None:
-        _positive(self, "acceleration_exponent", "leading_agent_update_rate")
+        check_positive(self, "acceleration_exponent", "leading_agent_update_rate")
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,33 +190,14 @@ class TrackerConfig:
     stopping_velocity_mps: float = 0.2
 
     def __post_init__(self) -> None:
-        _positive(self, "q_longitudinal", "r_longitudinal", "r_lateral", "jerk_penalty",
-                  "curvature_rate_penalty", "initial_curvature_penalty",
-                  "stopping_proportional_gain", "stopping_velocity_mps")
+        check_positive(self, "q_longitudinal", "r_longitudinal", "r_lateral", "jerk_penalty",
+                       "curvature_rate_penalty", "initial_curvature_penalty",
+                       "stopping_proportional_gain", "stopping_velocity_mps")
         _check(isinstance(self.tracking_horizon, int) and self.tracking_horizon > 1,
                "TrackerConfig", "tracking_horizon", self.tracking_horizon, "an int > 1")
         _check(len(self.q_lateral) == 3
                and all(math.isfinite(q) and q >= 0 for q in self.q_lateral),
                "TrackerConfig", "q_lateral", self.q_lateral, "three finite weights >= 0")
-
-
-@dataclass(frozen=True, slots=True)
-class BicycleConfig:
-    """Batch kinematic bicycle model (spec §5.4).
-
-    Attributes:
-        max_steering_angle_rad: Steering clip.
-        accel_time_constant_s: First-order lag of the acceleration command.
-        steering_angle_time_constant_s: First-order lag of the steering command.
-    """
-
-    max_steering_angle_rad: float = math.pi / 3
-    accel_time_constant_s: float = 0.2
-    steering_angle_time_constant_s: float = 0.05
-
-    def __post_init__(self) -> None:
-        _positive(self, "max_steering_angle_rad")
-        _non_negative(self, "accel_time_constant_s", "steering_angle_time_constant_s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,8 +223,8 @@ class ComfortBounds:
     max_abs_yaw_rate_radps: float = 0.95
 
     def __post_init__(self) -> None:
-        _positive(self, "max_lon_accel_mps2", "max_abs_lat_accel_mps2", "max_abs_jerk_mps3",
-                  "max_abs_lon_jerk_mps3", "max_abs_yaw_accel_radps2", "max_abs_yaw_rate_radps")
+        check_positive(self, "max_lon_accel_mps2", "max_abs_lat_accel_mps2", "max_abs_jerk_mps3",
+                       "max_abs_lon_jerk_mps3", "max_abs_yaw_accel_radps2", "max_abs_yaw_rate_radps")
         _check(math.isfinite(self.min_lon_accel_mps2) and self.min_lon_accel_mps2 < 0,
                "ComfortBounds", "min_lon_accel_mps2", self.min_lon_accel_mps2, "finite and < 0")
 
@@ -297,10 +266,10 @@ class ScorerConfig:
     comfort: ComfortBounds = field(default_factory=ComfortBounds)
 
     def __post_init__(self) -> None:
-        _non_negative(self, "weight_progress", "weight_ttc", "weight_comfort",
-                      "ttc_stopped_speed_mps", "progress_distance_threshold_m",
-                      "collision_stopped_speed_mps", "track_stopped_speed_mps",
-                      "static_collision_score")
+        check_non_negative(self, "weight_progress", "weight_ttc", "weight_comfort",
+                           "ttc_stopped_speed_mps", "progress_distance_threshold_m",
+                           "collision_stopped_speed_mps", "track_stopped_speed_mps",
+                           "static_collision_score")
         _check(self.weight_progress + self.weight_ttc + self.weight_comfort > 0, "ScorerConfig",
                "weights", (self.weight_progress, self.weight_ttc, self.weight_comfort),
                "not all zero")
@@ -349,8 +318,8 @@ class BrakeConfig:
     infraction: BrakeInfraction = BrakeInfraction.COLLISION
 
     def __post_init__(self) -> None:
-        _non_negative(self, "time_to_infraction_threshold_s", "max_ego_speed_mps",
-                      "max_long_accel_mps2")
+        check_non_negative(self, "time_to_infraction_threshold_s", "max_ego_speed_mps",
+                           "max_long_accel_mps2")
         _check(math.isfinite(self.min_long_accel_mps2) and self.min_long_accel_mps2 < 0,
                "BrakeConfig", "min_long_accel_mps2", self.min_long_accel_mps2, "finite and < 0")
         object.__setattr__(self, "infraction", BrakeInfraction(self.infraction))
