@@ -87,3 +87,13 @@ def test_the_helpers_exist_once() -> None:
                 defs.setdefault(node.name, []).append(m.name)
     assert all(len(v) == 1 for v in defs.values()), defs
     assert MODULES_ROOT.is_dir()
+
+
+def test_no_docstring_cites_a_spec_outside_the_repository() -> None:
+    """``spec §N`` pointed at files that are not part of the repository: explain in place, name
+    the reference source file, or point at ``docs/``. (Issue 14 removes the last two in
+    ``sim/agents/idm.py``, which it owns.)"""
+    allowed = {"llm_assist.sim.agents.idm": 2}
+    found = {m.name: len(re.findall(r"§\s*\d", m.path.read_text())) for m in modules()}
+    bad = {k: v for k, v in found.items() if v > allowed.get(k, 0)}
+    assert not bad, bad

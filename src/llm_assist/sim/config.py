@@ -1,7 +1,8 @@
 """Simulation configuration: frozen, validated dataclasses with the two nuPlan challenge presets.
 
 ``CLOSED_LOOP_NONREACTIVE`` and ``CLOSED_LOOP_REACTIVE`` are nuPlan's ``closed_loop_*_agents``
-settings (spec ``nuplan_metrics.md`` §1-4). Override single fields with ``dataclasses.replace``.
+settings (devkit ``script/config/simulation/*.yaml``; docs/simulator.md). Override single
+fields with ``dataclasses.replace``.
 """
 
 from __future__ import annotations

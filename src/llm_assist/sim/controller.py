@@ -1,8 +1,8 @@
 """Ego controllers: nuPlan's two-stage controller (LQR tracker + kinematic bicycle) and perfect
 tracking.
 
-The two-stage controller reproduces nuplan-devkit's ``two_stage_controller`` exactly (spec
-``nuplan_metrics.md`` §3): the tracker turns ``(t_i, ego state, planned trajectory)`` into a command
+The two-stage controller reproduces nuplan-devkit's ``two_stage_controller`` exactly (devkit
+``two_stage_controller.py``; docs/simulator.md): the tracker turns ``(t_i, ego state, planned trajectory)`` into a command
 (rear-axle acceleration, tire steering rate), the motion model propagates the ego over
 ``t_{i+1} - t_i`` with it. Time arithmetic is done as the reference does it, in float seconds of the
 absolute timestamps, so results match the reference to ~1e-12 rather than ~1e-6.

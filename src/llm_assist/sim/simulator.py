@@ -1,6 +1,6 @@
 """The closed-loop simulator: one scenario, one planner, nuPlan's loop semantics.
 
-Loop (spec ``nuplan_metrics.md`` §2.2-2.3), for a scenario of ``N`` iterations:
+Loop (nuplan-devkit's ``simulation.py`` and ``simulation_history_buffer.py``; docs/simulator.md), for a scenario of ``N`` iterations:
 
 * the planner's input buffer starts with the scenario's logged history (ego states and
   observations before iteration 0) and the logged ego state of iteration 0; it keeps the last

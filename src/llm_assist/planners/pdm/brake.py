@@ -1,4 +1,4 @@
-"""Emergency brake of PDM-Closed (spec §7).
+"""Emergency brake of PDM-Closed (reference ``utils/pdm_emergency_brake.py``).
 
 The brake replaces the best proposal when its first at-fault collision (or TTC infraction) is at
 most 2 s away *and* the ego is at most 5 m/s fast. There is no score threshold. The reference
@@ -72,7 +72,7 @@ def check_emergency_brake(
 
 def correcting_velocity(center_velocity_mps: float, center_accel_mps2: float, cfg: BrakeConfig
                         ) -> float:
-    """The reference brake controller's pose-line speed (spec §7, checked values in §12)."""
+    """The reference brake controller's pose-line speed (reference ``utils/pdm_emergency_brake.py``; values checked in tests/planners/pdm/test_brake.py)."""
     v, a = center_velocity_mps, center_accel_mps2
     lo, hi = cfg.min_long_accel_mps2, cfg.max_long_accel_mps2
     if v > 0.2:

@@ -1,8 +1,8 @@
 """``PDMClosedConfig``: every constant of PDM-Closed in one frozen, validated record, plus presets.
 
 The values are those of tuplan_garage's ``pdm_closed_planner.yaml`` and the constants hard-coded
-in its modules (spec ``pdm_closed.md`` §0-§9). Each reference quirk that changes behaviour is a
-named boolean in :class:`PDMQuirks` (spec §11); :data:`FAITHFUL` keeps them all and reproduces the
+in its modules (tuplan_garage ``planning/simulation/planner/pdm_planner/``; docs/pdm_closed.md). Each reference quirk that changes behaviour is a
+named boolean in :class:`PDMQuirks` (quirk flags: docs/pdm_closed.md); :data:`FAITHFUL` keeps them all and reproduces the
 reference, :data:`FIXED` turns the harmful ones off. The LLM-facing knobs (lateral offsets and
 IDM parameters) are not here but in :class:`~llm_assist.planners.pdm.params.PDMParams`; the
 config carries the default set.
@@ -48,7 +48,7 @@ def _check(cond: bool, owner: str, name: str, value: Any, rule: str) -> None:
 
 @dataclass(frozen=True, slots=True)
 class SamplingConfig:
-    """Time grid of proposals, output and forecast (spec §1.3).
+    """Time grid of proposals, output and forecast (the reference's planner YAML defaults).
 
     Attributes:
         dt_s: Interval of proposals and output trajectory (both must be equal in the reference).
@@ -94,11 +94,11 @@ class SamplingConfig:
 
 @dataclass(frozen=True, slots=True)
 class ObservationConfig:
-    """Object filtering (spec §3.1, §3.3).
+    """Object filtering (reference ``observation/pdm_object_manager.py``).
 
     Attributes:
         map_radius_m: Objects farther than this from the ego centre are dropped; also the
-            half-size of the drivable-map square patch (§6.2). 0 disables the object filter.
+            half-size of the drivable-map square patch (the drivable-area map). 0 disables the object filter.
         max_vehicles: Nearest vehicles kept.
         max_pedestrians: Nearest pedestrians kept.
         max_bicycles: Nearest bicycles kept.
@@ -118,7 +118,7 @@ class ObservationConfig:
 
 @dataclass(frozen=True, slots=True)
 class RouteConfig:
-    """Route correction and centerline search (spec §2).
+    """Route correction and centerline search (reference ``utils/route_utils.py``, ``abstract_pdm_planner.py``).
 
     Attributes:
         candidate_patch_half_size_m: Square patch around the rear axle for roadblock candidates.
@@ -147,7 +147,7 @@ class RouteConfig:
 
 @dataclass(frozen=True, slots=True)
 class IDMConfig:
-    """IDM constants that are not LLM parameters (spec §4.1, §4.4).
+    """IDM constants that are not LLM parameters (reference ``proposal/batch_idm_policy.py``, ``proposal/pdm_generator.py``, leading-agent search).
 
     Attributes:
         acceleration_exponent: IDM delta (10, hard-coded in the reference; nuPlan's IDM uses 4).
@@ -163,7 +163,7 @@ class IDMConfig:
 
 @dataclass(frozen=True, slots=True)
 class TrackerConfig:
-    """Batch LQR tracker (spec §5.2-§5.3; nuPlan's ``lqr_tracker.yaml``).
+    """Batch LQR tracker (reference ``simulation/batch_lqr_utils.py``, ``simulation/batch_lqr.py``; nuPlan's ``lqr_tracker.yaml``).
 
     Attributes:
         q_longitudinal: Velocity-error weight.
@@ -202,7 +202,7 @@ class TrackerConfig:
 
 @dataclass(frozen=True, slots=True)
 class ComfortBounds:
-    """nuPlan's comfort bounds (spec §6.8), all strict.
+    """nuPlan's comfort bounds (reference ``scoring/pdm_comfort_metrics.py``), all strict.
 
     Attributes:
         max_lon_accel_mps2: Upper longitudinal acceleration bound.
@@ -231,7 +231,7 @@ class ComfortBounds:
 
 @dataclass(frozen=True, slots=True)
 class ScorerConfig:
-    """PDM scorer constants (spec §6.1).
+    """PDM scorer constants (reference ``scoring/pdm_scorer.py``).
 
     Attributes:
         weight_progress: Weight of the normalised progress.
@@ -301,7 +301,7 @@ class BrakeInfraction(StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class BrakeConfig:
-    """Emergency brake (spec §7).
+    """Emergency brake (reference ``utils/pdm_emergency_brake.py``).
 
     Attributes:
         time_to_infraction_threshold_s: Brake if the best proposal's infraction is this close.
@@ -327,7 +327,7 @@ class BrakeConfig:
 
 @dataclass(frozen=True, slots=True)
 class PDMQuirks:
-    """Reference behaviours that a faithful re-implementation keeps (spec §11).
+    """Reference behaviours that a faithful re-implementation keeps (quirk flags: docs/pdm_closed.md).
 
     ``True`` reproduces tuplan_garage; ``False`` is the fix. Quirks not listed here are kept
     unconditionally because they are harmless or are conventions (argmax ties to the lowest index,

@@ -1,4 +1,4 @@
-"""The drivable-area map PDM-Closed scores against (spec §6.2), with vectorised containment.
+"""The drivable-area map PDM-Closed scores against (reference ``observation/pdm_observation_utils.py: get_drivable_area_map``), with vectorised containment.
 
 Around the ego centre, every roadblock and roadblock connector that intersects the square patch
 of half-size ``map_radius`` contributes *all of its lane (connector) polygons*, keyed by lane id;

@@ -1,4 +1,4 @@
-"""Batch IDM policy of PDM-Closed (spec §4.1): a set of longitudinal policies and one Euler step.
+"""Batch IDM policy of PDM-Closed (reference ``proposal/batch_idm_policy.py``): a set of longitudinal policies and one Euler step.
 
 A policy set holds one value per policy for each IDM parameter (``(L,)`` arrays). Proposals index
 into it with their ``longitudinal_idx``; the step is vectorised over every proposal at once.

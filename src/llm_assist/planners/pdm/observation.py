@@ -1,4 +1,4 @@
-"""Observation of PDM-Closed (spec §3): object filtering, constant-velocity forecast, red lights.
+"""Observation of PDM-Closed (reference ``observation/pdm_observation.py``): object filtering, constant-velocity forecast, red lights.
 
 The reference builds 41 shapely STRtrees (one per 0.2 s forecast sample) over the object boxes.
 Here the forecast is an array: every box is translated (never rotated) along its travel heading,
@@ -122,7 +122,7 @@ def build_forecast(
     obs_cfg: ObservationConfig,
     sampling: SamplingConfig,
 ) -> Forecast:
-    """Filter, sort and forecast the observed objects (spec §3.1-§3.4).
+    """Filter, sort and forecast the observed objects (reference ``observation/pdm_object_manager.py``, ``observation/pdm_occupancy_map.py``).
 
     Args:
         observation: Current tracked objects (box centres, map-frame velocities).
@@ -196,7 +196,7 @@ def build_forecast(
 
 
 def overlapping_tokens(forecast: Forecast, ego_corners: FloatArray) -> list[str]:
-    """Tokens the ego footprint ``(4, 2)`` overlaps now (spec §3.4, collided ids).
+    """Tokens the ego footprint ``(4, 2)`` overlaps now (reference ``observation/pdm_occupancy_map.py``, collided ids).
 
     Boxes count on any contact; a red light only if the footprint lies entirely within its
     connector polygon.

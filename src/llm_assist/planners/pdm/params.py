@@ -1,4 +1,4 @@
-"""``PDMParams``: the LLM-facing parameter record of PDM-Closed (spec §13, the paper's ``new_args``).
+"""``PDMParams``: the LLM-facing parameter record of PDM-Closed (parameters: docs/pdm_closed.md, the paper's ``new_args``).
 
 Every value is validated on construction: ints (and numpy numbers) are coerced to float, lists
 to tuples, only finite numbers inside the bounds below are accepted, and a bad value raises a

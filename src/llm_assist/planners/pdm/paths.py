@@ -1,4 +1,4 @@
-"""``PDMPath``: the centerline and its parallel offsets, as the reference's ``PDMPath`` (spec §2.4).
+"""``PDMPath``: the centerline and its parallel offsets, as the reference's ``PDMPath`` (reference ``utils/pdm_path.py``).
 
 Unlike :class:`llm_assist.core.path.Path` it keeps the raw vertex list, zero-length segments
 included (consecutive lanes share their joint vertex, each copy with its own lane's heading), so

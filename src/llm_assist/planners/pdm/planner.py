@@ -1,4 +1,4 @@
-"""``PDMClosedPlanner``: the PDM-Closed pipeline as a composition of its stages (spec §1.4).
+"""``PDMClosedPlanner``: the PDM-Closed pipeline as a composition of its stages (reference ``pdm_closed_planner.py: compute_planner_trajectory``).
 
 Per step: route correction (first iteration) -> drivable-area map -> observation and forecast ->
 starting lane -> centerline and proposal paths -> IDM proposals -> LQR + bicycle simulation ->

@@ -1,4 +1,4 @@
-"""Proposal generation of PDM-Closed (spec §4): lateral paths x IDM policies, rolled out with a
+"""Proposal generation of PDM-Closed (reference ``proposal/pdm_generator.py``): lateral paths x IDM policies, rolled out with a
 leading-agent search along each path.
 
 Proposal ``j`` follows path ``lateral_idx[j]`` (0 = centerline, then one per offset) with policy
@@ -6,7 +6,7 @@ Proposal ``j`` follows path ``lateral_idx[j]`` (0 = centerline, then one per off
 The rollout integrates the IDM progress along the path and maps it to poses; it is vectorised
 over all proposals, with one Python iteration per time step.
 
-Leading agents (spec §4.4) are searched every ``leading_agent_update_rate`` steps inside a
+Leading agents (reference ``proposal/pdm_generator.py``, leading-agent search) are searched every ``leading_agent_update_rate`` steps inside a
 corridor per path: the path ahead of the ego for 8 s at the highest target speed, buffered by half
 the ego width with square caps. For each proposal the nearest object (box distance from the ego
 footprint at ``t - 1``) whose projection lies ahead is the lead. The reference's shared lead
@@ -154,7 +154,7 @@ class _StepLeads:
 
 
 class ProposalGenerator:
-    """Rolls out a proposal set for one planning step (spec §4.3-§4.4, §8.1).
+    """Rolls out a proposal set for one planning step (reference ``proposal/pdm_generator.py``, ``proposal/pdm_generator.py``, leading-agent search, ``proposal/pdm_generator.py: generate_trajectory``).
 
     State is kept time-major (``(T + 1, N)`` per quantity) so that every step reads and writes
     contiguous rows.
@@ -242,7 +242,7 @@ class ProposalGenerator:
                        t_end)
 
     def extend(self, index: int) -> tuple[FloatArray, FloatArray]:
-        """Continue proposal ``index`` to the trajectory horizon (spec §8.1).
+        """Continue proposal ``index`` to the trajectory horizon (reference ``proposal/pdm_generator.py: generate_trajectory``).
 
         A single proposal is cheaper in plain floats than in numpy, so the loop is scalar; it
         follows :meth:`_step` and :meth:`_update_leads` exactly (one proposal per group, so the
@@ -541,7 +541,7 @@ class ProposalGenerator:
 
     def _update_leads(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray
                       ) -> None:
-        """Lead states at step ``t`` for ``rows`` (spec §4.4)."""
+        """Lead states at step ``t`` for ``rows`` (reference ``proposal/pdm_generator.py``, leading-agent search)."""
         if len(lat_local) <= SCALAR_LEAD_ROWS:
             self._update_leads_scalar(t, rows, lat_local)
             return

@@ -1,4 +1,4 @@
-"""Route handling of PDM-Closed (spec §2): route correction, starting lane, Dijkstra centerline.
+"""Route handling of PDM-Closed (reference ``utils/route_utils.py``, ``abstract_pdm_planner.py``): route correction, starting lane, Dijkstra centerline.
 
 * :func:`correct_route` repairs the mission route at the first iteration: prepend or bridge when
   the ego starts off-route, fill gaps between unconnected roadblocks, cut loops.
@@ -103,7 +103,7 @@ def _nearest_vertex(poses: FloatArray, x: float, y: float) -> tuple[int, float]:
 def current_roadblock_candidates(
     scene_map: Map, route: Route, rear_axle: FloatArray, cfg: RouteConfig
 ) -> tuple[str, list[str]]:
-    """The roadblock the ego is in, and the candidate list (spec §2.1.1).
+    """The roadblock the ego is in, and the candidate list (reference ``utils/route_utils.py: get_current_roadblock_candidates``).
 
     Args:
         scene_map: The map.
@@ -155,7 +155,7 @@ def bfs_roadblocks(
     *,
     forward: bool = True,
 ) -> tuple[list[str], bool]:
-    """Level-synchronous BFS on the roadblock graph (spec §2.1.2, reference tie-breaking).
+    """Level-synchronous BFS on the roadblock graph (reference ``utils/graph_search/bfs_roadblock.py``, reference tie-breaking).
 
     Returns:
         The path in driving order (start -> goal for a forward search, goal -> start for a
@@ -200,7 +200,7 @@ def bfs_roadblocks(
 def remove_route_loops(scene_map: Map, roadblock_ids: Sequence[str], min_area_m2: float
                        ) -> list[str]:
     """Cut the route at the first connector overlapping an earlier one by more than
-    ``min_area_m2`` (spec §2.1.3, fix 3)."""
+    ``min_area_m2`` (reference ``utils/route_utils.py``, fix 3)."""
     seen: list[shapely.Polygon] = []
     for idx, rb_id in enumerate(roadblock_ids):
         rb = scene_map.roadblocks[rb_id]
@@ -218,7 +218,7 @@ def remove_route_loops(scene_map: Map, roadblock_ids: Sequence[str], min_area_m2
 def correct_route(
     scene_map: Map, route: Route, rear_axle: FloatArray, cfg: RouteConfig
 ) -> tuple[str, ...]:
-    """The corrected route roadblock ids (spec §2.1.3).
+    """The corrected route roadblock ids (reference ``utils/route_utils.py``).
 
     Args:
         scene_map: The map.
@@ -265,7 +265,7 @@ def starting_lane(
     ego_state: FloatArray,
     vehicle: VehicleParameters,
 ) -> Lane | None:
-    """The on-route lane the ego starts from (spec §2.2).
+    """The on-route lane the ego starts from (reference ``abstract_pdm_planner.py: _get_starting_lane``).
 
     Among on-route drivable polygons that touch the rear axle, the lane whose nearest baseline
     vertex points closest to the ego heading; otherwise the first route lane containing the ego
@@ -310,7 +310,7 @@ def _footprint(cx: float, cy: float, h: float, vehicle: VehicleParameters) -> sh
 def lane_dijkstra(
     scene_map: Map, start: Lane, route_lane_ids: frozenset[str], target_roadblock_id: str
 ) -> tuple[list[Lane], bool]:
-    """Shortest lane sequence from ``start`` into the target roadblock (spec §2.3).
+    """Shortest lane sequence from ``start`` into the target roadblock (reference ``abstract_pdm_planner.py: _get_discrete_centerline``).
 
     Edge cost is the successor's baseline length, the start has distance 1 and depth 1; only
     successors on the route are expanded. Without a hit, the path leads to the expanded lane of
@@ -362,7 +362,7 @@ def lane_dijkstra(
 def discrete_centerline(
     scene_map: Map, route: Route, start: Lane, search_depth: int
 ) -> tuple[FloatArray, list[Lane]]:
-    """The raw centerline poses ``(K, 3)`` and its lanes (spec §2.3).
+    """The raw centerline poses ``(K, 3)`` and its lanes (reference ``abstract_pdm_planner.py: _get_discrete_centerline``).
 
     The target is the last roadblock of the window of ``search_depth`` route roadblocks that
     starts at the starting lane's roadblock (index 0 if that roadblock is not on the route).

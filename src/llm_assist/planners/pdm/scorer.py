@@ -1,4 +1,4 @@
-"""The PDM scorer (spec §6): nuPlan's closed-loop metrics re-implemented on simulated proposals.
+"""The PDM scorer (reference ``scoring/pdm_scorer.py``): nuPlan's closed-loop metrics re-implemented on simulated proposals.
 
 :func:`score` is a pure function of the simulated states and the step's world (forecast,
 drivable-area map, route lanes, centerline, map). It evaluates
@@ -143,7 +143,7 @@ def aggregate_scores(
     comfort: FloatArray,
     cfg: ScorerConfig,
 ) -> tuple[FloatArray, FloatArray]:
-    """Final scores and normalised progress (spec §6.10).
+    """Final scores and normalised progress (reference ``scoring/pdm_scorer.py: _aggregate_scores``).
 
     Args:
         multiplicative: ``(3, N)`` multiplicative metrics.
@@ -171,7 +171,7 @@ def aggregate_scores(
 def ego_areas(
     corners: FloatArray, centers: FloatArray, drivable: DrivableAreaMap, on_route: BoolArray
 ) -> BoolArray:
-    """Ego-area flags ``(N, T, 3)`` (spec §6.3) from ego corners ``(N, T, 4, 2)`` and centres.
+    """Ego-area flags ``(N, T, 3)`` (reference ``scoring/pdm_scorer.py: _calculate_ego_area``) from ego corners ``(N, T, 4, 2)`` and centres.
 
     Containment is strict (a corner on a lane edge is in neither lane).
     """
@@ -200,7 +200,7 @@ def ego_areas(
 
 def driving_direction_scores(centers: FloatArray, oncoming: BoolArray, cfg: ScorerConfig
                              ) -> FloatArray:
-    """Driving-direction compliance ``(N,)`` (spec §6.6): the largest distance travelled in one
+    """Driving-direction compliance ``(N,)`` (reference ``scoring/pdm_scorer.py``): the largest distance travelled in one
     contiguous stretch outside the route lanes decides 1 / 0.5 / 0."""
     n, t = oncoming.shape
     step = np.zeros((n, t))
@@ -240,7 +240,7 @@ def _within(x: FloatArray, lo: float, hi: float) -> BoolArray:
 
 def comfort_checks(states: FloatArray, dt: float, bounds: ComfortBounds, *,
                    yaw_default_window: bool = True) -> BoolArray:
-    """The six comfort checks ``(N, 6)`` of simulated states ``(N, T, 11)`` (spec §6.8)."""
+    """The six comfort checks ``(N, 6)`` of simulated states ``(N, T, 11)`` (reference ``scoring/pdm_comfort_metrics.py``)."""
     n_t = states.shape[1]
     delta = float(np.diff(np.arange(n_t, dtype=np.float64) * dt).mean())
     ax = states[..., EgoIndex.ACCELERATION_X]
@@ -347,7 +347,7 @@ def score(
     yaw_default_window: bool = True,
     progress_clip_negative: bool = True,
 ) -> Scores:
-    """Score simulated proposals (spec §6).
+    """Score simulated proposals (reference ``scoring/pdm_scorer.py``).
 
     Args:
         states: ``(N, T + 1, 11)`` simulated ego states (``EgoIndex``, rear axle), t = 0 now.

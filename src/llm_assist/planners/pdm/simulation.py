@@ -1,4 +1,4 @@
-"""Simulation of the proposals (spec §5): batch LQR tracker + kinematic bicycle model.
+"""Simulation of the proposals (reference ``simulation/pdm_simulator.py``): batch LQR tracker + kinematic bicycle model.
 
 nuPlan's two-stage controller, vectorised over all proposals: every proposal starts from the
 actual ego state and tracks its reference poses for 40 steps. The maths equals the reference's
@@ -70,7 +70,7 @@ def _velocity_fit_matrix(
 def fit_velocity_profile(
     poses: FloatArray, dt: float, jerk_penalty: float, *, reference_band: bool = True
 ) -> FloatArray:
-    """Least-squares speed profile ``(B, M)`` of pose sequences ``(B, M + 1, 3)`` (spec §5.2).
+    """Least-squares speed profile ``(B, M)`` of pose sequences ``(B, M + 1, 3)`` (reference ``simulation/batch_lqr_utils.py``).
 
     Minimises ``sum |dp_k - (cos h_k, sin h_k)(dt v0 + dt^2 sum_{i<k} a_i)|^2 + lambda |R z|^2``
     and returns ``v_k = v0 + dt sum_{i<k} a_i``. ``R`` is the first-difference matrix of the
@@ -92,7 +92,7 @@ def fit_curvature_profile(
     curvature_rate_penalty: float,
     initial_curvature_penalty: float,
 ) -> FloatArray:
-    """Least-squares curvature profile ``(B, M)`` (spec §5.2).
+    """Least-squares curvature profile ``(B, M)`` (reference ``simulation/batch_lqr_utils.py``).
 
     Minimises ``sum (dtheta_k - v_k dt c_k)^2 + q0 c_0^2 + q sum ((c_{k+1} - c_k) / dt)^2``.
     """
@@ -139,7 +139,7 @@ def lateral_lqr(
     dt: float,
     wheel_base_m: float,
 ) -> FloatArray:
-    """Steering-rate command of the one-step lateral LQR over the tracking horizon (spec §5.3).
+    """Steering-rate command of the one-step lateral LQR over the tracking horizon (reference ``simulation/batch_lqr.py``).
 
     Args:
         lateral_state: ``(B, 3)`` lateral error, heading error, steering angle.
@@ -184,7 +184,7 @@ def propagate_bicycle(
     wheel_base_m: float,
     cfg: BicycleConfig,
 ) -> FloatArray:
-    """One step of the batch kinematic bicycle model (spec §5.4), states ``(B, 11)``."""
+    """One step of the batch kinematic bicycle model (reference ``simulation/batch_kinematic_bicycle.py``), states ``(B, 11)``."""
     e = EgoIndex
     v = states[:, e.VELOCITY_X]
     h = states[:, e.HEADING]
@@ -242,7 +242,7 @@ def simulate_proposals(
     *,
     reference_jerk_band: bool = True,
 ) -> FloatArray:
-    """Track every proposal's reference poses from the ego state (spec §5.1).
+    """Track every proposal's reference poses from the ego state (reference ``simulation/pdm_simulator.py``).
 
     The lateral LQR of :func:`lateral_lqr` is evaluated in closed form: with the horizon speeds
     ``v_i = v + i dt u`` every entry of the rolled-up ``A``, ``B`` and ``g`` is a quadratic in
@@ -340,7 +340,7 @@ def simulate_proposals(
             if stop.any():
                 u = np.where(stop, -tracker.stopping_proportional_gain * (v - v_ref[k]), u)
                 steer = np.where(stop, 0.0, steer)
-        # Kinematic bicycle (spec §5.4).
+        # Kinematic bicycle (reference ``simulation/batch_kinematic_bicycle.py``).
         acc = accs[k] + f_acc * (u - accs[k])
         lagged = delta + f_steer * (dt * steer)
         rate = (lagged - delta) / dt

@@ -1,5 +1,5 @@
 """IDM rollout with the leading-agent search of :class:`~llm_assist.planners.pdm.proposals.
-ProposalGenerator` (spec §4.3-§4.4), compiled.
+ProposalGenerator` (reference ``proposal/pdm_generator.py``, ``proposal/pdm_generator.py``, leading-agent search), compiled.
 
 The Python side keeps the corridor tests (shapely) and hands over, per lead-search step, each
 path's candidates; this kernel then runs every IDM step and every lead search of the horizon:

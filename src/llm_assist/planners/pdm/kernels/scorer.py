@@ -1,4 +1,4 @@
-"""Collision and TTC box checks of the scorer (spec §6.4, §6.7), compiled.
+"""Collision and TTC box checks of the scorer (reference ``scoring/pdm_scorer.py``), compiled.
 
 :func:`box_hits` finds every (ego box, object) pair that overlaps on the ego box's forecast
 layer, like ``scorer._box_hits``: the same axis-aligned bounds filter, then the same

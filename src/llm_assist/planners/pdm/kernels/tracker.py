@@ -1,5 +1,5 @@
 """Batch LQR tracker + kinematic bicycle loop of :func:`~llm_assist.planners.pdm.simulation.
-simulate_proposals` (spec §5), compiled.
+simulate_proposals` (reference ``simulation/pdm_simulator.py``), compiled.
 
 The numpy reference steps all proposals at once per time step (about 40 array operations per
 step); here each proposal runs its 40 steps in registers. Expressions keep the reference's
@@ -91,7 +91,7 @@ def track_proposals(
             if stop_ref[k, b] and v <= stop_v:
                 u = -stop_gain * (v - v_ref[k, b])
                 steer = 0.0
-            # Kinematic bicycle (spec §5.4).
+            # Kinematic bicycle (reference ``simulation/batch_kinematic_bicycle.py``).
             acc = acc0 + f_acc * (u - acc0)
             lagged = delta + f_steer * (dt * steer)
             rate = (lagged - delta) / dt
