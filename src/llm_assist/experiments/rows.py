@@ -16,6 +16,7 @@ from typing import Any, Literal, TypeAlias
 import pyarrow as pa
 
 from llm_assist.core.jsonio import dumps, finite_or_none, to_json_data
+from llm_assist.metrics.tables import PAPER_COLUMNS as _METRIC_PAPER_COLUMNS
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -42,17 +43,10 @@ METRIC_COLUMNS: tuple[str, ...] = (
 )
 """The nuPlan closed-loop metrics that enter the scenario score (one column each, in [0, 1])."""
 
-PAPER_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("Score", "score"),
-    ("Collisions", "no_ego_at_fault_collisions"),
-    ("TTC", "time_to_collision_within_bound"),
-    ("Drivable", "drivable_area_compliance"),
-    ("Comfort", "ego_is_comfortable"),
-    ("Progress", "ego_progress_along_expert_route"),
-    ("Speed Limit", "speed_limit_compliance"),
-    ("Direction", "driving_direction_compliance"),
-)
-"""The paper's table columns (header, row column); shown x100."""
+PAPER_COLUMNS: tuple[tuple[str, str], ...] = tuple(
+    (title, "score" if metric is None else metric) for title, metric in _METRIC_PAPER_COLUMNS)
+"""The paper's table columns (header, row column; shown x100): the one definition in
+:data:`llm_assist.metrics.tables.PAPER_COLUMNS`, with the scenario score's row column."""
 
 
 @dataclass(frozen=True, slots=True)
