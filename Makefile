@@ -9,7 +9,7 @@ UV_VERSION := 0.13.15
 LOCK := requirements/lock.txt
 STAMP := $(VENV)/.installed-stamp
 # The extras of the tested environment; `make lock` pins all of them together.
-LOCK_EXTRAS := dev local openai ray commonroad
+LOCK_EXTRAS := dev local openai ray commonroad train
 LOCK_FLAGS := $(foreach e,$(LOCK_EXTRAS),--extra $(e)) --python-version 3.11 \
 	--python-platform x86_64-unknown-linux-gnu --no-emit-package llm-assist
 PYTEST_WORKERS ?= 2

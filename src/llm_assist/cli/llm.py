@@ -12,7 +12,8 @@ from llm_assist.llm.types import ChatMessage, OutputConstraint, SamplingParams
 
 __all__ = ["app"]
 
-app = typer.Typer(help="LLM backends: check connectivity and latency.", no_args_is_help=True)
+app = typer.Typer(help="LLM backends: check connectivity and latency; teach the embedded model.",
+                  no_args_is_help=True)
 
 _DEFAULT_PROMPT = "In one short sentence: what should a car do at a red traffic light?"
 
@@ -85,6 +86,105 @@ def check(
     typer.echo(f"tokens:    prompt {reply.prompt_tokens}, completion {reply.completion_tokens}")
     typer.echo(f"finish:    {reply.finish_reason}")
     typer.echo(f"reply:\n{reply.text}")
+
+
+_GROUPS = {"hard": ("easy", "HARD_TYPES"), "val14": ("val14", "SCENARIO_TYPES"),
+           "interplan": ("interplan", "INTERPLAN_TYPES")}
+
+
+def _seed_range(text: str) -> list[int]:
+    try:
+        lo, _, hi = text.partition("-")
+        seeds = list(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise typer.BadParameter("use FIRST-LAST, e.g. 0-19", param_hint="--seeds") from None
+    if not seeds:
+        raise typer.BadParameter("empty seed range", param_hint="--seeds")
+    return seeds
+
+
+@app.command()
+def dataset(
+    out: str = typer.Option(..., "--out", "-o", help="Dataset JSONL (appended; resumes)."),
+    groups: str = typer.Option("hard:0-19,val14:0-4", "--groups",
+                               help="GROUP:SEEDS,... with GROUP hard, val14 or interplan and "
+                                    "SEEDS a training range below 100."),
+    per_type: int = typer.Option(1, "--per-type", min=1, help="Scenarios per type and seed."),
+    modes: str = typer.Option("nonreactive", "--modes", help="nonreactive, reactive or both."),
+    workers: int = typer.Option(2, "--workers", "-j", min=1, help="Parallel processes."),
+    openai_out: str | None = typer.Option(None, "--openai",
+                                          help="Also write OpenAI chat fine-tuning JSONL."),
+) -> None:
+    """Label PAR queries closed loop with PDM's parameter menu (the distillation dataset)."""
+    from llm_assist.distill import dataset as ds
+    from llm_assist.scenarios.builtin import suite as builtin
+
+    jobs = []
+    try:
+        for part in groups.split(","):
+            name, _, seeds = part.strip().partition(":")
+            if name not in _GROUPS or not seeds:
+                raise typer.BadParameter(f"{part!r}: use GROUP:FIRST-LAST with GROUP one of "
+                                         f"{sorted(_GROUPS)}", param_hint="--groups")
+            suite, attr = _GROUPS[name]
+            mode_list = ["nonreactive", "reactive"] if modes == "both" else [modes]
+            jobs += ds.label_jobs([(suite, getattr(builtin, attr))], _seed_range(seeds),
+                                  per_type, mode_list)
+    except ds.DatasetError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+
+    def progress(label: object, n: int, total: int) -> None:
+        from llm_assist.distill.label import ScenarioLabel
+
+        assert isinstance(label, ScenarioLabel)
+        scores = " ".join(f"{c.name}={c.score:.2f}" for c in label.candidates)
+        typer.echo(f"[{n}/{total}] {label.job.key}: {label.best} ({len(label.prompts)} "
+                   f"queries) {scores}")
+
+    counts = ds.build_dataset(out, jobs, workers=workers, progress=progress)
+    typer.echo(f"{counts['scenarios']} scenarios labelled ({counts['skipped']} already done), "
+               f"{counts['rows']} rows written to {out}")
+    if openai_out:
+        ds.to_openai(ds.load_rows(out), openai_out)
+        typer.echo(f"OpenAI fine-tuning format: {openai_out}")
+
+
+@app.command()
+def finetune(
+    data: str = typer.Option(..., "--data", help="Dataset JSONL from `llm dataset`."),
+    out: str = typer.Option(..., "--out", "-o", help="Adapter file to write (.gguf)."),
+    epochs: int = typer.Option(4, "--epochs", min=1, max=100),
+    rank: int = typer.Option(8, "--rank", min=1, max=64),
+    adapt_blocks: int = typer.Option(4, "--adapt-blocks", min=1, max=64,
+                                     help="How many of the last blocks get LoRA."),
+    lr: float = typer.Option(1e-3, "--lr", min=1e-6, max=0.5),
+    seed: int = typer.Option(0, "--seed"),
+    threads: int | None = typer.Option(None, "--threads", min=1,
+                                       help="llama.cpp threads of the validation run."),
+) -> None:
+    """LoRA-train the embedded model on a dataset (CPU, extra `train`) and export GGUF."""
+    try:
+        from llm_assist.distill.dataset import DatasetError
+        from llm_assist.distill.finetune import finetune as run
+        from llm_assist.distill.train import TrainConfig
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        typer.echo(f"error: {exc}; install the `train` extra", err=True)
+        raise typer.Exit(1) from exc
+    try:
+        cfg = TrainConfig(rank=rank, epochs=epochs, adapt_blocks=adapt_blocks, lr=lr, seed=seed)
+        report = run(data, out, cfg, n_threads=threads, log=typer.echo)
+    except (DatasetError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    val = report.manifest_data["validation"]
+    typer.echo(f"adapter: {report.adapter}\nmanifest: {report.manifest}\n"
+               f"loss curve: {report.loss_png}")
+    for name in ("base", "taught"):
+        v = val.get(name) or {}
+        if v:
+            typer.echo(f"{name:6s}: parsed {v['parsed']:.0%}, non-empty {v['non_empty']:.0%}, "
+                       f"label match {v['label_match']:.0%} on {v['rows']} validation prompts")
 
 
 def register(root: typer.Typer) -> None:

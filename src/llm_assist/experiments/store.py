@@ -69,13 +69,13 @@ def package_versions() -> dict[str, str]:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             continue
-    commit = _git_commit()
+    commit = git_commit()
     if commit:
         out["git_commit"] = commit
     return out
 
 
-def _git_commit() -> str | None:
+def git_commit() -> str | None:
     """The source tree's commit (with ``+dirty``) when running from a git checkout."""
     here = Path(__file__).resolve().parent
     try:

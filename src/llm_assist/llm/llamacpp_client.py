@@ -174,6 +174,22 @@ def _import_llama_cpp() -> Any:
     return llama_cpp
 
 
+def _check_adapter(path: Path) -> None:
+    """Reject what is not a GGUF file with tensors: llama.cpp loads some broken files as an
+    empty adapter without a word."""
+    if not path.is_file():
+        raise LLMConfigError(f"LoRA adapter file not found: {path}")
+    with path.open("rb") as fh:
+        head = fh.read(24)
+    if len(head) < 24 or head[:4] != b"GGUF":
+        raise LLMConfigError(f"{path}: not a GGUF file")
+    version = int.from_bytes(head[4:8], "little")
+    n_tensors = int.from_bytes(head[8:16], "little")
+    if version not in (2, 3) or n_tensors == 0:
+        raise LLMConfigError(f"{path}: GGUF version {version} with {n_tensors} tensors is not a "
+                             "LoRA adapter")
+
+
 def _common_prefix_len(a: Sequence[int], b: Sequence[int]) -> int:
     n = 0
     for x, y in zip(a, b, strict=False):
@@ -364,6 +380,8 @@ class LlamaCppClient(BaseLLMClient):
             as is. The model id then gets a ``+q4_0``-style suffix.
         cache_dir: Where re-quantised copies go (default :func:`default_cache_dir`).
         on_truncated: Truncation policy (see :class:`BaseLLMClient`).
+        adapter_path: A GGUF LoRA adapter applied at run time (the taught model), or None.
+            The model id then gets a ``+<adapter name>`` suffix.
 
     Raises:
         LLMBackendUnavailableError: ``llama_cpp`` (or the embedded model) is not installed.
@@ -375,11 +393,16 @@ class LlamaCppClient(BaseLLMClient):
                  n_batch: int = 512, cache_system_prompt: bool = True,
                  max_cached_prompts: int = 4, jump_forward: bool = True,
                  quantize: QuantType | None = None, cache_dir: str | os.PathLike[str] | None = None,
-                 on_truncated: TruncationPolicy = "raise") -> None:
+                 on_truncated: TruncationPolicy = "raise",
+                 adapter_path: str | os.PathLike[str] | None = None) -> None:
         path = embedded_model_path() if model_path is None else Path(model_path)
         if not path.is_file():
             raise LLMConfigError(f"GGUF model file not found: {path}")
-        default_id = path.name.removesuffix(".gguf") + (f"+{quantize}" if quantize else "")
+        adapter = Path(adapter_path) if adapter_path is not None else None
+        if adapter is not None:
+            _check_adapter(adapter)
+        default_id = path.name.removesuffix(".gguf") + (f"+{quantize}" if quantize else "") + (
+            f"+{adapter.name.removesuffix('.gguf')}" if adapter is not None else "")
         super().__init__(model_id or default_id, on_truncated)
         self._lc = _import_llama_cpp()
         self.n_threads = n_threads or default_n_threads()
@@ -397,6 +420,7 @@ class LlamaCppClient(BaseLLMClient):
             self._llm: Any = self._lc.Llama(
                 model_path=str(path), n_ctx=n_ctx, n_batch=n_batch, n_threads=self.n_threads,
                 n_threads_batch=self.n_threads, verbose=False,
+                lora_path=None if adapter is None else str(adapter),
             )
         except (ValueError, RuntimeError) as exc:
             raise LLMConfigError(f"cannot load GGUF model {path}: {exc}") from exc
@@ -443,6 +467,16 @@ class LlamaCppClient(BaseLLMClient):
         result = self._formatter(messages=[m.to_dict() for m in messages])
         return list(self._llm.tokenize(result.prompt.encode("utf-8"),
                                        add_bos=not result.added_special, special=True))
+
+    def tokenize_reply(self, text: str) -> list[int]:
+        """Tokens of an assistant reply as the model generates it, ending with the end-of-turn
+        token (what a fine-tuning target is)."""
+        body = list(self._llm.tokenize(text.encode("utf-8"), add_bos=False, special=False))
+        return body + [int(self._llm.token_eos())]
+
+    def detokenize(self, tokens: Sequence[int]) -> str:
+        """Text of ``tokens`` (special tokens as text)."""
+        return bytes(self._llm.detokenize(list(tokens), special=True)).decode("utf-8", "replace")
 
     def _system_prefix(self, system: str) -> list[int]:
         prefix = self._prefixes.get(system)

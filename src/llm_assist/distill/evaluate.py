@@ -1,0 +1,191 @@
+"""The distillation benchmark: PDM-Closed, the best fixed set, search-assist, PAR with the base
+and the taught model, and the menu oracle, on scenarios the training never saw.
+
+Every method runs the same scenarios (built-in, seeds >= 100) in the same modes; the oracle is
+:func:`~llm_assist.distill.label.label_scenario`'s best candidate (the upper bound of the menu).
+Records are JSONL (one per method, scenario and mode) so a run resumes; :func:`summary` turns
+them into per-group tables with paired differences to PDM-Closed and bootstrap intervals.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from llm_assist.core.jsonio import append_jsonl
+from llm_assist.distill.label import LabelJob, label_scenario
+
+__all__ = ["FIXED_SETS", "METHODS", "evaluate_method", "run_benchmark", "summary"]
+
+FIXED_SETS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
+    "wide_offsets": {"lateral_offsets": [-3.0, -2.0, -1.0, 1.0, 2.0, 3.0]},
+    "both_sides": {"lateral_offsets": [-2.0, -1.0, 1.0, 2.0]},
+    "slow": {"speed_limit_fraction": [0.1, 0.2, 0.3, 0.4]},
+    "cautious": {"headway_time": 2.5, "min_gap_to_lead_agent": 3.0},
+    "assertive": {"headway_time": 0.8, "min_gap_to_lead_agent": 0.5},
+})
+"""Fixed PDM-Closed parameter sets (in force on every step, no LLM): the candidates for "the
+best fixed set", chosen on training seeds."""
+
+
+def _pdm(params: Mapping[str, Any] | None = None) -> Any:
+    from llm_assist.planners.pdm.factory import make_pdm_closed
+
+    return make_pdm_closed(params=dict(params) if params else None)
+
+
+def _search() -> Any:
+    from llm_assist.planners.assist.factory import make_search
+
+    return make_search("embedded")
+
+
+def _par(llm: str) -> Callable[[], Any]:
+    def make() -> Any:
+        from llm_assist.planners.assist.factory import make_par
+
+        return make_par(llm, preset="embedded")
+
+    return make
+
+
+METHODS: Mapping[str, Callable[[], Any]] = MappingProxyType({
+    "pdm_closed": _pdm,
+    "search_assist": _search,
+    "par_base": _par("embedded-base"),
+    "par_taught": _par("embedded"),
+})
+"""Planner factories by method name (``fixed:NAME`` adds a :data:`FIXED_SETS` entry)."""
+
+
+def _make(method: str) -> Any:
+    if method.startswith("fixed:"):
+        return _pdm(FIXED_SETS[method.removeprefix("fixed:")])
+    return METHODS[method]()
+
+
+def _llm_stats(reports: Sequence[Any]) -> dict[str, Any]:
+    calls = chosen = queries = parsed = non_empty = 0
+    latency: list[float] = []
+    for r in reports:
+        if not isinstance(r, dict) or not r.get("llm_called"):
+            continue
+        calls += 1
+        chosen += r.get("chosen_source") == "llm"
+        for q in (r.get("llm_call") or {}).get("queries") or []:
+            queries += 1
+            p = q.get("parse") or {}
+            parsed += bool(p.get("ok"))
+            non_empty += bool(p.get("ok") and p.get("values"))
+            if isinstance(q.get("latency_s"), int | float):
+                latency.append(float(q["latency_s"]))
+    return {"calls": calls, "chosen": chosen, "queries": queries, "parsed": parsed,
+            "non_empty": non_empty, "latency_s": latency}
+
+
+def evaluate_method(method: str, job: LabelJob) -> dict[str, Any]:
+    """One method on one scenario: score, metrics, LLM statistics, CPU time."""
+    from llm_assist.metrics.evaluate import evaluate_history
+    from llm_assist.scenarios.builtin.suite import generate_scenario
+    from llm_assist.sim.simulator import run_simulation
+
+    t0, w0 = time.process_time(), time.perf_counter()
+    if method == "oracle":
+        label = label_scenario(job)
+        best = next(c for c in label.candidates if c.name == label.best)
+        return {"method": method, "key": job.key, "type": job.scenario_type,
+                "suite": job.suite, "seed": job.seed, "mode": job.mode, "score": best.score,
+                "label": label.best, "cpu_s": time.process_time() - t0,
+                "wall_s": time.perf_counter() - w0}
+    scenario = generate_scenario(job.scenario_type, index=job.index, seed=job.seed,
+                                 suite=job.suite)
+    result = run_simulation(scenario, _make(method), mode=job.mode)
+    ev = evaluate_history(result.history, scenario)
+    return {"method": method, "key": job.key, "type": job.scenario_type, "suite": job.suite,
+            "seed": job.seed, "mode": job.mode, "score": float(ev.score),
+            "llm": _llm_stats(result.history.planner_reports),
+            "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0}
+
+
+def run_benchmark(out: str | Path, methods: Sequence[str], jobs: Sequence[LabelJob],
+                  progress: Callable[[dict[str, Any]], None] | None = None
+                  ) -> list[dict[str, Any]]:
+    """Run every method on every job (skipping records already in ``out``); all records."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    records = _load(out)
+    done = {(r["method"], r["key"]) for r in records}
+    for job in jobs:
+        for method in methods:
+            if (method, job.key) in done:
+                continue
+            rec = evaluate_method(method, job)
+            append_jsonl(out, rec)
+            records.append(rec)
+            if progress is not None:
+                progress(rec)
+    return records
+
+
+def _load(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # a torn last line of a killed run: that record reruns
+    return out
+
+
+def summary(records: Iterable[Mapping[str, Any]], methods: Sequence[str],
+            groups: Mapping[str, Callable[[Mapping[str, Any]], bool]],
+            baseline: str = "pdm_closed", n_boot: int = 2000) -> str:
+    """A markdown table: per group and mode, each method's mean score (x100) with its paired
+    difference to ``baseline`` and the 95 % bootstrap interval over scenarios; LLM columns."""
+    from llm_assist.experiments.tables import bootstrap_mean_ci
+
+    recs = list(records)
+    lines = ["| group | mode | method | n | score | Δ vs PDM [95% CI] | calls | LLM chosen | "
+             "parsed | non-empty | latency p50 [s] |",
+             "|---|---|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+    for gname, pick in groups.items():
+        for mode in ("nonreactive", "reactive"):
+            sel = [r for r in recs if r["mode"] == mode and pick(r)]
+            base = {r["key"]: r["score"] for r in sel if r["method"] == baseline}
+            if not base:
+                continue
+            for m in methods:
+                mine = {r["key"]: r for r in sel if r["method"] == m}
+                keys = sorted(set(mine) & set(base))
+                if not keys:
+                    continue
+                scores = np.array([mine[k]["score"] for k in keys])
+                diff = scores - np.array([base[k] for k in keys])
+                d, lo, hi = bootstrap_mean_ci(diff, n_boot=n_boot)
+                ci = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+                llm = [mine[k].get("llm") or {} for k in keys]
+                calls = sum(x.get("calls", 0) for x in llm)
+                queries = sum(x.get("queries", 0) for x in llm)
+                lat = [v for x in llm for v in x.get("latency_s", [])]
+
+                def share(n: int, of: int) -> str:
+                    return f"{100 * n / of:.0f}%" if of else "-"
+
+                lines.append(
+                    f"| {gname} | {mode} | {m} | {len(keys)} | {100 * scores.mean():.1f} | "
+                    f"{'' if m == baseline else f'{100 * d:+.1f}{ci}'} | "
+                    f"{calls if calls else '-'} | "
+                    f"{share(sum(x.get('chosen', 0) for x in llm), calls)} | "
+                    f"{share(sum(x.get('parsed', 0) for x in llm), queries)} | "
+                    f"{share(sum(x.get('non_empty', 0) for x in llm), queries)} | "
+                    f"{f'{np.median(lat):.2f}' if lat else '-'} |")
+    return "\n".join(lines)
