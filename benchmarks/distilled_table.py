@@ -39,6 +39,9 @@ def main() -> int:
     ap.add_argument("--modes", default="nonreactive,reactive")
     ap.add_argument("--methods", default="pdm_closed,fixed,search_assist,par_base,par_taught,"
                                          "oracle")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--stage", default="all", choices=("select", "eval", "all"))
+    ap.add_argument("--fixed", default=None, help="skip selection: use this fixed set")
     ap.add_argument("--write-doc", type=Path, default=None)
     args = ap.parse_args()
     if min(_seeds(args.hard_seeds) + _seeds(args.val14_seeds)) < 100:
@@ -58,31 +61,35 @@ def main() -> int:
               f"{100 * rec['score']:.1f}", flush=True)
 
     # Stage 1: the best fixed set, on training seeds only.
-    select = run_benchmark(args.out / "select.jsonl",
+    select = [] if args.fixed else run_benchmark(args.out / "select.jsonl",
                            ["pdm_closed", *(f"fixed:{n}" for n in FIXED_SETS)],
                            jobs(f"{args.select_seeds}|{args.select_seeds.split('-')[0]}",
-                                ["nonreactive"]), show)
+                                ["nonreactive"]), show, args.workers)
     means = {}
     for m in {r["method"] for r in select}:
         means[m] = sum(r["score"] for r in select if r["method"] == m) / max(
             1, sum(1 for r in select if r["method"] == m))
-    fixed = max((m for m in means if m.startswith("fixed:")), key=lambda m: means[m])
+    fixed = args.fixed or max((m for m in means if m.startswith("fixed:")),
+                              key=lambda m: means[m])
     print("training-seed means: " + ", ".join(f"{m} {100 * v:.1f}" for m, v in
                                               sorted(means.items(), key=lambda x: -x[1])))
     print(f"best fixed set: {fixed}")
+    if args.stage == "select":
+        return 0
 
     methods = [fixed if m == "fixed" else m for m in args.methods.split(",")]
     modes = args.modes.split(",")
     records = run_benchmark(args.out / "eval.jsonl", methods,
-                            jobs(f"{args.hard_seeds}|{args.val14_seeds}", modes), show)
+                            jobs(f"{args.hard_seeds}|{args.val14_seeds}", modes), show,
+                            args.workers)
     groups = {"hard": lambda r: r["suite"] == "easy",
               "val14": lambda r: r["suite"] == "val14"}
     groups.update({t: (lambda r, t=t: r["type"] == t) for t in HARD_TYPES})
     table = summary(records, methods, groups)
     head = (f"Unseen seeds: hard types {args.hard_seeds}, val14 types {args.val14_seeds}; "
             f"best fixed set chosen on training seeds {args.select_seeds}: `{fixed}` "
-            f"(training-seed mean {100 * means[fixed]:.1f} vs PDM-Closed "
-            f"{100 * means['pdm_closed']:.1f}).")
+            + (f"(training-seed mean {100 * means[fixed]:.1f} vs PDM-Closed "
+               f"{100 * means['pdm_closed']:.1f})." if fixed in means else "(given)."))
     text = head + "\n\n" + table
     print(text)
     if args.write_doc:

@@ -54,6 +54,11 @@ TOUR: dict[str, list[str] | str] = {
     "llm-assist render runs/pdm/<token>.hist.npz":
         ["render", "<token>", "--out", "replay.gif", "--every", "15", "--dpi", "30"],
     "llm-assist llm check": ["llm", "check", "--backend", "scripted"],
+    # A scenario where the trigger never fires: labelled with one simulation.
+    "llm-assist llm dataset --out train.jsonl":
+        ["llm", "dataset", "--out", "train.jsonl", "--groups", "hard:9-9", "--types",
+         "hard_lane_end_early_merge", "--workers", "1"],
+    "llm-assist llm finetune": "minutes of training (tests/distill trains a 3-block slice)",
     "llm-assist benchmark --list": ["benchmark", "--list"],
     # The small stand-in for `main` is the docs' sample run (benchmarks/docs_samples.py).
     "llm-assist benchmark --config main --out runs/main":
@@ -123,3 +128,6 @@ def test_the_readme_cli_tour(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     assert Path("runs/main/report/report.html").exists()
     # `evaluate DIR` alone: the histories know their scenario (embedded / built-in token).
     assert "3 evaluated, 0 skipped" in outputs["llm-assist evaluate runs/pdm --out runs/pdm/eval"]
+    dataset = outputs["llm-assist llm dataset --out train.jsonl"]
+    assert "1 scenarios labelled (0 already done), 0 rows written" in dataset
+    assert Path("train.jsonl.scenarios.jsonl").exists()

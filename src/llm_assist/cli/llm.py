@@ -110,6 +110,7 @@ def dataset(
                                help="GROUP:SEEDS,... with GROUP hard, val14 or interplan and "
                                     "SEEDS a training range below 100."),
     per_type: int = typer.Option(1, "--per-type", min=1, help="Scenarios per type and seed."),
+    types: str = typer.Option("", "--types", help="Comma-separated subset of the groups' types."),
     modes: str = typer.Option("nonreactive", "--modes", help="nonreactive, reactive or both."),
     workers: int = typer.Option(2, "--workers", "-j", min=1, help="Parallel processes."),
     openai_out: str | None = typer.Option(None, "--openai",
@@ -120,6 +121,7 @@ def dataset(
     from llm_assist.scenarios.builtin import suite as builtin
 
     jobs = []
+    wanted = {t.strip() for t in types.split(",") if t.strip()}
     try:
         for part in groups.split(","):
             name, _, seeds = part.strip().partition(":")
@@ -128,11 +130,18 @@ def dataset(
                                          f"{sorted(_GROUPS)}", param_hint="--groups")
             suite, attr = _GROUPS[name]
             mode_list = ["nonreactive", "reactive"] if modes == "both" else [modes]
-            jobs += ds.label_jobs([(suite, getattr(builtin, attr))], _seed_range(seeds),
-                                  per_type, mode_list)
+            if not set(mode_list) <= {"nonreactive", "reactive"}:
+                raise typer.BadParameter("use nonreactive, reactive or both",
+                                         param_hint="--modes")
+            chosen = [t for t in getattr(builtin, attr)
+                      if not wanted or t in wanted]
+            jobs += ds.label_jobs([(suite, chosen)], _seed_range(seeds), per_type, mode_list)
     except ds.DatasetError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc
+    if not jobs:
+        typer.echo(f"error: no scenario type matches --types {types!r}", err=True)
+        raise typer.Exit(2)
 
     def progress(label: object, n: int, total: int) -> None:
         from llm_assist.distill.label import ScenarioLabel

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -113,23 +114,33 @@ def evaluate_method(method: str, job: LabelJob) -> dict[str, Any]:
             "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0}
 
 
+def _evaluate_pair(pair: tuple[str, LabelJob]) -> dict[str, Any]:
+    return evaluate_method(*pair)
+
+
 def run_benchmark(out: str | Path, methods: Sequence[str], jobs: Sequence[LabelJob],
-                  progress: Callable[[dict[str, Any]], None] | None = None
-                  ) -> list[dict[str, Any]]:
-    """Run every method on every job (skipping records already in ``out``); all records."""
+                  progress: Callable[[dict[str, Any]], None] | None = None,
+                  workers: int = 1) -> list[dict[str, Any]]:
+    """Run every method on every job (skipping records already in ``out``); all records.
+
+    With ``workers > 1`` the pairs run in that many processes (each loads its own LLM).
+    """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     records = _load(out)
     done = {(r["method"], r["key"]) for r in records}
-    for job in jobs:
-        for method in methods:
-            if (method, job.key) in done:
-                continue
-            rec = evaluate_method(method, job)
+    todo = [(m, j) for j in jobs for m in methods if (m, j.key) not in done]
+    pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 1 else None
+    try:
+        results = pool.map(_evaluate_pair, todo) if pool else map(_evaluate_pair, todo)
+        for rec in results:
             append_jsonl(out, rec)
             records.append(rec)
             if progress is not None:
                 progress(rec)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return records
 
 

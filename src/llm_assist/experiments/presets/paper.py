@@ -27,6 +27,7 @@ from llm_assist.experiments.config import (
 )
 from llm_assist.experiments.presets.base import Preset, ReferenceRow
 from llm_assist.experiments.presets.calibration import CALIBRATION_PRESETS
+from llm_assist.experiments.presets.distilled import DISTILLED_PRESET
 
 __all__ = ["PRESETS", "architecture_preset"]
 
@@ -309,6 +310,6 @@ def _smoke() -> Preset:
 PRESETS: Mapping[str, Preset] = MappingProxyType({
     p.name: p for p in (_main(), _proposals(), _queries(), _temperature(), _brake(),
                         architecture_preset(), _llm_only(), _roc(), _hard(), _baselines(),
-                        _smoke(), *CALIBRATION_PRESETS)
+                        _smoke(), *CALIBRATION_PRESETS, DISTILLED_PRESET)
 })
 """Every preset by name."""
