@@ -72,10 +72,13 @@ def _make(method: str) -> Any:
 
 
 def _llm_stats(reports: Sequence[Any]) -> dict[str, Any]:
-    calls = chosen = queries = parsed = non_empty = 0
+    calls = chosen = queries = parsed = non_empty = held = 0
     latency: list[float] = []
     for r in reports:
-        if not isinstance(r, dict) or not r.get("llm_called"):
+        if not isinstance(r, dict):
+            continue
+        held += r.get("chosen_source") == "held"
+        if not r.get("llm_call"):  # held steps are "llm_called" without a request
             continue
         calls += 1
         chosen += r.get("chosen_source") == "llm"
@@ -87,7 +90,7 @@ def _llm_stats(reports: Sequence[Any]) -> dict[str, Any]:
             if isinstance(q.get("latency_s"), int | float):
                 latency.append(float(q["latency_s"]))
     return {"calls": calls, "chosen": chosen, "queries": queries, "parsed": parsed,
-            "non_empty": non_empty, "latency_s": latency}
+            "non_empty": non_empty, "held_steps": held, "latency_s": latency}
 
 
 def evaluate_method(method: str, job: LabelJob) -> dict[str, Any]:
@@ -165,7 +168,7 @@ def summary(records: Iterable[Mapping[str, Any]], methods: Sequence[str],
     from llm_assist.experiments.tables import bootstrap_mean_ci
 
     recs = list(records)
-    lines = ["| group | mode | method | n | score | Δ vs PDM [95% CI] | calls | LLM chosen | "
+    lines = ["| group | mode | method | n | score | Δ vs PDM [95% CI] | LLM calls | LLM chosen | "
              "parsed | non-empty | latency p50 [s] |",
              "|---|---|---|---:|---:|---|---:|---:|---:|---:|---:|"]
     for gname, pick in groups.items():
@@ -184,8 +187,7 @@ def summary(records: Iterable[Mapping[str, Any]], methods: Sequence[str],
                 d, lo, hi = bootstrap_mean_ci(diff, n_boot=n_boot)
                 ci = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
                 llm = [mine[k].get("llm") or {} for k in keys]
-                calls = sum(x.get("calls", 0) for x in llm)
-                queries = sum(x.get("queries", 0) for x in llm)
+                queries = sum(x.get("queries", 0) for x in llm)  # one per call (embedded)
                 lat = [v for x in llm for v in x.get("latency_s", [])]
 
                 def share(n: int, of: int) -> str:
@@ -194,8 +196,8 @@ def summary(records: Iterable[Mapping[str, Any]], methods: Sequence[str],
                 lines.append(
                     f"| {gname} | {mode} | {m} | {len(keys)} | {100 * scores.mean():.1f} | "
                     f"{'' if m == baseline else f'{100 * d:+.1f}{ci}'} | "
-                    f"{calls if calls else '-'} | "
-                    f"{share(sum(x.get('chosen', 0) for x in llm), calls)} | "
+                    f"{queries if queries else '-'} | "
+                    f"{share(sum(x.get('chosen', 0) for x in llm), queries)} | "
                     f"{share(sum(x.get('parsed', 0) for x in llm), queries)} | "
                     f"{share(sum(x.get('non_empty', 0) for x in llm), queries)} | "
                     f"{f'{np.median(lat):.2f}' if lat else '-'} |")

@@ -5,7 +5,8 @@ the candidate is exactly what the deployed planner does if the model gives that 
 trigger (the same triggers, persistence and PDM selection). The rollout before the first
 trigger is PDM-Closed's own, so a scenario where ``keep`` never triggers has no queries and is
 labelled with one simulation. The label is the item with the best nuPlan score (ties: the
-earliest menu item, see :mod:`menu`); its rollout's prompts become the training rows, each
+earliest menu item, see :mod:`menu`), unless it beats ``keep`` by less than :data:`MIN_GAIN`;
+its rollout's prompts become the training rows, each
 answered with that item's reply.
 """
 
@@ -23,10 +24,16 @@ from llm_assist.planners.assist.factory import make_par
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.simulator import run_simulation
 
-__all__ = ["CandidateResult", "LabelJob", "Prompt", "ScenarioLabel", "label_scenario"]
+__all__ = ["MIN_GAIN", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel", "choose",
+           "label_scenario"]
 
 TIE_TOLERANCE = 1e-9
 """Scores closer than this count as equal (the earlier menu item wins)."""
+
+MIN_GAIN = 0.02
+"""A change must beat PDM's own parameters (``keep``) by this much to be the label. Closed-loop
+scores of similar runs differ by a few thousandths for reasons no prompt shows (a later trigger,
+a slightly different gap); labelling those as changes taught the model noise."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,6 +132,16 @@ def _rollout(job: LabelJob, item: MenuItem) -> tuple[CandidateResult, list[Promp
     return res, prompts, scenario.token
 
 
+def choose(results: Sequence[CandidateResult]) -> CandidateResult:
+    """The label among candidates (``keep`` first): the best score, the earliest on ties, and
+    ``keep`` unless the best beats it by :data:`MIN_GAIN`."""
+    best = results[0]
+    for res in results[1:]:
+        if res.score > best.score + TIE_TOLERANCE:
+            best = res
+    return best if best.score >= results[0].score + MIN_GAIN else results[0]
+
+
 def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU) -> ScenarioLabel:
     """Simulate every menu item on ``job``'s scenario and choose the label."""
     first, prompts0, token = _rollout(job, menu[0])
@@ -135,8 +152,5 @@ def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU) -> ScenarioLa
             res, prompts, _ = _rollout(job, item)
             results.append(res)
             prompts_of[item.name] = prompts
-    best = results[0]
-    for res in results[1:]:
-        if res.score > best.score + TIE_TOLERANCE:
-            best = res
+    best = choose(results)
     return ScenarioLabel(job, token, tuple(results), best.name, tuple(prompts_of[best.name]))
