@@ -15,7 +15,7 @@ LAYERS: dict[str, int] = {
     "world": 1,
     "scenarios": 2, "sim": 2, "llm": 2,
     "planners": 3, "metrics": 3,
-    "experiments": 4, "viz": 4,
+    "experiments": 4, "viz": 4, "distill": 4,
     "cli": 5,
 }
 """Layer of each top-level package: a module may import its own layer and the ones below."""

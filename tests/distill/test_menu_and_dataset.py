@@ -79,7 +79,7 @@ def test_dataset_rows_resume_and_openai_format(tmp_path: Path, cones_label, monk
 
     calls: list[str] = []
 
-    def fake_label(job: LabelJob):  # type: ignore[no-untyped-def]
+    def fake_label(job: LabelJob, **_: object):  # type: ignore[no-untyped-def]
         calls.append(job.key)
         return cones_label  # the real label computed above, reused to keep the test short
 
@@ -117,3 +117,15 @@ def test_malformed_dataset_is_a_clear_error(tmp_path: Path) -> None:
         load_rows(bad)
     with pytest.raises(DatasetError, match="not found"):
         load_rows(tmp_path / "missing.jsonl")
+
+
+def test_label_rule_prefers_keep_and_earlier_items_on_ties() -> None:
+    from llm_assist.distill.label import CandidateResult, choose
+
+    def c(name: str, score: float) -> CandidateResult:
+        return CandidateResult(name, score, {}, 1, 0, 0.0)
+
+    keep, nudge, lane = c("keep", 0.90), c("nudge_left", 0.91), c("left_lane", 0.91)
+    assert choose([keep, nudge, lane]).name == "nudge_left"  # tie: the earlier item
+    assert choose([keep, nudge, lane], min_gain=0.02).name == "keep"  # gain too small
+    assert choose([c("keep", 1.0), c("slow", 1.0)]).name == "keep"

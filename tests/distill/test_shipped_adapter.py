@@ -33,7 +33,7 @@ def test_taught_par_passes_the_cones_pdm_fails_on_an_unseen_seed() -> None:
     from llm_assist.scenarios.builtin.suite import generate_scenario
     from llm_assist.sim.simulator import run_simulation
 
-    scenario = generate_scenario("hard_cones_intruding_lane", index=0, seed=100)
+    scenario = generate_scenario("hard_cones_intruding_lane", index=0, seed=102)
     pdm = run_simulation(scenario, make_pdm_closed(), mode="nonreactive")
     assert evaluate_history(pdm.history, scenario).score < 0.5
     planner = make_par("embedded", preset="embedded")

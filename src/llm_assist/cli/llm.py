@@ -113,6 +113,9 @@ def dataset(
     types: str = typer.Option("", "--types", help="Comma-separated subset of the groups' types."),
     modes: str = typer.Option("nonreactive", "--modes", help="nonreactive, reactive or both."),
     workers: int = typer.Option(2, "--workers", "-j", min=1, help="Parallel processes."),
+    min_gain: float = typer.Option(0.0, "--min-gain", min=0.0, max=1.0,
+                                   help="Label a change only if it beats PDM's own parameters "
+                                        "by more than this (scenario score)."),
     openai_out: str | None = typer.Option(None, "--openai",
                                           help="Also write OpenAI chat fine-tuning JSONL."),
 ) -> None:
@@ -151,7 +154,7 @@ def dataset(
         typer.echo(f"[{n}/{total}] {label.job.key}: {label.best} ({len(label.prompts)} "
                    f"queries) {scores}")
 
-    counts = ds.build_dataset(out, jobs, workers=workers, progress=progress)
+    counts = ds.build_dataset(out, jobs, workers=workers, progress=progress, min_gain=min_gain)
     typer.echo(f"{counts['scenarios']} scenarios labelled ({counts['skipped']} already done), "
                f"{counts['rows']} rows written to {out}")
     if openai_out:

@@ -16,6 +16,7 @@ unseen.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -25,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from llm_assist.core.jsonio import append_jsonl, write_jsonl
-from llm_assist.distill.label import LabelJob, ScenarioLabel, label_scenario
+from llm_assist.distill.label import MIN_GAIN, LabelJob, ScenarioLabel, label_scenario
 from llm_assist.distill.menu import menu_item, reply_for
 from llm_assist.experiments.store import git_commit
 
@@ -135,9 +136,10 @@ def _read_jsonl(path: Path, missing_ok: bool = True) -> Iterator[Any]:
 
 
 def build_dataset(out: str | Path, jobs: Sequence[LabelJob], workers: int = 1,
-                  progress: Callable[[ScenarioLabel, int, int], None] | None = None
-                  ) -> dict[str, int]:
-    """Label ``jobs`` (skipping those already in ``out``) and append their rows.
+                  progress: Callable[[ScenarioLabel, int, int], None] | None = None,
+                  min_gain: float = MIN_GAIN) -> dict[str, int]:
+    """Label ``jobs`` (skipping those already in ``out``) and append their rows (``min_gain``:
+    see :data:`~llm_assist.distill.label.MIN_GAIN`).
 
     Returns:
         Counts: ``scenarios`` labelled now, ``skipped`` (already done), ``rows`` written now.
@@ -152,18 +154,19 @@ def build_dataset(out: str | Path, jobs: Sequence[LabelJob], workers: int = 1,
     labels: Iterable[ScenarioLabel]
     pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 1 else None
     try:
-        labels = pool.map(label_scenario, todo) if pool else map(label_scenario, todo)
-        for label in labels:
+        label = functools.partial(label_scenario, min_gain=min_gain)
+        labels = pool.map(label, todo) if pool else map(label, todo)
+        for done_label in labels:
             # Rows first, then the scenario record: a scenario counts as done only once its
             # rows are on disk (a kill in between relabels it; duplicate rows are dropped by id
             # when loading for training).
-            for row in _rows(label, commit):
+            for row in _rows(done_label, commit):
                 append_jsonl(out, row)
                 counts["rows"] += 1
-            append_jsonl(scenarios_path(out), _scenario_record(label))
+            append_jsonl(scenarios_path(out), _scenario_record(done_label))
             counts["scenarios"] += 1
             if progress is not None:
-                progress(label, counts["scenarios"], len(todo))
+                progress(done_label, counts["scenarios"], len(todo))
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)

@@ -30,10 +30,11 @@ __all__ = ["MIN_GAIN", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel",
 TIE_TOLERANCE = 1e-9
 """Scores closer than this count as equal (the earlier menu item wins)."""
 
-MIN_GAIN = 0.02
-"""A change must beat PDM's own parameters (``keep``) by this much to be the label. Closed-loop
-scores of similar runs differ by a few thousandths for reasons no prompt shows (a later trigger,
-a slightly different gap); labelling those as changes taught the model noise."""
+MIN_GAIN = 0.0
+"""How much a change must beat PDM's own parameters (``keep``) to be the label (the shipped
+adapter's data: 0). Closed-loop scores of similar runs differ by a few thousandths for reasons
+no prompt shows (a later trigger, a slightly different gap): 17 of 190 training labels are such
+changes, ``--min-gain 0.02`` turns them into ``keep``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,17 +133,18 @@ def _rollout(job: LabelJob, item: MenuItem) -> tuple[CandidateResult, list[Promp
     return res, prompts, scenario.token
 
 
-def choose(results: Sequence[CandidateResult]) -> CandidateResult:
+def choose(results: Sequence[CandidateResult], min_gain: float = MIN_GAIN) -> CandidateResult:
     """The label among candidates (``keep`` first): the best score, the earliest on ties, and
-    ``keep`` unless the best beats it by :data:`MIN_GAIN`."""
+    ``keep`` unless the best beats it by more than ``min_gain``."""
     best = results[0]
     for res in results[1:]:
         if res.score > best.score + TIE_TOLERANCE:
             best = res
-    return best if best.score >= results[0].score + MIN_GAIN else results[0]
+    return best if best.score > results[0].score + min_gain else results[0]
 
 
-def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU) -> ScenarioLabel:
+def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU,
+                   min_gain: float = MIN_GAIN) -> ScenarioLabel:
     """Simulate every menu item on ``job``'s scenario and choose the label."""
     first, prompts0, token = _rollout(job, menu[0])
     results = [first]
@@ -152,5 +154,5 @@ def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU) -> ScenarioLa
             res, prompts, _ = _rollout(job, item)
             results.append(res)
             prompts_of[item.name] = prompts
-    best = choose(results)
+    best = choose(results, min_gain)
     return ScenarioLabel(job, token, tuple(results), best.name, tuple(prompts_of[best.name]))
