@@ -36,7 +36,7 @@ def test_taught_par_passes_the_cones_pdm_fails_on_an_unseen_seed() -> None:
     scenario = generate_scenario("hard_cones_intruding_lane", index=0, seed=102)
     pdm = run_simulation(scenario, make_pdm_closed(), mode="nonreactive")
     assert evaluate_history(pdm.history, scenario).score < 0.5
-    planner = make_par("embedded", preset="embedded")
+    planner = make_par("embedded-taught", preset="embedded")
     run = run_simulation(scenario, planner, mode="nonreactive")
     calls = [r["llm_call"] for r in run.history.planner_reports
              if isinstance(r, dict) and r.get("llm_called")]

@@ -59,8 +59,8 @@ def _par(llm: str) -> Callable[[], Any]:
 METHODS: Mapping[str, Callable[[], Any]] = MappingProxyType({
     "pdm_closed": _pdm,
     "search_assist": _search,
-    "par_base": _par("embedded-base"),
-    "par_taught": _par("embedded"),
+    "par_base": _par("embedded"),
+    "par_taught": _par("embedded-taught"),
 })
 """Planner factories by method name (``fixed:NAME`` adds a :data:`FIXED_SETS` entry)."""
 

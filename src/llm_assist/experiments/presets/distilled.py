@@ -2,7 +2,7 @@
 
 PDM-Closed; the best fixed parameter set (one PDM-Closed configuration for every scenario,
 chosen on training seeds: a config change, no LLM); search-assist with the same query budget;
-PAR with the raw SmolLM2 (``embedded-base``) and with the taught adapter (``embedded``). The
+PAR with the raw SmolLM2 (``embedded``) and with the taught adapter (``embedded-taught``). The
 hard types and the Val14 types, both challenges, seeds from 100. The menu oracle (the best
 label per scenario, the upper bound) needs every candidate simulated per scenario and is added
 by ``benchmarks/distilled_table.py``, which also prints per-type paired differences.
@@ -18,9 +18,9 @@ __all__ = ["BEST_FIXED_SET", "DISTILLED_PRESET", "EVAL_SEED"]
 EVAL_SEED = 100
 """First evaluation seed (labels and the fixed-set choice use seeds below it)."""
 
-BEST_FIXED_SET = {"lateral_offsets": [-3.0, -2.0, -1.0, 1.0, 2.0, 3.0]}
-"""The best fixed set on the training seeds (``benchmarks/distilled_table.py --stage select``
-measures every candidate; see docs/llm_assist.md)."""
+BEST_FIXED_SET = "wide_offsets"
+"""The PDM preset of the best fixed set on the training seeds (``benchmarks/distilled_table.py
+--stage select`` measures every candidate; see docs/llm_assist.md)."""
 
 
 def _distilled() -> Preset:
@@ -34,13 +34,13 @@ def _distilled() -> Preset:
             planners=(
                 PlannerSpec("pdm_closed", label="PDM-Closed"),
                 PlannerSpec("pdm_closed", label="PDM-Closed, best fixed set",
-                            params={"params": BEST_FIXED_SET}),
+                            params={"preset": BEST_FIXED_SET}),
                 PlannerSpec("search_assist", label="Search-assist",
                             params={"preset": "embedded"}),
                 PlannerSpec("llm_assist_par", label="PAR, base model", params=par,
-                            llm="embedded-base"),
-                PlannerSpec("llm_assist_par", label="PAR, taught model", params=par,
                             llm="embedded"),
+                PlannerSpec("llm_assist_par", label="PAR, taught model", params=par,
+                            llm="embedded-taught"),
             ),
             modes=("nonreactive", "reactive"),
             scenarios=(

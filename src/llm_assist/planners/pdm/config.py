@@ -520,5 +520,12 @@ FIXED = PDMClosedConfig(
 )
 """The reference with its harmful quirks fixed (see :class:`PDMQuirks`)."""
 
-PRESETS: Mapping[str, PDMClosedConfig] = {"faithful": FAITHFUL, "fixed": FIXED}
+WIDE_OFFSETS = dataclasses.replace(
+    FAITHFUL, name="wide_offsets",
+    params=dataclasses.replace(FAITHFUL.params, lateral_offsets=(-3.0, -2.0, -1.0, 1.0, 2.0, 3.0)))
+"""The faithful planner with paths at +-1, +-2 and +-3 m: the best fixed parameter set on the
+distillation's training seeds (docs/llm_assist.md), a parameter change beside the reference."""
+
+PRESETS: Mapping[str, PDMClosedConfig] = {"faithful": FAITHFUL, "fixed": FIXED,
+                                          "wide_offsets": WIDE_OFFSETS}
 """Named presets."""
