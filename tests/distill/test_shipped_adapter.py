@@ -38,8 +38,9 @@ def test_taught_par_passes_the_cones_pdm_fails_on_an_unseen_seed() -> None:
     assert evaluate_history(pdm.history, scenario).score < 0.5
     planner = make_par("embedded-taught", preset="embedded")
     run = run_simulation(scenario, planner, mode="nonreactive")
+    # Held steps are "llm_called" too; the steps that asked carry the call record.
     calls = [r["llm_call"] for r in run.history.planner_reports
-             if isinstance(r, dict) and r.get("llm_called")]
+             if isinstance(r, dict) and r.get("llm_call")]
     assert calls, "the stall triggers fire behind the cones"
     first = calls[0]["queries"][0]
     assert first["parse"]["ok"] and first["parse"]["values"].get("lateral_offsets")
