@@ -21,6 +21,7 @@ import numpy as np
 
 from llm_assist.core.jsonio import append_jsonl
 from llm_assist.distill.label import LabelJob, label_scenario
+from llm_assist.planners.reports import parse_step_report
 
 __all__ = ["FIXED_SETS", "METHODS", "evaluate_method", "run_benchmark", "summary"]
 
@@ -75,20 +76,20 @@ def _llm_stats(reports: Sequence[Any]) -> dict[str, Any]:
     calls = chosen = queries = parsed = non_empty = held = 0
     latency: list[float] = []
     for r in reports:
-        if not isinstance(r, dict):
+        if not isinstance(r, Mapping):
             continue
         held += r.get("chosen_source") == "held"
-        if not r.get("llm_call"):  # held steps are "llm_called" without a request
+        step = parse_step_report(r)
+        if step.call is None:  # held steps are "llm_called" without a request
             continue
         calls += 1
         chosen += r.get("chosen_source") == "llm"
-        for q in (r.get("llm_call") or {}).get("queries") or []:
+        for q in step.requests:
             queries += 1
-            p = q.get("parse") or {}
-            parsed += bool(p.get("ok"))
-            non_empty += bool(p.get("ok") and p.get("values"))
-            if isinstance(q.get("latency_s"), int | float):
-                latency.append(float(q["latency_s"]))
+            parsed += q.ok
+            non_empty += bool(q.ok and q.params)
+            if q.latency_s is not None:
+                latency.append(q.latency_s)
     return {"calls": calls, "chosen": chosen, "queries": queries, "parsed": parsed,
             "non_empty": non_empty, "held_steps": held, "latency_s": latency}
 

@@ -13,7 +13,7 @@ answered with that item's reply.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from llm_assist.distill.menu import MENU, MenuItem, reply_for
@@ -21,6 +21,7 @@ from llm_assist.llm.scripted import ScriptedClient
 from llm_assist.llm.types import LLMRequest
 from llm_assist.metrics.evaluate import evaluate_history
 from llm_assist.planners.assist.factory import make_par
+from llm_assist.planners.reports import parse_step_report
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.simulator import run_simulation
 
@@ -118,9 +119,10 @@ def _rollout(job: LabelJob, item: MenuItem) -> tuple[CandidateResult, list[Promp
     reports = result.history.planner_reports
     llm_steps = sum(1 for r in reports if isinstance(r, dict)
                     and r.get("chosen_source") in ("llm", "held"))
-    # One query per triggered step (the embedded preset): the n-th request is the n-th step
-    # whose report says the LLM was called.
-    asked = [i for i, r in enumerate(reports) if isinstance(r, dict) and r.get("llm_called")]
+    # One query per call (the embedded preset): the n-th request is the n-th step with a call
+    # record (held steps are "llm_called" too, without a request).
+    asked = [i for i, r in enumerate(reports)
+             if isinstance(r, Mapping) and parse_step_report(r).call is not None]
     prompts = []
     for n, request in enumerate(seen):
         system = next(m.content for m in request.messages if m.role == "system")
