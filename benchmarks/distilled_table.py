@@ -21,15 +21,11 @@ import time
 from pathlib import Path
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
-
-
 def main() -> int:
+    from llm_assist.distill.dataset import seed_range, type_groups
     from llm_assist.distill.evaluate import FIXED_SETS, run_benchmark, summary
     from llm_assist.distill.label import LabelJob
-    from llm_assist.scenarios.builtin.suite import HARD_TYPES, SCENARIO_TYPES
+    from llm_assist.scenarios.builtin.suite import HARD_TYPES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, required=True)
@@ -44,17 +40,17 @@ def main() -> int:
     ap.add_argument("--fixed", default=None, help="skip selection: use this fixed set")
     ap.add_argument("--write-doc", type=Path, default=None)
     args = ap.parse_args()
-    if min(_seeds(args.hard_seeds) + _seeds(args.val14_seeds)) < 100:
+    if min(seed_range(args.hard_seeds) + seed_range(args.val14_seeds)) < 100:
         print("error: evaluation seeds must be >= 100 (training uses seeds < 100)",
               file=sys.stderr)
         return 2
     t0 = time.perf_counter()
 
     def jobs(seeds: str, modes: list[str]) -> list[LabelJob]:
-        return [LabelJob(suite, t, s, 0, m) for suite, types, ss in
-                (("easy", HARD_TYPES, seeds.split("|")[0]),
-                 ("val14", SCENARIO_TYPES, seeds.split("|")[1]))
-                for s in _seeds(ss) for t in types for m in modes]
+        groups = type_groups()
+        return [LabelJob(suite, t, s, 0, m) for (suite, types), ss in
+                zip((groups["hard"], groups["val14"]), seeds.split("|"), strict=True)
+                for s in seed_range(ss) for t in types for m in modes]
 
     def show(rec: dict) -> None:
         print(f"{time.perf_counter() - t0:6.0f}s {rec['method']:22s} {rec['key']}: "

@@ -88,21 +88,6 @@ def check(
     typer.echo(f"reply:\n{reply.text}")
 
 
-_GROUPS = {"hard": ("easy", "HARD_TYPES"), "val14": ("val14", "SCENARIO_TYPES"),
-           "interplan": ("interplan", "INTERPLAN_TYPES")}
-
-
-def _seed_range(text: str) -> list[int]:
-    try:
-        lo, _, hi = text.partition("-")
-        seeds = list(range(int(lo), int(hi or lo) + 1))
-    except ValueError:
-        raise typer.BadParameter("use FIRST-LAST, e.g. 0-19", param_hint="--seeds") from None
-    if not seeds:
-        raise typer.BadParameter("empty seed range", param_hint="--seeds")
-    return seeds
-
-
 @app.command()
 def dataset(
     out: str = typer.Option(..., "--out", "-o", help="Dataset JSONL (appended; resumes)."),
@@ -121,24 +106,28 @@ def dataset(
 ) -> None:
     """Label PAR queries closed loop with PDM's parameter menu (the distillation dataset)."""
     from llm_assist.distill import dataset as ds
-    from llm_assist.scenarios.builtin import suite as builtin
 
+    known = ds.type_groups()
     jobs = []
     wanted = {t.strip() for t in types.split(",") if t.strip()}
     try:
         for part in groups.split(","):
             name, _, seeds = part.strip().partition(":")
-            if name not in _GROUPS or not seeds:
+            if name not in known or not seeds:
                 raise typer.BadParameter(f"{part!r}: use GROUP:FIRST-LAST with GROUP one of "
-                                         f"{sorted(_GROUPS)}", param_hint="--groups")
-            suite, attr = _GROUPS[name]
+                                         f"{sorted(known)}", param_hint="--groups")
+            suite, group_types = known[name]
             mode_list = ["nonreactive", "reactive"] if modes == "both" else [modes]
             if not set(mode_list) <= {"nonreactive", "reactive"}:
                 raise typer.BadParameter("use nonreactive, reactive or both",
                                          param_hint="--modes")
-            chosen = [t for t in getattr(builtin, attr)
-                      if not wanted or t in wanted]
-            jobs += ds.label_jobs([(suite, chosen)], _seed_range(seeds), per_type, mode_list)
+            chosen = [t for t in group_types if not wanted or t in wanted]
+            try:
+                seed_list = ds.seed_range(seeds)
+            except ValueError:
+                raise typer.BadParameter("use FIRST-LAST, e.g. 0-19",
+                                         param_hint="--groups") from None
+            jobs += ds.label_jobs([(suite, chosen)], seed_list, per_type, mode_list)
     except ds.DatasetError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc

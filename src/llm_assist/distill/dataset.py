@@ -31,7 +31,7 @@ from llm_assist.distill.menu import menu_item, reply_for
 from llm_assist.experiments.store import git_commit
 
 __all__ = ["TRAIN_SEED_LIMIT", "DatasetError", "build_dataset", "label_jobs", "load_rows",
-           "load_scenarios", "scenarios_path", "to_openai"]
+           "load_scenarios", "scenarios_path", "seed_range", "to_openai", "type_groups"]
 
 _log = logging.getLogger(__name__)
 
@@ -44,6 +44,28 @@ MENU_VERSION = "menu-1"
 
 class DatasetError(ValueError):
     """A dataset request or file that cannot be used (the message says which and why)."""
+
+
+def type_groups() -> dict[str, tuple[str, tuple[str, ...]]]:
+    """Scenario groups by name: ``hard`` (the long-tail types of the ``easy`` suite), ``val14``
+    and ``interplan``, each as (suite, types)."""
+    from llm_assist.scenarios.builtin import suite as builtin
+
+    return {"hard": ("easy", builtin.HARD_TYPES), "val14": ("val14", builtin.SCENARIO_TYPES),
+            "interplan": ("interplan", builtin.INTERPLAN_TYPES)}
+
+
+def seed_range(text: str) -> list[int]:
+    """The seeds of ``FIRST-LAST`` (or one seed).
+
+    Raises:
+        ValueError: Not a non-empty range of integers.
+    """
+    lo, _, hi = text.partition("-")
+    seeds = list(range(int(lo), int(hi or lo) + 1))
+    if not seeds:
+        raise ValueError(f"empty seed range {text!r}")
+    return seeds
 
 
 def scenarios_path(out: str | Path) -> Path:

@@ -21,19 +21,21 @@ import numpy as np
 
 from llm_assist.core.jsonio import append_jsonl
 from llm_assist.distill.label import LabelJob, label_scenario
+from llm_assist.distill.menu import menu_item
+from llm_assist.planners.pdm.config import WIDE_OFFSETS
 from llm_assist.planners.reports import parse_step_report
 
 __all__ = ["FIXED_SETS", "METHODS", "evaluate_method", "run_benchmark", "summary"]
 
 FIXED_SETS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
-    "wide_offsets": {"lateral_offsets": [-3.0, -2.0, -1.0, 1.0, 2.0, 3.0]},
-    "both_sides": {"lateral_offsets": [-2.0, -1.0, 1.0, 2.0]},
-    "slow": {"speed_limit_fraction": [0.1, 0.2, 0.3, 0.4]},
-    "cautious": {"headway_time": 2.5, "min_gap_to_lead_agent": 3.0},
-    "assertive": {"headway_time": 0.8, "min_gap_to_lead_agent": 0.5},
+    "wide_offsets": {"lateral_offsets": list(WIDE_OFFSETS.params.lateral_offsets)},
+    **{name: {k: list(v) if isinstance(v, tuple) else v
+              for k, v in menu_item(name).values.items()}
+       for name in ("both_sides", "slow", "cautious", "assertive")},
 })
 """Fixed PDM-Closed parameter sets (in force on every step, no LLM): the candidates for "the
-best fixed set", chosen on training seeds."""
+best fixed set", chosen on training seeds: the PDM preset ``wide_offsets`` and the menu's
+two-sided and longitudinal items (a one-sided offset set cannot be right everywhere)."""
 
 
 def _pdm(params: Mapping[str, Any] | None = None) -> Any:

@@ -24,6 +24,7 @@ from llm_assist.planners.assist.factory import make_par
 from llm_assist.planners.reports import parse_step_report
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.simulator import run_simulation
+from llm_assist.world.scenario import Scenario
 
 __all__ = ["MIN_GAIN", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel", "choose",
            "label_scenario"]
@@ -108,10 +109,13 @@ def _recording_client(item: MenuItem, seen: list[LLMRequest]) -> ScriptedClient:
     return ScriptedClient(default=answer, model_id=f"menu:{item.name}")
 
 
-def _rollout(job: LabelJob, item: MenuItem) -> tuple[CandidateResult, list[Prompt], str]:
+def _scenario(job: LabelJob) -> Scenario:
+    return generate_scenario(job.scenario_type, index=job.index, seed=job.seed, suite=job.suite)
+
+
+def _rollout(job: LabelJob, item: MenuItem, scenario: Scenario
+             ) -> tuple[CandidateResult, list[Prompt]]:
     t0 = time.process_time()
-    scenario = generate_scenario(job.scenario_type, index=job.index, seed=job.seed,
-                                 suite=job.suite)
     seen: list[LLMRequest] = []
     planner = make_par(_recording_client(item, seen), preset="embedded")
     result = run_simulation(scenario, planner, mode=job.mode)
@@ -132,7 +136,7 @@ def _rollout(job: LabelJob, item: MenuItem) -> tuple[CandidateResult, list[Promp
                for k, m in evaluation.metrics.items()}
     res = CandidateResult(item.name, float(evaluation.score), metrics, len(seen), llm_steps,
                           time.process_time() - t0)
-    return res, prompts, scenario.token
+    return res, prompts
 
 
 def choose(results: Sequence[CandidateResult], min_gain: float = MIN_GAIN) -> CandidateResult:
@@ -148,13 +152,14 @@ def choose(results: Sequence[CandidateResult], min_gain: float = MIN_GAIN) -> Ca
 def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU,
                    min_gain: float = MIN_GAIN) -> ScenarioLabel:
     """Simulate every menu item on ``job``'s scenario and choose the label."""
-    first, prompts0, token = _rollout(job, menu[0])
+    scenario = _scenario(job)  # simulations never modify it: one for every candidate
+    first, prompts0 = _rollout(job, menu[0], scenario)
     results = [first]
     prompts_of = {menu[0].name: prompts0}
     if prompts0:  # no query: every candidate drives PDM-Closed's own run
         for item in menu[1:]:
-            res, prompts, _ = _rollout(job, item)
+            res, prompts = _rollout(job, item, scenario)
             results.append(res)
             prompts_of[item.name] = prompts
     best = choose(results, min_gain)
-    return ScenarioLabel(job, token, tuple(results), best.name, tuple(prompts_of[best.name]))
+    return ScenarioLabel(job, scenario.token, tuple(results), best.name, tuple(prompts_of[best.name]))
