@@ -11,7 +11,6 @@ JAX model's argmax at every reply token, :func:`~llm_assist.distill.train.predic
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from llm_assist.core.digest import file_sha256
 from llm_assist.core.jsonio import write_json
 from llm_assist.distill.dataset import TRAIN_SEED_LIMIT, DatasetError, load_rows
 from llm_assist.distill.export import write_adapter
@@ -45,10 +45,6 @@ class FinetuneReport:
     manifest: Path
     loss_png: Path | None
     manifest_data: dict[str, Any]
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _messages(row: dict[str, Any]) -> list[Any]:
@@ -157,9 +153,9 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
     base_check = validate_replies(val_rows, None, n_threads) if val_rows else {}
     loss_png = _plot(result, out.with_suffix(".loss.png"))
     manifest = {
-        "adapter": out.name, "adapter_sha256": _sha256(out),
+        "adapter": out.name, "adapter_sha256": file_sha256(out),
         "base_model": base.name, "base_model_sha256": weights.sha256,
-        "data": data.name, "data_sha256": _sha256(data),
+        "data": data.name, "data_sha256": file_sha256(data),
         "rows": {"total": len(rows), "train": len(train_tok.rows), "val": len(val_tok.rows)},
         "seeds": sorted({int(r["provenance"]["seed"]) for r in rows}),
         "types": sorted({str(r["provenance"]["scenario_type"]) for r in rows}),

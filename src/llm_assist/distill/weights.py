@@ -8,14 +8,15 @@ llama.cpp's "normal" rotary embedding, which rotates adjacent pairs ``(2i, 2i + 
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["LINEAR_NAMES", "LlamaSpec", "LlamaWeights", "file_sha256", "load_gguf_weights"]
+from llm_assist.core.digest import file_sha256
+
+__all__ = ["LINEAR_NAMES", "LlamaSpec", "LlamaWeights", "load_gguf_weights"]
 
 LINEAR_NAMES: tuple[str, ...] = ("attn_q", "attn_k", "attn_v", "attn_output", "ffn_gate",
                                  "ffn_up", "ffn_down")
@@ -61,15 +62,6 @@ class LlamaWeights:
     output_norm: np.ndarray
     blocks: tuple[dict[str, np.ndarray], ...]
     sha256: str
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file."""
-    h = hashlib.sha256()
-    with Path(path).open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _field(reader: Any, key: str) -> Any:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+from llm_assist.core.digest import file_sha256
 from llm_assist.experiments.config import (
     ConfigError,
     ExperimentConfig,
@@ -127,11 +128,7 @@ def task_id(planner: PlannerSpec, mode: str, scenario: ScenarioRef, seed: int | 
 # ------------------------------------------------------------------------------------ scenarios
 def file_digest(path: str | Path) -> str:
     """sha256 (16 hex digits) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
+    return file_sha256(path)[:16]
 
 
 def read_scenario_header(path: str | Path) -> tuple[str, str]:
