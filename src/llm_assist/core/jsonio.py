@@ -38,6 +38,7 @@ __all__ = [
     "dumps",
     "finite_or_none",
     "json_number",
+    "read_jsonl",
     "safe_file_name",
     "strict_json_data",
     "to_json_data",
@@ -168,6 +169,30 @@ def append_jsonl(path: str | Path, record: Any) -> None:
         os.write(fd, line)
     finally:
         os.close(fd)
+
+
+def read_jsonl(path: str | Path, *, strict: bool = False) -> list[Any]:
+    """The records of a JSON-lines file (empty if it does not exist).
+
+    A torn last line (a writer killed mid-line) is always skipped; other undecodable lines
+    are skipped too, or with ``strict`` raise ``ValueError`` naming the line.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    text = path.read_text(encoding="utf-8")
+    lines = text.split("\n")
+    out = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except ValueError as exc:
+            torn = n == len(lines)  # no newline after it
+            if strict and not torn:
+                raise ValueError(f"{path}: line {n} is not JSON: {exc}") from None
+    return out
 
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")

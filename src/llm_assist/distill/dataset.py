@@ -17,23 +17,19 @@ unseen.
 from __future__ import annotations
 
 import functools
-import json
-import logging
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from llm_assist.core.jsonio import append_jsonl, write_jsonl
+from llm_assist.core.jsonio import append_jsonl, read_jsonl, write_jsonl
 from llm_assist.distill.label import MIN_GAIN, LabelJob, ScenarioLabel, label_scenario
 from llm_assist.distill.menu import menu_item, reply_for
 from llm_assist.experiments.store import git_commit
 
 __all__ = ["TRAIN_SEED_LIMIT", "DatasetError", "build_dataset", "label_jobs", "load_rows",
            "load_scenarios", "scenarios_path", "seed_range", "to_openai", "type_groups"]
-
-_log = logging.getLogger(__name__)
 
 TRAIN_SEED_LIMIT = 100
 """Seeds below this are training seeds; evaluation uses seeds at or above it."""
@@ -139,22 +135,13 @@ def load_rows(path: str | Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _read_jsonl(path: Path, missing_ok: bool = True) -> Iterator[Any]:
-    if not path.exists():
-        if missing_ok:
-            return
+def _read_jsonl(path: Path, missing_ok: bool = True) -> list[Any]:
+    if not path.exists() and not missing_ok:
         raise DatasetError(f"dataset not found: {path}")
-    with path.open(encoding="utf-8") as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                yield json.loads(line)
-            except json.JSONDecodeError as exc:
-                if not line.endswith("\n"):  # the torn last line of a killed build
-                    _log.warning("%s: ignoring the unfinished last line %d", path, n)
-                    return
-                raise DatasetError(f"{path}: line {n} is not JSON: {exc.msg}") from None
+    try:
+        return read_jsonl(path, strict=True)  # the torn last line of a killed build is skipped
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 def build_dataset(out: str | Path, jobs: Sequence[LabelJob], workers: int = 1,

@@ -9,7 +9,6 @@ them into per-group tables with paired differences to PDM-Closed and bootstrap i
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from llm_assist.core.jsonio import append_jsonl
+from llm_assist.core.jsonio import append_jsonl, read_jsonl
 from llm_assist.distill.label import LabelJob, label_scenario
 from llm_assist.distill.menu import menu_item
 from llm_assist.planners.pdm.config import WIDE_OFFSETS
@@ -133,7 +132,7 @@ def run_benchmark(out: str | Path, methods: Sequence[str], jobs: Sequence[LabelJ
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    records = _load(out)
+    records = read_jsonl(out)
     done = {(r["method"], r["key"]) for r in records}
     todo = [(m, j) for j in jobs for m in methods if (m, j.key) not in done]
     pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 1 else None
@@ -148,19 +147,6 @@ def run_benchmark(out: str | Path, methods: Sequence[str], jobs: Sequence[LabelJ
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     return records
-
-
-def _load(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text(encoding="utf-8").splitlines():
-        if line.strip():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue  # a torn last line of a killed run: that record reruns
-    return out
 
 
 def summary(records: Iterable[Mapping[str, Any]], methods: Sequence[str],

@@ -38,7 +38,7 @@ from typing import IO, Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from llm_assist.core.jsonio import append_jsonl, to_json_data, write_json
+from llm_assist.core.jsonio import append_jsonl, read_jsonl, to_json_data, write_json
 from llm_assist.experiments.config import ConfigError, ExperimentConfig, config_from_dict
 from llm_assist.experiments.rows import SCHEMA, ScenarioRow
 
@@ -318,16 +318,7 @@ class ResultsStore:
 
     def events(self) -> list[dict[str, Any]]:
         """The run log (a torn last line from a kill is skipped)."""
-        path = self.root / _EVENTS
-        if not path.exists():
-            return []
-        out = []
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                continue
-        return out
+        return read_jsonl(self.root / _EVENTS)
 
     def log_path(self, task_id: str) -> Path:
         """The JSONL log of one task (may not exist)."""
@@ -335,18 +326,8 @@ class ResultsStore:
 
     def read_log(self, task_id: str) -> list[dict[str, Any]]:
         """The LLM-call entries of one task's log (empty if none)."""
-        path = self.log_path(task_id)
-        if not path.exists():
-            return []
-        out = []
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                continue
-            if isinstance(rec, dict) and "header" not in rec:
-                out.append(rec)
-        return out
+        return [rec for rec in read_jsonl(self.log_path(task_id))
+                if isinstance(rec, dict) and "header" not in rec]
 
     def history_path(self, task_id: str) -> Path | None:
         """The saved history of one task, if any."""
