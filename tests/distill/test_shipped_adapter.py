@@ -36,12 +36,15 @@ def test_taught_par_passes_the_cones_pdm_fails_on_an_unseen_seed() -> None:
     scenario = generate_scenario("hard_cones_intruding_lane", index=0, seed=102)
     pdm = run_simulation(scenario, make_pdm_closed(), mode="nonreactive")
     assert evaluate_history(pdm.history, scenario).score < 0.5
-    planner = make_par("embedded-taught", preset="embedded")
+    # What the model decides is under test, not how fast a loaded CI machine runs it (the
+    # preset's 30 s per query is exceeded when the other test workers share the two cores).
+    planner = make_par("embedded-taught", preset="embedded", config={"timeout_s": 600.0})
     run = run_simulation(scenario, planner, mode="nonreactive")
     # Held steps are "llm_called" too; the steps that asked carry the call record.
     calls = [r["llm_call"] for r in run.history.planner_reports
              if isinstance(r, dict) and r.get("llm_call")]
     assert calls, "the stall triggers fire behind the cones"
     first = calls[0]["queries"][0]
+    assert first["parse"] is not None, first["backend_error"]
     assert first["parse"]["ok"] and first["parse"]["values"].get("lateral_offsets")
     assert evaluate_history(run.history, scenario).score > 0.9

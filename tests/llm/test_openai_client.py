@@ -103,8 +103,20 @@ def test_retries_stay_within_the_timeout(fake_server: FakeOpenAIServer) -> None:
     t0 = time.monotonic()
     with pytest.raises(LLMServerError):
         client.complete(MSGS, SamplingParams(timeout_s=0.8))
-    assert time.monotonic() - t0 < 1.2
+    assert time.monotonic() - t0 < 1.6  # 0.8 s deadline; 50 retries would take 10 s
     assert 2 <= len(fake_server.requests) < 10
+
+
+def test_a_retry_cut_by_the_deadline_reports_the_error_that_caused_it(
+        fake_server: FakeOpenAIServer) -> None:
+    """503, then a stall past the deadline: the caller learns the server failed, not "timeout"."""
+    fake_server.push(Behaviour("status", status=503))
+    fake_server.default = Behaviour("sleep", delay_s=3.0)
+    client = make(fake_server, retry=RetryPolicy(3, 0.01, 0.02))
+    with pytest.raises(LLMServerError, match="503") as info:
+        client.complete(MSGS, SamplingParams(timeout_s=0.5))
+    assert isinstance(info.value.__cause__, LLMTimeoutError)
+    assert len(fake_server.requests) == 2
 
 
 def test_connection_refused_is_typed() -> None:

@@ -245,12 +245,18 @@ class OpenAIClient(BaseLLMClient):
                            deadline: float) -> list[RawCompletion]:
         kwargs = self._request_kwargs(request, n, seed)
         attempt = 0
+        last: LLMError | None = None
         while True:
             try:
                 return self._call_once(kwargs, deadline)
             except LLMError as exc:
+                if isinstance(exc, LLMTimeoutError) and last is not None \
+                        and time.monotonic() >= deadline:
+                    # The deadline cut a retry short: the error that made us retry is the news.
+                    raise last from exc
                 if not exc.retryable or attempt >= self.retry.max_retries:
                     raise
+                last = exc
                 retry_after = exc.retry_after_s if isinstance(exc, LLMRateLimitError) else None
                 delay = self.retry.delay_s(attempt, self._rng, retry_after)
                 if time.monotonic() + delay >= deadline:
