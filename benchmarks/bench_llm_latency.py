@@ -13,7 +13,11 @@ generated token) for thread counts, batch sizes and the q8_0 / q4_0 conversions 
 wheel's Q4_1 file. On a machine shared with busy processes wall times inflate (llama.cpp's
 threads spin and stall when they lose their core); the CPU time and the load are printed.
 
-Run: ``python benchmarks/bench_llm_latency.py [--threads 1] [--sweep] [--markdown]``.
+``--models base,taught,taught+q4_0`` times several model variants in one run (the raw model,
+the shipped adapter, converted weights), so their ratios are measured under the same load.
+
+Run: ``python benchmarks/bench_llm_latency.py [--threads 1] [--models base] [--sweep]
+[--markdown]``.
 """
 
 from __future__ import annotations
@@ -78,11 +82,20 @@ def _timed(client: LlamaCppClient, messages: Sequence[ChatMessage], constraint, 
         comp.completion_tokens
 
 
-def queries(threads: int) -> list[dict[str, object]]:
-    """First and cached latency of every real prompt (one client, as in a simulation)."""
+def queries(threads: int, quantize: str | None = None, taught: bool = False
+            ) -> list[dict[str, object]]:
+    """First and cached latency of every real prompt (one client, as in a simulation).
+
+    ``quantize`` converts the weights (``q4_0`` / ``q8_0``); ``taught`` loads the shipped LoRA
+    adapter (``embedded-taught``), whose replies are shorter than the raw model's.
+    """
+    from llm_assist.llm.adapters import TAUGHT, resolve_adapter
+
     par = LLMAssistPAR(None, AssistConfig.preset("embedded"), pdm=PDMClosedBackend())
     constraint = par.constraint()
-    client = LlamaCppClient(n_threads=threads, n_ctx=2048, on_truncated="flag")
+    client = LlamaCppClient(n_threads=threads, n_ctx=2048, on_truncated="flag",
+                            quantize=quantize,  # type: ignore[arg-type]
+                            adapter_path=resolve_adapter(TAUGHT) if taught else None)
     rows = []
     try:
         for i, (stype, msgs) in enumerate(real_prompts()):
@@ -123,10 +136,23 @@ def sweep() -> list[dict[str, object]]:
     return rows
 
 
+def _variant(spec: str) -> tuple[str, str | None, bool]:
+    """``base`` / ``taught`` with an optional ``+q4_0`` / ``+q8_0``: (name, quantize, taught)."""
+    name = spec.strip()
+    model, _, quant = name.partition("+")
+    if model not in ("base", "taught") or quant not in ("", "q4_0", "q8_0"):
+        raise SystemExit(f"unknown model variant {name!r} (base|taught, optionally +q4_0|+q8_0)")
+    return name, quant or None, model == "taught"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sweep", action="store_true", help="also measure prefill knobs")
+    ap.add_argument("--models", default="base",
+                    help="comma-separated model variants to time in this run: base, taught "
+                         "(the shipped adapter), each optionally +q4_0 or +q8_0, e.g. "
+                         "'base,taught,taught+q4_0'")
     ap.add_argument("--markdown", action="store_true", help="print Markdown tables")
     args = ap.parse_args(argv)
     if importlib.util.find_spec("llama_cpp") is None:
@@ -134,13 +160,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
           f"{args.threads} llama.cpp thread(s)")
+    variants = [_variant(v) for v in args.models.split(",") if v.strip()]
     bar = "| " if args.markdown else ""
-    print(f"{bar}scene | query | prompt tokens | reply tokens | wall s | CPU s")
+    print(f"{bar}model | scene | query | prompt tokens | reply tokens | wall s | CPU s")
     if args.markdown:
-        print("|---|---|---|---|---|---|")
-    for r in queries(args.threads):
-        print(f"{bar}{r['scene']} | {r['kind']} | {r['tokens']} | {r['reply']} | "
-              f"{r['wall_s']:.2f} | {r['cpu_s']:.2f}" + (" |" if args.markdown else ""))
+        print("|---|---|---|---|---|---|---|")
+    summary = []
+    for name, quant, taught in variants:
+        rows = queries(args.threads, quant, taught)
+        for r in rows:
+            print(f"{bar}{name} | {r['scene']} | {r['kind']} | {r['tokens']} | {r['reply']} | "
+                  f"{r['wall_s']:.2f} | {r['cpu_s']:.2f}" + (" |" if args.markdown else ""))
+        cached = [r for r in rows if r["kind"] == "cached"]
+        summary.append((name, max(float(r["wall_s"]) for r in cached),  # type: ignore[arg-type]
+                        max(float(r["cpu_s"]) for r in cached)))  # type: ignore[arg-type]
+    print()
+    for name, wall, cpu in summary:
+        verdict = "meets" if wall <= TARGET_PAR_S else "misses"
+        print(f"{name}: slowest cached PAR query {wall:.2f} s wall, {cpu:.2f} s CPU "
+              f"({verdict} the {TARGET_PAR_S:.0f} s target at this load)")
     if args.sweep:
         print()
         print(f"{bar}weights | threads | n_batch | prompt tokens | wall s | CPU s | tokens/s | "

@@ -40,7 +40,7 @@ from llm_assist.planners.pdm.scorer import Scores, score
 from llm_assist.planners.pdm.simulation import simulate_proposals
 from llm_assist.planners.pdm.sweep import SweepSpec
 from llm_assist.sim.planner import Planner, PlannerInitialization, PlannerInput, Trajectory
-from llm_assist.world.map import Map
+from llm_assist.world.map import Lane, Map
 from llm_assist.world.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -210,6 +210,16 @@ class PDMStepResult:
         return out
 
 
+@dataclass(frozen=True, eq=False)
+class _Scene:
+    """A prepared step: the public context plus what the result records besides it."""
+
+    context: PDMStepContext
+    route: Route
+    lane: Lane
+    centerline_poses: FloatArray
+
+
 class _StageClock:
     """Wall time per pipeline stage."""
 
@@ -369,17 +379,8 @@ class PDMClosedPlanner(Planner):
         ctx = result.context
         if ctx is None:
             raise ValueError("this step result carries no scene context")
-        cfg = self.config
-        quirks = cfg.quirks
-        dt = cfg.sampling.dt_s
-        simulated = simulate_proposals(references, ctx.ego_state, dt, cfg.vehicle.wheel_base_m,
-                                       cfg.tracker, cfg.bicycle,
-                                       reference_jerk_band=quirks.reference_jerk_band)
-        states = np.concatenate([result.simulated, simulated], axis=0)
-        return score(states, ctx.forecast, ctx.ignored, ctx.drivable, ctx.route_lane_ids,
-                     ctx.centerline, ctx.scene_map, cfg.vehicle, cfg.scorer, dt,
-                     yaw_default_window=quirks.yaw_default_window,
-                     progress_clip_negative=quirks.progress_clip_negative)
+        states = np.concatenate([result.simulated, self._track(ctx, references)], axis=0)
+        return self._score(ctx, states)
 
     # ----------------------------------------------------------------------------- pipeline
     def _run(
@@ -392,94 +393,35 @@ class PDMClosedPlanner(Planner):
         *,
         commit: bool,
     ) -> PDMStepResult:
+        """One step: prepare the scene, propose and simulate, score, brake or follow."""
         if self._map is None or self._route_given is None:
             raise RuntimeError("PDMClosedPlanner.initialize must be called before planning")
-        cfg = self.config
-        quirks = cfg.quirks
-        vehicle = cfg.vehicle
-        dt = cfg.sampling.dt_s
-        scene_map = self._map
-        ego = np.asarray(planner_input.ego_state, np.float64)
-        if ego.shape != (len(EgoIndex),) or not np.all(np.isfinite(ego)):
-            raise ValueError(f"ego state must be 11 finite numbers, got {ego!r}")
         gc_was_enabled = gc.isenabled()
         gc.disable()  # the reference trick: no collection pauses inside a step
         clock = _StageClock()
         try:
-            # 1. Route correction at the first iteration.
-            route = self._route
-            if route is None:
-                corrected = correct_route(scene_map, self._route_given, ego[:3], cfg.route)
-                route = Route.load(scene_map, corrected)
-                if commit:
-                    self._route = route
-            # 2. Drivable area around the ego centre.
-            center, corners = box_corners_from_rear_axle(
-                ego[:3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
-                vehicle.half_width_m)
-            drivable = build_drivable_area_map(scene_map, float(center[0]), float(center[1]),
-                                               cfg.observation.map_radius_m,
-                                               self._drivable_cache)
-            clock.lap("route")
-            # 3. Observation: forecast, red lights, collided ids.
-            persistent = quirks.persistent_ignore_lists
-            prior = self._collided if persistent else set()
-            forecast = build_forecast(planner_input.observation, center,
-                                      planner_input.traffic_lights, route.lane_ids, scene_map,
-                                      prior, cfg.observation, cfg.sampling)
-            ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
-            if commit and persistent:
-                self._collided = set(ignored)
-            clock.lap("observation")
-            # 4. Starting lane, centerline and proposal paths.
-            lane = find_starting_lane(scene_map, route, drivable, ego, vehicle)
-            if lane is None:
-                raise RouteError("the route has no lanes to start from")
-            centerline = self._centerline
-            rebuild = centerline is None or (not quirks.paths_fixed_after_first_iteration
-                                             and centerline[0] != lane.id)
-            if rebuild:
-                # Rebuilt per step (fixed preset) only when the starting lane changes: the search
-                # from the same lane on the same route yields the same centerline.
-                poses, _ = discrete_centerline(scene_map, route, lane,
-                                               cfg.route.centerline_search_depth)
-                centerline = (lane.id, poses, PDMPath(poses))
-                if commit:
-                    self._centerline = centerline
-                    self._path_cache = {}
-            assert centerline is not None
-            center_path = centerline[2]
-            paths = (center_path, *(self._offset_path(center_path, o) for o in offsets))
-            proposals = ProposalSet(paths, np.array([0.0, *offsets], np.float64), policies)
+            scene = self._prepare(planner_input, clock, commit=commit)
+            ctx = scene.context
+            # 5. Proposals, 6. simulation.
+            proposals = ProposalSet(
+                (ctx.centerline, *(self._offset_path(ctx.centerline, o) for o in offsets)),
+                np.array([0.0, *offsets], np.float64), policies)
             clock.lap("paths")
-            # 5. Proposals, 6. simulation, 7. scores.
-            generator = ProposalGenerator(proposals, ego, forecast, ignored, lane.speed_limit_mps,
-                                          vehicle, cfg.sampling, cfg.idm, quirks)
+            generator = ProposalGenerator(proposals, ctx.ego_state, ctx.forecast, ctx.ignored,
+                                          scene.lane.speed_limit_mps, self.config.vehicle,
+                                          self.config.sampling, self.config.idm,
+                                          self.config.quirks)
             rollout = generator.rollout()
             clock.lap("proposals")
-            n_prop = cfg.sampling.proposal_num_poses
-            reference = rollout.poses[:, : n_prop + 1]
-            simulated = simulate_proposals(reference, ego, dt, vehicle.wheel_base_m, cfg.tracker,
-                                           cfg.bicycle,
-                                           reference_jerk_band=quirks.reference_jerk_band)
+            reference = rollout.poses[:, : self.config.sampling.proposal_num_poses + 1]
+            simulated = self._track(ctx, reference)
             clock.lap("simulation")
-            scores = score(simulated, forecast, ignored, drivable, route.lane_id_set, center_path,
-                           scene_map, vehicle, cfg.scorer, dt,
-                           yaw_default_window=quirks.yaw_default_window,
-                           progress_clip_negative=quirks.progress_clip_negative)
+            # 7. Scores.
+            scores = self._score(ctx, simulated)
             clock.lap("scoring")
             # 8. Emergency brake, else the best proposal extended to the output horizon.
-            best = scores.best_index
-            speed = float(np.hypot(ego[EgoIndex.VELOCITY_X], ego[EgoIndex.VELOCITY_Y]))
-            decision = check_emergency_brake(float(scores.collision_time_s[best]),
-                                             float(scores.ttc_time_s[best]), speed, cfg.brake,
-                                             enabled=emergency_brake)
-            if decision.triggered:
-                out_poses, out_speed = brake_trajectory(
-                    ego, vehicle, cfg.sampling.trajectory_num_poses, dt, cfg.brake,
-                    reverse_poses=quirks.brake_reverse_poses)
-            else:
-                out_poses, out_speed = generator.extend(best)
+            decision, out_poses, out_speed = self._brake_or_follow(ctx, scores, generator,
+                                                                   emergency_brake)
             trajectory = self._trajectory(planner_input.now_us, out_poses, out_speed)
             clock.lap("output")
             result = PDMStepResult(
@@ -487,19 +429,18 @@ class PDMClosedPlanner(Planner):
                 params=params,
                 proposals=ProposalTable.of(proposals, rollout.target_velocities),
                 scores=scores,
-                best_index=best,
+                best_index=scores.best_index,
                 brake=decision,
                 simulated=simulated,
                 reference_poses=reference.copy(),
                 idm_velocity=out_speed,
-                route_roadblock_ids=route.roadblock_ids,
-                centerline=centerline[1],
-                starting_lane_id=lane.id,
-                speed_limit_mps=lane.speed_limit_mps,
+                route_roadblock_ids=scene.route.roadblock_ids,
+                centerline=scene.centerline_poses,
+                starting_lane_id=scene.lane.id,
+                speed_limit_mps=scene.lane.speed_limit_mps,
                 iteration=self._iteration,
                 timings_s=clock.laps,
-                context=PDMStepContext(ego.copy(), forecast, ignored, drivable,
-                                       route.lane_id_set, center_path, scene_map),
+                context=ctx,
             )
             if commit:
                 self._iteration += 1
@@ -507,6 +448,95 @@ class PDMClosedPlanner(Planner):
         finally:
             if gc_was_enabled:
                 gc.enable()
+
+    def _prepare(self, planner_input: PlannerInput, clock: _StageClock, *,
+                 commit: bool) -> _Scene:
+        """Steps 1-4: route, drivable area, observation, starting lane and centerline.
+
+        With ``commit`` the step's route correction, collided ids and centerline are kept.
+        """
+        assert self._map is not None and self._route_given is not None
+        cfg = self.config
+        quirks = cfg.quirks
+        vehicle = cfg.vehicle
+        scene_map = self._map
+        ego = np.array(planner_input.ego_state, np.float64)
+        if ego.shape != (len(EgoIndex),) or not np.all(np.isfinite(ego)):
+            raise ValueError(f"ego state must be 11 finite numbers, got {ego!r}")
+        # 1. Route correction at the first iteration.
+        route = self._route
+        if route is None:
+            corrected = correct_route(scene_map, self._route_given, ego[:3], cfg.route)
+            route = Route.load(scene_map, corrected)
+            if commit:
+                self._route = route
+        # 2. Drivable area around the ego centre.
+        center, corners = box_corners_from_rear_axle(
+            ego[:3], vehicle.rear_axle_to_center_m, vehicle.half_length_m, vehicle.half_width_m)
+        drivable = build_drivable_area_map(scene_map, float(center[0]), float(center[1]),
+                                           cfg.observation.map_radius_m, self._drivable_cache)
+        clock.lap("route")
+        # 3. Observation: forecast, red lights, collided ids.
+        persistent = quirks.persistent_ignore_lists
+        prior = self._collided if persistent else set()
+        forecast = build_forecast(planner_input.observation, center, planner_input.traffic_lights,
+                                  route.lane_ids, scene_map, prior, cfg.observation, cfg.sampling)
+        ignored = frozenset(prior | set(overlapping_tokens(forecast, corners)))
+        if commit and persistent:
+            self._collided = set(ignored)
+        clock.lap("observation")
+        # 4. Starting lane and centerline.
+        lane = find_starting_lane(scene_map, route, drivable, ego, vehicle)
+        if lane is None:
+            raise RouteError("the route has no lanes to start from")
+        centerline = self._centerline
+        if centerline is None or (not quirks.paths_fixed_after_first_iteration
+                                  and centerline[0] != lane.id):
+            # Rebuilt per step (fixed preset) only when the starting lane changes: the search
+            # from the same lane on the same route yields the same centerline.
+            poses, _ = discrete_centerline(scene_map, route, lane,
+                                           cfg.route.centerline_search_depth)
+            centerline = (lane.id, poses, PDMPath(poses))
+            if commit:
+                self._centerline = centerline
+                self._path_cache = {}
+        context = PDMStepContext(ego, forecast, ignored, drivable, route.lane_id_set,
+                                 centerline[2], scene_map)
+        return _Scene(context, route, lane, centerline[1])
+
+    def _track(self, ctx: PDMStepContext, references: FloatArray) -> FloatArray:
+        """PDM's LQR + bicycle simulation of ``(K, T + 1, >= 3)`` references from the ego."""
+        cfg = self.config
+        return simulate_proposals(references, ctx.ego_state, cfg.sampling.dt_s,
+                                  cfg.vehicle.wheel_base_m, cfg.tracker, cfg.bicycle,
+                                  reference_jerk_band=cfg.quirks.reference_jerk_band)
+
+    def _score(self, ctx: PDMStepContext, states: FloatArray) -> Scores:
+        """PDM's scorer on ``(N, T + 1, 11)`` simulated states in the step's scene."""
+        cfg = self.config
+        return score(states, ctx.forecast, ctx.ignored, ctx.drivable, ctx.route_lane_ids,
+                     ctx.centerline, ctx.scene_map, cfg.vehicle, cfg.scorer, cfg.sampling.dt_s,
+                     yaw_default_window=cfg.quirks.yaw_default_window,
+                     progress_clip_negative=cfg.quirks.progress_clip_negative)
+
+    def _brake_or_follow(self, ctx: PDMStepContext, scores: Scores,
+                         generator: ProposalGenerator, enabled: bool,
+                         ) -> tuple[BrakeDecision, FloatArray, FloatArray]:
+        """The emergency brake's decision and the output poses ``(81, 3)`` and speeds."""
+        cfg = self.config
+        ego = ctx.ego_state
+        best = scores.best_index
+        speed = float(np.hypot(ego[EgoIndex.VELOCITY_X], ego[EgoIndex.VELOCITY_Y]))
+        decision = check_emergency_brake(float(scores.collision_time_s[best]),
+                                         float(scores.ttc_time_s[best]), speed, cfg.brake,
+                                         enabled=enabled)
+        if decision.triggered:
+            poses, out_speed = brake_trajectory(
+                ego, cfg.vehicle, cfg.sampling.trajectory_num_poses, cfg.sampling.dt_s,
+                cfg.brake, reverse_poses=cfg.quirks.brake_reverse_poses)
+        else:
+            poses, out_speed = generator.extend(best)
+        return decision, poses, out_speed
 
     def _offset_path(self, centerline: PDMPath, offset_m: float) -> PDMPath:
         key = (centerline, float(offset_m))  # keyed by the object, so never a stale match
