@@ -98,11 +98,15 @@ def queries(threads: int, quantize: str | None = None, taught: bool = False
                             adapter_path=resolve_adapter(TAUGHT) if taught else None)
     rows = []
     try:
-        for i, (stype, msgs) in enumerate(real_prompts()):
+        prompts = real_prompts()
+        # The first scene is asked again last, so that its cached query, like every other,
+        # shares only the system prompt with the query before it.
+        for i, (stype, msgs) in enumerate([*prompts, prompts[0]]):
             if i == 0:
                 wall, cpu, ntok, gen = _timed(client, msgs, constraint, 96)
                 rows.append({"scene": stype, "kind": "first", "tokens": ntok, "reply": gen,
                              "wall_s": wall, "cpu_s": cpu})
+                continue
             wall, cpu, ntok, gen = _timed(client, msgs, constraint, 96)
             rows.append({"scene": stype, "kind": "cached", "tokens": ntok, "reply": gen,
                          "wall_s": wall, "cpu_s": cpu})
