@@ -176,3 +176,26 @@ def test_spread_takes_types_round_robin() -> None:
     items = [("a", 0), ("a", 1), ("a", 2), ("b", 0), ("b", 1), ("c", 0)]
     assert spread_over_types(items, lambda x: x[0], 4) == [("a", 0), ("b", 0), ("c", 0), ("a", 1)]
     assert spread_over_types(items, lambda x: x[0], None) == items
+
+
+def test_simulate_runs_a_planner_as_an_experiment_task_does(scenario_dir: Path,
+                                                            tmp_path: Path) -> None:
+    """The command and the experiments' task code give the same history, sample for sample."""
+    import numpy as np
+
+    from llm_assist.experiments import adapters
+    from llm_assist.experiments.config import PlannerSpec
+    from llm_assist.world.files import load_scenario
+
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app(), ["simulate", "--planner", "idm", "--scenarios",
+                                     str(scenario_dir / "first.scn.npz"), "--mode", "reactive",
+                                     "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    scenario = load_scenario(scenario_dir / "first.scn.npz")
+    history, error = adapters.simulate(scenario, adapters.build_planner(PlannerSpec("idm")),
+                                       "reactive")
+    assert error is None
+    written = load_history(next(out.glob("*.hist.npz")))
+    assert np.array_equal(written.ego_states, history.ego_states)
+    assert written.num_samples == history.num_samples > 20

@@ -5,8 +5,9 @@ scenario (``<token>.hist.npz``, with the scenario embedded) plus ``summary.json`
 scenario that fails (planner error, bad trajectory, ...) is recorded with its error and the run
 goes on. ``render`` turns a history file into a GIF (or MP4 with ffmpeg).
 
-The planner registry and the renderer live in higher layers; they are imported inside the
-commands only.
+Planners are built and simulated by the experiments layer's task code (``experiments.adapters``),
+so ``simulate`` runs a planner exactly as an experiment does; that layer and the renderer are
+imported inside the commands only.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import typer
 
 from llm_assist.cli.console import console as make_console
 from llm_assist.core.jsonio import to_json_data, write_json
-from llm_assist.sim.config import ControllerKind, SimMode, preset
+from llm_assist.sim.config import ControllerKind, SimMode
 
 _FILE_FORMAT = "llm-assist-simulation-summary"
 
@@ -104,15 +105,13 @@ def simulate(
                                         help="Store the scenario in each history file."),
 ) -> None:
     """Simulate a planner closed loop (nuPlan semantics) and write one history per scenario."""
-    from dataclasses import replace
-
     from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from llm_assist.planners.registry import available_planners, make_planner
+    from llm_assist.experiments import adapters
+    from llm_assist.experiments.config import ConfigError, PlannerSpec
     from llm_assist.sim.observers import HistoryWriter, ProgressObserver
-    from llm_assist.sim.simulator import Simulator
 
     console = make_console()
     try:
@@ -125,13 +124,16 @@ def simulate(
         raise typer.BadParameter(f"unknown controller {controller!r} "
                                  f"({' | '.join(c.value for c in ControllerKind)})",
                                  param_hint="--controller") from None
-    if planner not in available_planners():
-        raise typer.BadParameter(f"unknown planner {planner!r}; registered: "
-                                 f"{', '.join(available_planners())}", param_hint="--planner")
     params = _parse_params(param)
+    # The planner is built as an experiment task builds it (registry needs, validation).
     try:
-        make_planner(planner, **params)
-    except (TypeError, ValueError) as exc:
+        spec = PlannerSpec(planner, params=params)
+        adapters.planner_factory(planner)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--planner") from None
+    try:
+        adapters.build_planner(spec)
+    except ConfigError as exc:
         raise typer.BadParameter(f"planner {planner!r} rejects {params}: {exc}",
                                  param_hint="--param") from None
     type_list = [t.strip() for t in types.split(",") if t.strip()] if types else None
@@ -142,7 +144,6 @@ def simulate(
         console.print("[red]no scenarios to simulate[/]")
         raise typer.Exit(1)
     out.mkdir(parents=True, exist_ok=True)
-    config = replace(preset(sim_mode), controller=ctl)
     writer = HistoryWriter(out, embed_scenario=embed_scenario)
     rows: list[dict[str, Any]] = []
     start = time.perf_counter()
@@ -154,8 +155,9 @@ def simulate(
         for scenario in todo:
             entry: dict[str, Any] = {"token": scenario.token, "scenario_type": scenario.scenario_type}
             try:
-                result = Simulator(scenario, make_planner(planner, **params), config,
-                                   observers=[steps, writer]).run()
+                result = adapters.run_closed_loop(scenario, adapters.build_planner(spec),
+                                                  sim_mode.value, controller=ctl.value,
+                                                  observers=[steps, writer])
                 entry.update(ok=result.ok, error=result.error,
                              samples=result.history.num_samples,
                              wall_s=round(result.wall_time_s, 3),

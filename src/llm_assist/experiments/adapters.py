@@ -7,16 +7,20 @@ functions, so a change in a lower layer's API is a change here only.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from llm_assist.core.jsonio import json_number
 from llm_assist.experiments.config import ConfigError, PlannerSpec, ScenarioSetSpec
 from llm_assist.sim.history import SimulationHistory
 from llm_assist.sim.planner import Planner
 from llm_assist.world.scenario import Scenario
+
+if TYPE_CHECKING:
+    from llm_assist.sim.observers import SimObserver
+    from llm_assist.sim.simulator import SimulationResult
 
 __all__ = [
     "Evaluation",
@@ -27,6 +31,7 @@ __all__ = [
     "evaluate",
     "load_history",
     "planner_factory",
+    "run_closed_loop",
     "save_history",
     "simulate",
 ]
@@ -168,11 +173,43 @@ def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
 
 
 # ------------------------------------------------------------------------------------ simulate
-def simulate(scenario: Scenario, planner: Planner, mode: str) -> tuple[SimulationHistory, str | None]:
-    """Run one scenario closed loop: ``(history, error)``; the error says why it stopped early."""
+def run_closed_loop(scenario: Scenario, planner: Planner, mode: str, *,
+                    controller: str = "two_stage",
+                    observers: Sequence[SimObserver] = ()) -> SimulationResult:
+    """Run one scenario closed loop in a challenge mode (the ``simulate`` command's path too).
+
+    Args:
+        scenario: The scenario.
+        planner: A fresh planner.
+        mode: ``"nonreactive"`` / ``"reactive"``.
+        controller: ``two_stage`` (LQR + bicycle, the challenge's) or ``perfect_tracking``.
+        observers: Extra callbacks (progress, history writers).
+
+    Raises:
+        ConfigError: Unknown mode or controller.
+    """
+    from dataclasses import replace
+
+    from llm_assist.sim.config import ControllerKind, SimMode, preset
     from llm_assist.sim.simulator import run_simulation
 
-    result = run_simulation(scenario, planner, mode=mode)
+    try:
+        config = preset(SimMode.parse(mode))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    try:
+        kind = ControllerKind(controller)
+    except ValueError:
+        raise ConfigError(f"unknown controller {controller!r} "
+                          f"({' | '.join(c.value for c in ControllerKind)})") from None
+    if kind != config.controller:
+        config = replace(config, controller=kind)
+    return run_simulation(scenario, planner, config=config, observers=observers)
+
+
+def simulate(scenario: Scenario, planner: Planner, mode: str) -> tuple[SimulationHistory, str | None]:
+    """Run one scenario closed loop: ``(history, error)``; the error says why it stopped early."""
+    result = run_closed_loop(scenario, planner, mode)
     return result.history, result.error
 
 
