@@ -18,7 +18,7 @@ from llm_assist.distill.dataset import (
 )
 from llm_assist.distill.label import LabelJob, label_scenario
 from llm_assist.distill.menu import MENU, menu_item, reason_for, reply_for
-from llm_assist.planners.assist.parsing import parse_par_reply
+from llm_assist.planners.assist.reply_par import parse_par_reply
 
 SCENE = (
     "Ego: 9.8 m/s, limit 16 m/s, +0.3 m from lane centre. Offsets: + = left.\n"

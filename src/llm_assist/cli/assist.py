@@ -74,7 +74,8 @@ def parse_cmd(
     reply: Annotated[str, typer.Argument(help="a file with the reply, or - for stdin")],
 ) -> None:
     """Parse a reply with the safe parser; exit code 1 if it is rejected."""
-    from llm_assist.planners.assist.parsing import parse_par_reply, parse_unc_reply
+    from llm_assist.planners.assist.reply_par import parse_par_reply
+    from llm_assist.planners.assist.reply_unc import parse_unc_reply
 
     v = _variant(variant)
     if reply == "-":

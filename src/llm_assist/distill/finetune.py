@@ -63,8 +63,9 @@ def validate_replies(rows: Sequence[dict[str, Any]], adapter: Path | None,
     """
     from llm_assist.llm.llamacpp_client import LlamaCppClient
     from llm_assist.llm.types import SamplingParams
-    from llm_assist.planners.assist.parsing import ParReply, parse_par_reply
     from llm_assist.planners.assist.reply_grammars import par_paper_grammar
+    from llm_assist.planners.assist.reply_par import parse_par_reply
+    from llm_assist.planners.assist.reply_types import ParReply
 
     client = LlamaCppClient(n_ctx=2048, n_threads=n_threads, adapter_path=adapter,
                             on_truncated="flag")

@@ -178,8 +178,8 @@ def test_scripted_default_par_reply_is_pdms_defaults() -> None:
     from llm_assist.llm.config import default_scripted_reply
     from llm_assist.llm.types import ChatMessage, LLMRequest
     from llm_assist.planners.assist.par import canonical_args
-    from llm_assist.planners.assist.parsing import parse_par_reply
     from llm_assist.planners.assist.pdm_backend import PDMClosedBackend
+    from llm_assist.planners.assist.reply_par import parse_par_reply
 
     reply = default_scripted_reply(LLMRequest((ChatMessage.user("scene"),)))
     parsed = parse_par_reply(reply)

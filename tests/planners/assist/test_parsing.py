@@ -14,15 +14,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from llm_assist.planners.assist.params import IDM_KEYS, PAR_SPECS, ParamKind
-from llm_assist.planners.assist.parsing import (
+from llm_assist.planners.assist.reply_par import parse_par_reply
+from llm_assist.planners.assist.reply_types import (
     ParReply,
     ParseError,
     ParseLimits,
     UncLimits,
     UncReply,
-    parse_par_reply,
-    parse_unc_reply,
 )
+from llm_assist.planners.assist.reply_unc import parse_unc_reply
 
 SENTINEL = Path(tempfile.gettempdir()) / f"llm_assist_parser_sentinel_{os.getpid()}"
 FED = {"replies": 0}

@@ -14,12 +14,9 @@ import time
 
 import pytest
 
-from llm_assist.planners.assist.parsing import (
-    ParseError,
-    ParseLimits,
-    parse_par_reply,
-    parse_unc_reply,
-)
+from llm_assist.planners.assist.reply_par import parse_par_reply
+from llm_assist.planners.assist.reply_types import ParseError, ParseLimits
+from llm_assist.planners.assist.reply_unc import parse_unc_reply
 
 BOUND_S = 0.050
 REPLIES_PER_PARSER = 10_000

@@ -14,7 +14,6 @@ import pytest
 from llm_assist.core.indices import EgoIndex
 from llm_assist.planners.assist.config import PRESETS, AssistConfig, AssistConfigError
 from llm_assist.planners.assist.params import PAPER_DEFAULTS, PAR_KEYS
-from llm_assist.planners.assist.parsing import ParReply, UncReply, parse_par_reply, parse_unc_reply
 from llm_assist.planners.assist.prompts import (
     PromptError,
     par_feedback,
@@ -22,6 +21,9 @@ from llm_assist.planners.assist.prompts import (
     unc_system_prompt,
 )
 from llm_assist.planners.assist.reply_grammars import par_paper_grammar, unc_paper_grammar
+from llm_assist.planners.assist.reply_par import parse_par_reply
+from llm_assist.planners.assist.reply_types import ParReply, UncReply
+from llm_assist.planners.assist.reply_unc import parse_unc_reply
 from llm_assist.planners.assist.waypoints import (
     FitLimits,
     constant_velocity_trajectory,

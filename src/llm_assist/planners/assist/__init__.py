@@ -18,20 +18,20 @@ from llm_assist.planners.assist.config import PRESETS, AssistConfig, AssistConfi
 from llm_assist.planners.assist.factory import make_llm_only, make_par, make_search, make_unc
 from llm_assist.planners.assist.llm_only import LLMOnlyPlanner
 from llm_assist.planners.assist.par import LLMAssistPAR
-from llm_assist.planners.assist.parsing import (
-    ParReply,
-    ParseError,
-    ParseLimits,
-    UncLimits,
-    UncReply,
-    parse_par_reply,
-    parse_unc_reply,
-)
 from llm_assist.planners.assist.reasoning_log import (
     reasoning_by_step,
     reasoning_panel,
     reasoning_text,
 )
+from llm_assist.planners.assist.reply_par import parse_par_reply
+from llm_assist.planners.assist.reply_types import (
+    ParReply,
+    ParseError,
+    ParseLimits,
+    UncLimits,
+    UncReply,
+)
+from llm_assist.planners.assist.reply_unc import parse_unc_reply
 from llm_assist.planners.assist.scene_text import SceneTextConfig, describe_scene, format_scene
 from llm_assist.planners.assist.search import SearchAssistPlanner
 from llm_assist.planners.assist.trigger import Trigger, TriggerConfig, TriggerDecision

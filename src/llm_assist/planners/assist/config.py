@@ -33,7 +33,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from llm_assist.planners.assist.compact import CompactConfig
-from llm_assist.planners.assist.parsing import ParseLimits, UncLimits
+from llm_assist.planners.assist.reply_types import ParseLimits, UncLimits
 from llm_assist.planners.assist.scene_text import SceneTextConfig
 from llm_assist.planners.assist.trigger import TriggerConfig
 from llm_assist.planners.assist.waypoints import FitLimits

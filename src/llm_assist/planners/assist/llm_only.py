@@ -17,9 +17,9 @@ from llm_assist.llm.types import ChatMessage, OutputConstraint
 from llm_assist.planners.assist.base import AssistPlannerBase, Candidate, QueryOutcome
 from llm_assist.planners.assist.clients import ClientPool
 from llm_assist.planners.assist.config import AssistConfig
-from llm_assist.planners.assist.parsing import parse_unc_reply
 from llm_assist.planners.assist.prompts import SystemPrompt, unc_system_prompt
 from llm_assist.planners.assist.reply_grammars import unc_paper_grammar
+from llm_assist.planners.assist.reply_unc import parse_unc_reply
 from llm_assist.planners.assist.scene_text import describe_scene, format_scene
 from llm_assist.planners.assist.trigger import Trigger, TriggerConfig
 from llm_assist.planners.assist.unc import fit_reply

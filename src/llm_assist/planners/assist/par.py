@@ -34,10 +34,10 @@ from llm_assist.planners.assist.param_search import (
     canonical_args,
     default_pdm_backend,
 )
-from llm_assist.planners.assist.parsing import parse_par_reply
 from llm_assist.planners.assist.pdm_view import PDMBackend, PDMOutcome
 from llm_assist.planners.assist.prompts import SystemPrompt, par_feedback, par_system_prompt
 from llm_assist.planners.assist.reply_grammars import par_paper_grammar
+from llm_assist.planners.assist.reply_par import parse_par_reply
 from llm_assist.planners.assist.scene_text import describe_scene, format_scene, format_score_table
 from llm_assist.sim.planner import PlannerInitialization, PlannerInput, Trajectory
 from llm_assist.world.scenario import Scenario

@@ -10,7 +10,8 @@ and the constraint never disagree:
 
 Numbers have bounded digits and the rationale ends at its first period, so even a 135M model
 cannot ramble; values are still validated by
-:mod:`llm_assist.planners.assist.parsing` after decoding.
+:mod:`~llm_assist.planners.assist.reply_par` / :mod:`~llm_assist.planners.assist.reply_unc`
+after decoding.
 """
 
 from __future__ import annotations

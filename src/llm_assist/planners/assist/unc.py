@@ -22,10 +22,11 @@ from llm_assist.planners.assist.base import AssistPlannerBase, Candidate, QueryO
 from llm_assist.planners.assist.clients import ClientPool
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.param_search import default_pdm_backend, outcome_candidate
-from llm_assist.planners.assist.parsing import UncReply, parse_unc_reply
 from llm_assist.planners.assist.pdm_view import PDMBackend, PDMOutcome, ProposalScores
 from llm_assist.planners.assist.prompts import SystemPrompt, unc_feedback, unc_system_prompt
 from llm_assist.planners.assist.reply_grammars import unc_paper_grammar
+from llm_assist.planners.assist.reply_types import UncReply
+from llm_assist.planners.assist.reply_unc import parse_unc_reply
 from llm_assist.planners.assist.scene_text import SceneFrame, describe_scene, format_scene
 from llm_assist.planners.assist.trigger import TriggerDecision
 from llm_assist.planners.assist.waypoints import waypoints_to_trajectory
