@@ -12,7 +12,6 @@ LIMIT = 600
 
 OVERSIZE: dict[str, int] = {
     "llm_assist.llm.llamacpp_client": 700,  # 635 now; the lead's, in flux (issue 16)
-    "llm_assist.planners.pdm.proposals": 650,
     "llm_assist.scenarios.builtin.maps": 722,
     "llm_assist.scenarios.importers.lanegraph": 811,
     "llm_assist.scenarios.builtin.traffic": 981,

@@ -7,7 +7,7 @@ The rollout integrates the IDM progress along the path and maps it to poses; it 
 over all proposals, with one Python iteration per time step.
 
 Leading agents (reference ``proposal/pdm_generator.py``, leading-agent search) are searched every ``leading_agent_update_rate`` steps inside a
-corridor per path: the path ahead of the ego for 8 s at the highest target speed, buffered by half
+corridor per path (:mod:`~llm_assist.planners.pdm.corridor_leads`): the path ahead of the ego for 8 s at the highest target speed, buffered by half
 the ego width with square caps. For each proposal the nearest object (box distance from the ego
 footprint at ``t - 1``) whose projection lies ahead is the lead. The reference's shared lead
 buffer (quirks 1-3) is reproduced behind :class:`~llm_assist.planners.pdm.config.PDMQuirks` flags.
@@ -34,6 +34,7 @@ from llm_assist.planners.pdm.boxes import (
     box_distance_scalar,
 )
 from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
+from llm_assist.planners.pdm.corridor_leads import CorridorLeads
 from llm_assist.planners.pdm.idm import IDMPolicySet, idm_step, idm_step_scalar
 from llm_assist.planners.pdm.kernels.rollout import extend_compiled, rollout_compiled
 from llm_assist.planners.pdm.observation import Forecast
@@ -128,31 +129,6 @@ break-even: plain floats cost ~50 us per proposal, numpy ~0.4 ms per step)."""
 _FREE, _BOX, _RED = 0, 1, 2  # lead kinds of the scalar search
 
 
-@dataclass(eq=False)
-class _PathLeads:
-    """Lead candidates of one path at one step (boxes first, then red lights)."""
-
-    box_idx: IntArray  # (C,) index into the forecast boxes, -1 for red lights
-    red_idx: IntArray  # (C,) index into the red lights, -1 for boxes (may be empty: no lights)
-    progress: FloatArray  # (C,) projection of the candidate's centroid on the path
-    _lists: tuple[list[float], list[int]] | None = None
-
-    def lists(self) -> tuple[list[float], list[int]]:
-        """``(progress, box_idx)`` as Python lists (cached)."""
-        if self._lists is None:
-            self._lists = (self.progress.tolist(), self.box_idx.tolist())
-        return self._lists
-
-
-@dataclass(eq=False)
-class _StepLeads:
-    """Candidates of several paths at one step, padded to a common width ``C``."""
-
-    box_idx: IntArray  # (P, C), -1 for red lights and padding
-    red_idx: IntArray  # (P, C), -1 for boxes and padding
-    progress: FloatArray  # (P, C), -inf for padding (never ahead)
-
-
 class ProposalGenerator:
     """Rolls out a proposal set for one planning step (reference ``proposal/pdm_generator.py``, ``proposal/pdm_generator.py``, leading-agent search, ``proposal/pdm_generator.py: generate_trajectory``).
 
@@ -204,15 +180,8 @@ class ProposalGenerator:
         self._headway = pol.headway_time[li]
         self._accel = pol.accel_max[li]
         self._decel = pol.decel_max[li]
-        self._max_target = float(np.max(np.abs(self.target_velocities)))
         self._lat = proposals.lateral_idx
         self._num_policies = len(pol)
-        self._box_ok = np.fromiter((t not in ignored for t in forecast.tokens), bool,
-                                   forecast.num_boxes)
-        self._red_ok = np.fromiter((t not in ignored for t in forecast.red_light_tokens), bool,
-                                   len(forecast.red_light_tokens))
-        self._corridors: dict[int, tuple[shapely.Polygon, float, float]] = {}
-        self._candidates: dict[tuple[int, int], _PathLeads] = {}
         self._path_len = np.array([p.length for p in proposals.paths])
         self._ego_radius = float(np.hypot(vehicle.half_length_m, vehicle.half_width_m))
         # t = 0: the ego projected onto each path.
@@ -223,7 +192,9 @@ class ProposalGenerator:
         self._pose[0] = np.stack([p.interpolate(x) for p, x in
                                   zip(proposals.paths, self._x0, strict=True)])[self._lat]
         self._starts_cache: dict[int, IntArray] = {}
-        self._step_cache: dict[tuple[int, tuple[int, ...]], _StepLeads] = {}
+        max_target = float(np.max(np.abs(self.target_velocities)))
+        self._leads = CorridorLeads(proposals.paths, self._x0, forecast, ignored, max_target,
+                                    vehicle.half_width_m, sampling, idm_cfg, quirks)
 
     # --------------------------------------------------------------------------- public
     def rollout(self) -> Rollout:
@@ -302,7 +273,7 @@ class ProposalGenerator:
         which writes no speed). Follows :meth:`_update_leads` exactly.
         """
         veh = self.vehicle
-        cand = self._lead_candidates(p, t)
+        cand = self._leads.candidates(p, t)
         prog, boxes = cand.lists()
         ahead = [i for i, s in enumerate(prog) if s > x_e]
         if not ahead:
@@ -423,122 +394,6 @@ class ProposalGenerator:
             self._pose[: t_end + 1, sl] = self.proposals.paths[p].interpolate(
                 self._x[: t_end + 1, sl])
 
-    # --------------------------------------------------------------------------- leads
-    def _corridor(self, p: int) -> tuple[shapely.Polygon, float, float]:
-        """Path ``p``'s driving corridor and the progress range of its line's vertices."""
-        if p not in self._corridors:
-            path = self.proposals.paths[p]
-            x0 = float(self._x0[p])
-            reach = self._max_target * self.sampling.trajectory_num_poses * self.sampling.dt_s
-            line = path.substring(x0, x0 + reach)
-            corridor = line.buffer(self.vehicle.half_width_m, cap_style="square")
-            shapely.prepare(corridor)
-            a, b = np.clip([x0, x0 + reach], 0.0, path.length)
-            inside = path.progress[(path.progress >= a) & (path.progress <= b)]
-            s_lo, s_hi = (float(inside[0]), float(inside[-1])) if len(inside) > 1 else (0.0, -1.0)
-            self._corridors[p] = (corridor, s_lo, s_hi)
-        return self._corridors[p]
-
-    def _lead_candidates(self, p: int, t: int) -> _PathLeads:
-        """Objects in path ``p``'s corridor at step ``t``, with their projected progress.
-
-        Candidates of all lead-search steps of a horizon are computed in one batch.
-        """
-        key = (p, t)
-        if key not in self._candidates:
-            props = self.sampling.proposal_num_poses
-            rate = self.idm_cfg.leading_agent_update_rate
-            first = not self.quirks.first_step_lead_zero
-            if t <= props:
-                times = [s for s in range(1, props + 1) if s % rate == 0 or (s == 1 and first)]
-            else:
-                times = [s for s in range(props + 1, self.sampling.trajectory_num_poses + 1)
-                         if s % rate == 0]
-            self._compute_candidates(p, [s for s in times if (p, s) not in self._candidates])
-        return self._candidates[key]
-
-    def _step_leads(self, t: int, paths: tuple[int, ...]) -> _StepLeads:
-        key = (t, paths)
-        if key in self._step_cache:
-            return self._step_cache[key]
-        per = [self._lead_candidates(p, t) for p in paths]
-        width = max((len(c.progress) for c in per), default=0)
-        box = np.full((len(per), width), -1, np.intp)
-        red = np.full((len(per), width), -1, np.intp)
-        prog = np.full((len(per), width), -np.inf)
-        for i, c in enumerate(per):
-            k = len(c.progress)
-            box[i, :k], prog[i, :k] = c.box_idx, c.progress
-            if len(c.red_idx):
-                red[i, :k] = c.red_idx
-        out = _StepLeads(box, red, prog)
-        self._step_cache[key] = out
-        return out
-    def _compute_candidates(self, p: int, times: Sequence[int]) -> None:
-        """Corridor hits of path ``p`` at the given steps.
-
-        A box certainly intersects the corridor when its centre lies well inside it and
-        certainly misses it when its bounding circle is farther than the corridor's reach; only
-        the boxes in between are tested with shapely against the corridor polygon.
-        """
-        fc = self.forecast
-        path = self.proposals.paths[p]
-        corridor, s_lo, s_hi = self._corridor(p)
-        cminx, cminy, cmaxx, cmaxy = corridor.bounds
-        half_w = self.vehicle.half_width_m
-        # Red lights are static: one test for all steps.
-        red = np.flatnonzero(self._red_ok)
-        if len(red):
-            red = red[shapely.intersects(corridor, fc.red_light_polygons[red])]
-        red_prog = (path.project(shapely.get_coordinates(
-            shapely.centroid(fc.red_light_polygons[red]))) if len(red) else np.zeros(0))
-        boxes = np.flatnonzero(self._box_ok)
-        tt = np.asarray(times, np.intp)
-        t_s = fc.sample_time_s(tt)
-        if len(boxes) and len(tt):
-            # Prefilter by the bounding box swept over the horizon.
-            lo = fc.corners[boxes].min(1)
-            hi = fc.corners[boxes].max(1)
-            sweep = fc.dxy[boxes] * t_s.max()
-            lo += np.minimum(sweep, 0.0)
-            hi += np.maximum(sweep, 0.0)
-            swept = ((lo[:, 0] <= cmaxx) & (hi[:, 0] >= cminx)
-                     & (lo[:, 1] <= cmaxy) & (hi[:, 1] >= cminy))
-            boxes = boxes[swept]
-        hits = np.zeros((len(tt), len(boxes)), bool)
-        prog = np.zeros((len(tt), len(boxes)))
-        if len(boxes) and len(tt):
-            centers = fc.centers[boxes][None] + t_s[:, None, None] * fc.dxy[boxes][None]
-            prog, dist = path.project_with_distance(centers)
-            radius = fc.radii[boxes][None, :]
-            # The corridor polygon contains every point within cos(pi/64) * half width of its
-            # line (GEOS approximates round joins by 16 chords a quadrant) and lies within
-            # sqrt(2) * half width of it (square caps).
-            sure_in = (dist < 0.998 * half_w) & (prog > s_lo) & (prog < s_hi)
-            sure_out = dist > np.sqrt(2.0) * half_w + radius + 1e-6
-            hits = sure_in
-            unsure = np.nonzero(~sure_in & ~sure_out)
-            if len(unsure[0]):
-                ti, bi = unsure
-                corners = fc.corners[boxes[bi]] + t_s[ti][:, None, None] * fc.dxy[boxes[bi]][
-                    :, None, :]
-                hits = hits.copy()
-                hits[ti, bi] = shapely.intersects(corridor, shapely.polygons(corners))
-        tt_hit, bb_hit = np.nonzero(hits)
-        bounds = np.searchsorted(tt_hit, np.arange(len(tt) + 1))
-        box_ids, box_prog = boxes[bb_hit], prog[tt_hit, bb_hit]
-        red_box = np.full(len(red), -1, np.intp)
-        no_box = np.zeros(0, np.intp)
-        for row, step in enumerate(tt.tolist()):
-            lo, hi = bounds[row], bounds[row + 1]
-            if len(red):
-                leads = _PathLeads(np.concatenate([box_ids[lo:hi], red_box]),
-                                   np.concatenate([np.full(hi - lo, -1, np.intp), red]),
-                                   np.concatenate([box_prog[lo:hi], red_prog]))
-            else:
-                leads = _PathLeads(box_ids[lo:hi], no_box, box_prog[lo:hi])
-            self._candidates[(p, step)] = leads
-
     def _update_leads(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray
                       ) -> None:
         """Lead states at step ``t`` for ``rows`` (reference ``proposal/pdm_generator.py``, leading-agent search)."""
@@ -549,7 +404,7 @@ class ProposalGenerator:
         veh = self.vehicle
         x_e = self._x[t - 1, rows]
         n = len(x_e)
-        cand = self._step_leads(t, paths)
+        cand = self._leads.step_candidates(t, paths)
         lead_x = self._path_len[self._lat[rows]]
         lead_v = np.zeros(n)
         write_v = np.zeros(n, bool)

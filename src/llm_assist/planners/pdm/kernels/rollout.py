@@ -95,7 +95,7 @@ def rollout_compiled(gen: ProposalGenerator) -> bool:
         if t % rate == 0 or (t == 1 and first):
             slot[t] = len(per_step)
             per_step.append([(c.box_idx, c.red_idx, c.progress) for c in
-                             (gen._lead_candidates(p, t) for p in range(len(paths)))])
+                             (gen._leads.candidates(p, t) for p in range(len(paths)))])
     box, red, prog = _pack(per_step)
     b_prog, b_x, b_y, b_h, lo, hi, off = gen._bundle
     idm_c, geom = _consts(gen, 0.0)  # numpy's vector step squares by a product
@@ -127,7 +127,7 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     for t in range(t0 + 1, t_end + 1):
         if t % rate == 0:
             slot[t] = len(per_step)
-            c = gen._lead_candidates(p, t)
+            c = gen._leads.candidates(p, t)
             per_step.append([(c.box_idx, c.red_idx, c.progress)])
     box, red, prog = _pack(per_step)
     x, v, lx, lv, lr = (np.ascontiguousarray(a[: t_end + 1, index: index + 1])
