@@ -12,7 +12,7 @@ pytestmark = [needs_llama]
 
 
 def test_manifest_matches_the_shipped_files() -> None:
-    from llm_assist.llm.llamacpp_client import embedded_model_path
+    from llm_assist.llm.llamacpp_models import embedded_model_path
 
     man = taught_manifest()
     path = resolve_adapter(TAUGHT)

@@ -22,7 +22,7 @@ pytestmark = [needs_llama, pytest.mark.skipif(
 @pytest.fixture(scope="module")
 def weights():  # type: ignore[no-untyped-def]
     from llm_assist.distill.weights import load_gguf_weights
-    from llm_assist.llm.llamacpp_client import embedded_model_path
+    from llm_assist.llm.llamacpp_models import embedded_model_path
 
     return load_gguf_weights(embedded_model_path())
 
@@ -50,7 +50,7 @@ def test_jax_model_predicts_what_llama_cpp_predicts(weights, client) -> None:  #
                           block_params(weights, 0, spec.n_layers), None, spec, cos, sin)
     ours = np.asarray(logits_at(h, jnp.asarray(weights.embed), jnp.asarray(weights.output_norm),
                                 spec))
-    from llm_assist.llm.llamacpp_client import embedded_model_path
+    from llm_assist.llm.llamacpp_models import embedded_model_path
 
     ref_model = llama_cpp.Llama(model_path=str(embedded_model_path()), n_ctx=256,
                                 logits_all=True, n_threads=TEST_THREADS, verbose=False)

@@ -102,7 +102,8 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
         DatasetError: The dataset is missing, malformed, empty or holds evaluation seeds.
     """
     from llm_assist.distill.weights import load_gguf_weights
-    from llm_assist.llm.llamacpp_client import LlamaCppClient, embedded_model_path
+    from llm_assist.llm.llamacpp_client import LlamaCppClient
+    from llm_assist.llm.llamacpp_models import embedded_model_path
 
     data, out = Path(data), Path(out)
     rows = load_rows(data)

@@ -39,9 +39,9 @@ from llm_assist.llm.grammars import (
     unc_waypoints_grammar,
     unc_waypoints_json_schema,
 )
-from llm_assist.llm.llamacpp_client import (
+from llm_assist.llm.llamacpp_client import LlamaCppClient
+from llm_assist.llm.llamacpp_models import (
     QUANT_TYPES,
-    LlamaCppClient,
     QuantType,
     embedded_model_path,
     quantized_copy,

@@ -19,7 +19,7 @@ from llm_assist.llm.adapters import TAUGHT, resolve_adapter
 from llm_assist.llm.cache import CACHE_MODES, CacheMode, CachingClient
 from llm_assist.llm.client import LLMClient, TruncationPolicy
 from llm_assist.llm.errors import LLMConfigError
-from llm_assist.llm.llamacpp_client import QUANT_TYPES, QuantType
+from llm_assist.llm.llamacpp_models import QUANT_TYPES, QuantType
 from llm_assist.llm.openai_client import SERVER_KINDS, NMode, ServerKind
 from llm_assist.llm.types import LLMRequest
 

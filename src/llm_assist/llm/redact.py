@@ -27,7 +27,7 @@ _KEY_PATTERNS = (
 # ship as httpx2/httpcore2).
 DEFAULT_LOGGERS = (
     "llm_assist", "llm_assist.llm", "llm_assist.llm.client", "llm_assist.llm.openai_client",
-    "llm_assist.llm.cache", "llm_assist.llm.llamacpp_client", "openai", "openai._base_client",
+    "llm_assist.llm.cache", "llm_assist.llm.llamacpp_models", "openai", "openai._base_client",
     "httpx", "httpx2", "httpcore", "httpcore.http11", "httpcore.connection", "httpcore2",
     "httpcore2.http11", "httpcore2.connection",
 )
