@@ -26,10 +26,12 @@ where it should not call the LLM much; one scenario each by default."""
 
 
 def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # type: ignore[no-untyped-def]
-                threads: int | None = None, timeout_s: float = 30.0):
+                threads: int | None = None, timeout_s: float = 30.0, seed: int = 0):
     """The demo experiment: non-reactive PDM-Closed, PAR and the search-assist control.
 
-    ``llm="solver"`` uses the scripted solver (:mod:`llm_assist.planners.assist.solver`).
+    ``llm="solver"`` uses the scripted solver (:mod:`llm_assist.planners.assist.solver`);
+    ``seed`` is the built-in generator's (the taught adapter saw seeds < 100 only, so
+    ``llm="embedded-taught", seed=100`` shows it on scenarios it never saw).
     """
     from llm_assist.experiments.config import (
         ExperimentConfig,
@@ -42,7 +44,8 @@ def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # t
     par_params: dict[str, object] = {"config": {"max_queries": queries, "timeout_s": timeout_s}}
     if llm == "solver":
         par_params["llm"] = "solver"
-    overrides = {"n_threads": threads} if threads is not None and llm == "embedded" else {}
+    local = llm.startswith("embedded")  # the in-process llama.cpp presets
+    overrides = {"n_threads": threads} if threads is not None and local else {}
     return ExperimentConfig(
         name="demo",
         description="PDM-Closed vs LLM-Assist (PAR) and the search-assist control on built-in "
@@ -55,7 +58,7 @@ def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # t
         ),
         modes=("nonreactive",),
         scenarios=(ScenarioSetSpec(kind="builtin", subset="all", per_type=per_type,
-                                   types=DEMO_TYPES),),
+                                   types=DEMO_TYPES, seed=seed),),
         llm=LLMSpec(preset="scripted" if llm == "solver" else llm, overrides=overrides),
         table=TableSpec("PDM-Closed vs LLM-Assist (PAR) and search-assist, built-in subset, "
                         "non-reactive", "Method", baseline="PDM-Closed"),
@@ -66,8 +69,10 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Results folder (re-run to resume).")
                    ] = Path("runs/demo"),
     per_type: Annotated[int, typer.Option("--per-type", min=1, help="Scenarios per type.")] = 1,
-    llm: Annotated[str, typer.Option(help="LLM preset (embedded, scripted, solver, openai, "
-                                          "...).")] = "embedded",
+    llm: Annotated[str, typer.Option(help="LLM preset (embedded, embedded-taught, scripted, "
+                                          "solver, openai, ...).")] = "embedded",
+    seed: Annotated[int, typer.Option(min=0, help="Built-in generator seed (the taught "
+                                                  "adapter was trained on seeds < 100).")] = 0,
     queries: Annotated[int, typer.Option(min=1, max=8, help="LLM queries per triggered step.")
                        ] = 1,
     threads: Annotated[int | None, typer.Option(min=1, help="llama.cpp threads (embedded).")
@@ -95,7 +100,7 @@ def demo(
                       f" {score:>5} ({row.wall_time_s:.0f} s{calls})", highlight=False,
                       soft_wrap=True)
 
-    summary = run_experiment(demo_config(per_type, llm, queries, threads, timeout), out,
+    summary = run_experiment(demo_config(per_type, llm, queries, threads, timeout, seed), out,
                              workers=workers, progress=False, on_row=line)
     print_results(out, console=console)
     console.print(f"{summary.ran} run, {summary.skipped} already done, "

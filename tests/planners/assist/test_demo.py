@@ -28,3 +28,13 @@ def test_demo_prints_a_line_per_run_and_the_table(tmp_path: Path,
     score = lambda ln: float(ln.split("|")[3].split()[0].strip("*"))  # noqa: E731
     assert score(par) > score(pdm)
     assert "3 run, 0 already done, 0 failed" in res.output
+
+
+def test_demo_seed_and_threads_reach_the_experiment() -> None:
+    """``--seed`` picks unseen scenarios for the taught model; ``--threads`` reaches it too."""
+    cfg = demo_cli.demo_config(llm="embedded-taught", threads=1, seed=100)
+    (scenarios,) = cfg.scenarios
+    assert scenarios.seed == 100 and scenarios.types == demo_cli.DEMO_TYPES
+    assert cfg.llm.preset == "embedded-taught" and dict(cfg.llm.overrides) == {"n_threads": 1}
+    assert demo_cli.demo_config().scenarios[0].seed == 0  # the default run is unchanged
+    assert not dict(demo_cli.demo_config(llm="openai", threads=2).llm.overrides)
