@@ -11,7 +11,6 @@ from tests.architecture.graph import modules
 LIMIT = 600
 
 OVERSIZE: dict[str, int] = {
-    "llm_assist.scenarios.builtin.maps": 722,
     "llm_assist.scenarios.importers.lanegraph": 811,
     "llm_assist.scenarios.builtin.traffic": 981,
 }

@@ -131,8 +131,9 @@ def test_cut_in_ends_in_front_of_the_expert() -> None:
 
 def test_parallel_lanes_needs_a_neighbour() -> None:
     from llm_assist.scenarios.builtin import maps
+    from llm_assist.scenarios.builtin.map_builder import MapBuilder
 
-    b = maps.MapBuilder("t")
+    b = MapBuilder("t")
     road = maps.add_road(b, "r", maps.straight_ref(200.0), fwd_lanes=[2], bwd_lanes=1,
                          lane_width_m=3.5, speed_limit_mps=13.0)
     m = b.build()

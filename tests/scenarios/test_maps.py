@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import shapely
 
-from llm_assist.scenarios.builtin import maps, shapes
+from llm_assist.scenarios.builtin import map_builder, maps, shapes
 from llm_assist.world.map import Layer, Map
 from llm_assist.world.serialize import map_from_dict, map_to_dict
 
 
 def _road_map() -> tuple[Map, maps.RoadInfo]:
-    b = maps.MapBuilder("t-road")
+    b = map_builder.MapBuilder("t-road")
     road = maps.add_road(b, "r", maps.straight_ref(300.0), fwd_lanes=[2, 2, 1], bwd_lanes=1,
                          lane_width_m=3.5, speed_limit_mps=13.4, cuts_m=[100.0, 200.0],
                          drop_shoulder_m=0.0)
@@ -21,7 +21,7 @@ def _road_map() -> tuple[Map, maps.RoadInfo]:
 
 
 def _ix_map(lanes: int = 2, signalised: bool = True) -> tuple[Map, maps.IntersectionInfo]:
-    b = maps.MapBuilder("t-ix")
+    b = map_builder.MapBuilder("t-ix")
     ix = maps.add_intersection(b, "x", lanes_in=lanes, lanes_out=lanes, lane_width_m=3.5,
                                arm_length_m={a: 80.0 for a in maps.ARMS}, speed_limit_mps=11.0,
                                signalised=signalised)
@@ -40,7 +40,7 @@ def _check_graph(m: Map) -> None:
             assert m.roadblocks[lane.roadblock_id].is_connector
             # Its polygon is the baseline widened by +-1.75 m.
             width = lane.polygon.area / lane.baseline.length
-            assert width == pytest.approx(2 * maps.CONNECTOR_HALF_WIDTH_M, rel=0.08)
+            assert width == pytest.approx(2 * map_builder.CONNECTOR_HALF_WIDTH_M, rel=0.08)
         else:
             # Lanes meet other lanes only through connectors.
             assert all(m.lanes[o].is_connector for o in (*lane.incoming, *lane.outgoing))
@@ -138,7 +138,7 @@ def test_curve_helpers() -> None:
 
 
 def test_builder_rejects_duplicates() -> None:
-    b = maps.MapBuilder("dup")
+    b = map_builder.MapBuilder("dup")
     base = shapes.line((0, 0), (10, 0))
     b.add_roadblock("rb", [base], [(1.75, 1.75)], 10.0)
     with pytest.raises(ValueError, match="duplicate roadblock"):

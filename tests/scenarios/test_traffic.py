@@ -11,6 +11,7 @@ from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.scenarios.builtin import maps, shapes, traffic
 from llm_assist.scenarios.builtin.compose import Ctx
+from llm_assist.scenarios.builtin.map_builder import MapBuilder
 from llm_assist.scenarios.builtin.traffic import Driver, Hold, Vehicle, Walk
 
 T = 170
@@ -78,7 +79,7 @@ def test_curve_speed_cap() -> None:
 
 
 def _light_setup(status_code: int):
-    b = maps.MapBuilder("lights")
+    b = MapBuilder("lights")
     ix = maps.add_intersection(b, "x", lanes_in=1, lanes_out=1, lane_width_m=3.5,
                                arm_length_m={a: 120.0 for a in maps.ARMS}, speed_limit_mps=12.0,
                                signalised=True)
@@ -133,7 +134,7 @@ def test_yields_to_a_pedestrian_on_its_path() -> None:
 
 
 def test_crossing_vehicles_take_turns() -> None:
-    b = maps.MapBuilder("cross")
+    b = MapBuilder("cross")
     ix = maps.add_intersection(b, "x", lanes_in=1, lanes_out=1, lane_width_m=3.5,
                                arm_length_m={a: 100.0 for a in maps.ARMS}, speed_limit_mps=10.0,
                                signalised=False)

@@ -26,12 +26,8 @@ from llm_assist.core.units import DT_S, NUM_HISTORY_SAMPLES, NUM_ITERATIONS
 from llm_assist.core.vehicle import PACIFICA
 from llm_assist.scenarios.builtin import situations, traffic
 from llm_assist.scenarios.builtin.expert import EgoPath, ego_states, route_roadblocks
-from llm_assist.scenarios.builtin.maps import (
-    ARMS,
-    IntersectionInfo,
-    blend_paths,
-    lane_sequence_path,
-)
+from llm_assist.scenarios.builtin.lane_paths import blend_paths, lane_sequence_path
+from llm_assist.scenarios.builtin.maps import ARMS, IntersectionInfo
 from llm_assist.scenarios.builtin.traffic import CAREFUL, Driver, FixedObject, Hold, Vehicle
 from llm_assist.world.map import Layer, Map
 from llm_assist.world.scenario import Scenario, Tracks, TrafficLights, uniform_time_axis

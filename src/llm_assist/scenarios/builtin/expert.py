@@ -24,7 +24,7 @@ from llm_assist.core.path import Path
 from llm_assist.core.units import DT_S
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters
 from llm_assist.scenarios.builtin import shapes
-from llm_assist.scenarios.builtin.maps import blend_paths, lane_sequence_path
+from llm_assist.scenarios.builtin.lane_paths import blend_paths, lane_sequence_path
 from llm_assist.world.map import Map
 
 FloatArray = npt.NDArray[np.float64]

@@ -19,7 +19,8 @@ from llm_assist.scenarios.builtin.compose import (
     Ctx,
     Spec,
 )
-from llm_assist.scenarios.builtin.maps import ARMS, MPH, IntersectionInfo, MapBuilder, RoadInfo
+from llm_assist.scenarios.builtin.map_builder import MapBuilder
+from llm_assist.scenarios.builtin.maps import ARMS, MPH, IntersectionInfo, RoadInfo
 from llm_assist.scenarios.builtin.traffic import Vehicle, Walk
 
 Generator = Callable[[np.random.Generator], Spec]

@@ -9,7 +9,7 @@ import shapely
 
 from llm_assist.core.path import Path
 from llm_assist.core.vehicle import PACIFICA
-from llm_assist.scenarios.builtin import maps, shapes, traffic
+from llm_assist.scenarios.builtin import lane_paths, maps, shapes, traffic
 from llm_assist.scenarios.builtin.compose import (
     NUM_SAMPLES,
     T0_S,
@@ -33,7 +33,7 @@ from llm_assist.scenarios.builtin.gen_kit import (
     _seq_len,
     _with_connectors,
 )
-from llm_assist.scenarios.builtin.maps import MapBuilder
+from llm_assist.scenarios.builtin.map_builder import MapBuilder
 from llm_assist.scenarios.builtin.traffic import CAREFUL, Hold, Vehicle, Walk
 from llm_assist.world.map import Layer
 
@@ -319,9 +319,9 @@ def traversing_pickup_dropoff(rng: np.random.Generator) -> Spec:
     # A car pulls out of the bay ahead of the ego.
     if rng.uniform() < 0.7 and (~taken).any():
         s_p = float(bay_s0 + bay_len * float(rng.uniform(0.3, 0.7)))
-        lane_path = maps.lane_sequence_path(ctx.m, lanes)
+        lane_path = lane_paths.lane_sequence_path(ctx.m, lanes)
         bay_line = lane_path.offset(lat_bay - (-(lane_idx + 0.5) * w))
-        pull_path = maps.blend_paths(bay_line, lane_path, s_p + 2.0, s_p + 18.0)
+        pull_path = lane_paths.blend_paths(bay_line, lane_path, s_p + 2.0, s_p + 18.0)
         v_ego_est = v0
         t_go = max((s_p - 45.0 - s0) / max(v_ego_est, 1.0), 0.5)
         size = ctx.car_size()
