@@ -11,7 +11,6 @@ from tests.architecture.graph import modules
 LIMIT = 600
 
 OVERSIZE: dict[str, int] = {
-    "llm_assist.scenarios.importers.lanegraph": 811,
     "llm_assist.scenarios.builtin.traffic": 981,
 }
 """Modules still to split, with their line count when listed (a ceiling)."""

@@ -11,12 +11,8 @@ import shapely
 from llm_assist.core.indices import EgoIndex
 from llm_assist.core.vehicle import PACIFICA
 from llm_assist.scenarios.importers.kinematics import ego_states_from_poses
-from llm_assist.scenarios.importers.lanegraph import (
-    LaneGraphConfig,
-    SourceLane,
-    build_lane_graph,
-    infer_connectivity,
-)
+from llm_assist.scenarios.importers.lanegraph import build_lane_graph, infer_connectivity
+from llm_assist.scenarios.importers.lanesource import LaneGraphConfig, SourceLane
 from llm_assist.scenarios.importers.route import route_from_trajectory
 from llm_assist.scenarios.importers.windows import WindowConfig, plan_windows
 from llm_assist.world.map import Layer

@@ -42,12 +42,11 @@ from llm_assist.core.units import DT_S, KMH_TO_MPS, NUM_HISTORY_SAMPLES, US_PER_
 from llm_assist.core.vehicle import PACIFICA, VehicleParameters
 from llm_assist.scenarios.importers.commonroad_expert import _expert, _position, _problems, _value
 from llm_assist.scenarios.importers.errors import ScenarioImportError
-from llm_assist.scenarios.importers.lanegraph import (
+from llm_assist.scenarios.importers.lanegraph import LaneGraph, build_lane_graph
+from llm_assist.scenarios.importers.lanesource import (
     DEFAULT_LANE_GRAPH,
-    LaneGraph,
     LaneGraphConfig,
     SourceLane,
-    build_lane_graph,
 )
 from llm_assist.scenarios.importers.route import route_or_nearest
 from llm_assist.world.map import Area, Layer

@@ -23,7 +23,7 @@ from llm_assist.core.path import Path
 from llm_assist.core.units import DT_S
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.scenarios.importers.kinematics import ego_states_from_poses
-from llm_assist.scenarios.importers.lanegraph import SourceLane
+from llm_assist.scenarios.importers.lanesource import SourceLane
 from llm_assist.world.scenario import Tracks
 
 FloatArray = npt.NDArray[np.float64]

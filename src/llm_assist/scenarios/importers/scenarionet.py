@@ -54,12 +54,11 @@ from llm_assist.scenarios.importers.kinematics import (
     ego_states_from_poses,
     vehicle_from_logged_box,
 )
-from llm_assist.scenarios.importers.lanegraph import (
+from llm_assist.scenarios.importers.lanegraph import build_lane_graph, infer_connectivity
+from llm_assist.scenarios.importers.lanesource import (
     DEFAULT_LANE_GRAPH,
     LaneGraphConfig,
     SourceLane,
-    build_lane_graph,
-    infer_connectivity,
 )
 from llm_assist.scenarios.importers.pickle_safe import (
     PickleSizeError,
