@@ -10,9 +10,7 @@ from tests.architecture.graph import modules
 
 LIMIT = 600
 
-OVERSIZE: dict[str, int] = {
-    "llm_assist.scenarios.builtin.traffic": 981,
-}
+OVERSIZE: dict[str, int] = {}
 """Modules still to split, with their line count when listed (a ceiling)."""
 
 

@@ -9,7 +9,7 @@ import shapely
 from llm_assist.core.geometry import box_polygons
 from llm_assist.core.indices import AgentIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
-from llm_assist.scenarios.builtin import maps, shapes, traffic
+from llm_assist.scenarios.builtin import collisions, maps, shapes, traffic, traffic_sim
 from llm_assist.scenarios.builtin.compose import Ctx
 from llm_assist.scenarios.builtin.map_builder import MapBuilder
 from llm_assist.scenarios.builtin.traffic import Driver, Hold, Vehicle, Walk
@@ -30,7 +30,7 @@ def _veh(token: str, path: Path, s: float, v: float, limit: float = 12.0, **kw: 
 
 def _run(vehicles, fixed=(), ids=(), status=None, lane_map=None):
     st = status if status is not None else np.zeros((T, 0), np.int8)
-    return traffic.simulate(vehicles, list(fixed), ids, st, T, lane_map=lane_map)
+    return traffic_sim.simulate(vehicles, list(fixed), ids, st, T, lane_map=lane_map)
 
 
 def _front_gap(res, i: int, j: int) -> np.ndarray:
@@ -146,7 +146,7 @@ def test_crossing_vehicles_take_turns() -> None:
         lanes = [m.lanes[conn].incoming[0], conn, m.lanes[conn].outgoing[0]]
         vs.append(ctx.vehicle(lanes, 70.0, 9.0, driver=DRV))
     res = _run(vs, lane_map=m)
-    assert not traffic.colliding_pairs(res.states, res.alive, 0.2)
+    assert not collisions.colliding_pairs(res.states, res.alive, 0.2)
     assert res.s[-1, 0] > 140.0 and res.s[-1, 1] > 140.0
     # Exactly one of them had to slow down markedly.
     slowed = [res.v[:, k].min() < 6.0 for k in range(2)]
@@ -177,7 +177,7 @@ def test_box_overlaps_matches_shapely() -> None:
         arr[:, 2] = rng.uniform(-np.pi, np.pi, 400)
         arr[:, 3] = rng.uniform(0.5, 5, 400)
         arr[:, 4] = rng.uniform(0.5, 2.5, 400)
-    ours = traffic.box_overlaps(a, b)
+    ours = collisions.box_overlaps(a, b)
     pa = box_polygons(a[:, :3], a[:, AgentIndex.LENGTH], a[:, AgentIndex.WIDTH])
     pb = box_polygons(b[:, :3], b[:, AgentIndex.LENGTH], b[:, AgentIndex.WIDTH])
     theirs = shapely.intersects(pa, pb)

@@ -24,7 +24,7 @@ from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLig
 from llm_assist.core.path import Path
 from llm_assist.core.units import DT_S, NUM_HISTORY_SAMPLES, NUM_ITERATIONS
 from llm_assist.core.vehicle import PACIFICA
-from llm_assist.scenarios.builtin import situations, traffic
+from llm_assist.scenarios.builtin import collisions, situations, traffic, traffic_sim
 from llm_assist.scenarios.builtin.expert import EgoPath, ego_states, route_roadblocks
 from llm_assist.scenarios.builtin.lane_paths import blend_paths, lane_sequence_path
 from llm_assist.scenarios.builtin.maps import ARMS, IntersectionInfo
@@ -328,7 +328,7 @@ class Realised:
     """A built scenario and its simulation (for diagnostics)."""
 
     scenario: Scenario
-    result: traffic.SimResult
+    result: traffic_sim.SimResult
 
 
 def ego_vehicle(spec: Spec) -> Vehicle:
@@ -357,7 +357,7 @@ def realise(
     vehicles = [ego_vehicle(spec), *spec.vehicles]
     fixed = list(spec.fixed)
     for _ in range(max_rounds):
-        res = traffic.simulate(vehicles, fixed, ids, status, t_n, lane_map=m)
+        res = traffic_sim.simulate(vehicles, fixed, ids, status, t_n, lane_map=m)
         states, valid, essential = _all_objects(res, vehicles, fixed)
         drop = _collisions_to_drop(states, valid, essential)
         if not drop:
@@ -391,7 +391,7 @@ def realise(
 
 
 def _all_objects(
-    res: traffic.SimResult, vehicles: Sequence[Vehicle], fixed: Sequence[FixedObject]
+    res: traffic_sim.SimResult, vehicles: Sequence[Vehicle], fixed: Sequence[FixedObject]
 ) -> tuple[FloatArray, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
     states = np.concatenate(
         [res.states, np.stack([f.states for f in fixed], 1) if fixed
@@ -411,13 +411,13 @@ def _collisions_to_drop(
     # Ego (row 0) against everything, with margin.
     ego = states[:, :1]
     others = states[:, 1:]
-    hit = traffic.box_overlaps(ego, others, EGO_MARGIN_M / 2) & valid[:, 1:] & valid[:, :1]
+    hit = collisions.box_overlaps(ego, others, EGO_MARGIN_M / 2) & valid[:, 1:] & valid[:, :1]
     for j in (np.flatnonzero(hit.any(0)) + 1).tolist():
         if essential[j]:
             raise PlanRejected(f"the expert would hit essential object {j}")
         drop.add(j)
     # Static / pedestrian objects never move out of the way: background pairs.
-    for _, i0, j0 in traffic.colliding_pairs(states[:, 1:], valid[:, 1:], AGENT_MARGIN_M / 2):
+    for _, i0, j0 in collisions.colliding_pairs(states[:, 1:], valid[:, 1:], AGENT_MARGIN_M / 2):
         i, j = int(i0) + 1, int(j0) + 1
         if i in drop or j in drop:
             continue
@@ -465,7 +465,7 @@ def _drivable_union(m: Map) -> shapely.Geometry:
 _DRIVABLE: weakref.WeakKeyDictionary[Map, shapely.Geometry] = weakref.WeakKeyDictionary()
 
 
-def _tracks(res: traffic.SimResult, vehicles: Sequence[Vehicle],
+def _tracks(res: traffic_sim.SimResult, vehicles: Sequence[Vehicle],
             fixed: Sequence[FixedObject]) -> Tracks:
     tokens: list[str] = []
     types: list[int] = []

@@ -10,7 +10,7 @@ import shapely
 from llm_assist.core.indices import ObjectType
 from llm_assist.core.path import Path
 from llm_assist.core.vehicle import PACIFICA
-from llm_assist.scenarios.builtin import maps, shapes, traffic
+from llm_assist.scenarios.builtin import maps, shapes, traffic, traffic_sim
 from llm_assist.scenarios.builtin.compose import (
     NUM_SAMPLES,
     T0_S,
@@ -337,7 +337,7 @@ def hard_cross_traffic_running_red(rng: np.random.Generator) -> Spec:
     cross = proto.path.linestring.intersection(m.lanes[lanes[1]].baseline.linestring)
     cross_xy = (np.array(cross.coords[0]) if isinstance(cross, shapely.Point)
                 else m.lanes[lanes[1]].baseline.xy[len(m.lanes[lanes[1]].baseline.xy) // 2])
-    alone = traffic.simulate([proto], [], (), np.zeros((NUM_SAMPLES, 0), np.int8), NUM_SAMPLES)
+    alone = traffic_sim.simulate([proto], [], (), np.zeros((NUM_SAMPLES, 0), np.int8), NUM_SAMPLES)
     s_cross = float(proto.path.project(cross_xy)) - PACIFICA.half_width_m
     reach = alone.s[:, 0] + size[0] / 2 >= s_cross
     t_run = float(np.argmax(reach)) * 0.1 if reach.any() else 3.0

@@ -1,21 +1,32 @@
-"""Paths along lane sequences of a map made in code: concatenated baselines, lane-change blends
-and walks through the lane graph."""
+"""Paths along lane sequences of a map made in code: concatenated baselines and their speed
+limits, lane-change blends and walks through the lane graph."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from llm_assist.core.path import Path
 from llm_assist.scenarios.builtin import shapes
 from llm_assist.scenarios.builtin.map_builder import MapBuilder
 from llm_assist.world.map import Map
 
+FloatArray = npt.NDArray[np.float64]
+
 
 def lane_sequence_path(m: Map, lane_ids: Sequence[str]) -> Path:
     """The concatenated baselines of consecutive lanes / connectors."""
     return Path(np.vstack([m.lanes[i].baseline.xy for i in lane_ids]))
+
+
+def lane_speed_limits(m: Map, lane_ids: Sequence[str], path: Path, default_mps: float) -> FloatArray:
+    """Speed limit at each vertex of a path built from ``lane_ids`` (``default`` where None)."""
+    starts = np.concatenate([[0.0], np.cumsum([m.lanes[i].baseline.length for i in lane_ids])])
+    limits = np.array([m.lanes[i].speed_limit_mps or default_mps for i in lane_ids])
+    k = np.clip(np.searchsorted(starts, path.s, side="right") - 1, 0, len(lane_ids) - 1)
+    return limits[k]
 
 
 def blend_paths(p: Path, q: Path, s0_m: float, s1_m: float, step_m: float = 0.25) -> Path:
