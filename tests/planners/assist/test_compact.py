@@ -7,6 +7,7 @@ import importlib.util
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 from llm_assist.llm.types import ChatMessage
@@ -121,3 +122,66 @@ def test_per_step_persistence_asks_on_every_triggered_step() -> None:
     reports = history.planner_reports  # type: ignore[attr-defined]
     assert not any(r.get("chosen_source") == "held" for r in reports)
     assert par.summary()["calls"] == sum(bool(r["trigger"]) for r in reports)
+
+
+def _unc_messages(stype: str) -> tuple[list[ChatMessage], Any, Any]:
+    """What the embedded UNC preset sends at step 20 of ``stype`` (seed 0), with the step's
+    input and the planner."""
+    from llm_assist.llm.scripted import ScriptedClient
+    from llm_assist.llm.types import LLMRequest
+    from llm_assist.planners.assist.factory import make_unc
+
+    seen: list[LLMRequest] = []
+
+    def answer(request: LLMRequest) -> str:
+        seen.append(request)
+        return "Trajectory: [(10.0, 0.0), (20.0, 0.0), (30.0, 0.0), (40.0, 0.0)]\nReasoning: go."
+
+    sc = generate_scenario(stype, 0, seed=0)
+    planner = make_unc(ScriptedClient(default=answer), preset="embedded",
+                       config={"trigger": {"always": True}})
+    planner.initialize(initialization(sc), sc)
+    pi = planner_input(sc, 20)
+    planner.compute_planner_trajectory(pi)
+    assert seen, "the trigger fires on every step"
+    return list(seen[0].messages), pi, planner
+
+
+def test_unc_embedded_asks_with_the_compact_scene_in_the_ego_frame() -> None:
+    from llm_assist.planners.assist.reply_unc import parse_unc_reply
+    from llm_assist.planners.assist.unc import fit_reply
+
+    messages, pi, planner = _unc_messages("hard_cones_intruding_lane")
+    system, user = messages[0].content, messages[-1].content
+    assert system.startswith("You plan the next 8 seconds") and "every 2 seconds" in system
+    assert "BLOCKED by cone" in user and user == _compact_at(pi, "hard_cones_intruding_lane")
+    # The compact scene is ego-relative: a waypoint d m ahead is d m along the ego heading
+    # (checked where the ego heads west, so the map's axes would put it behind).
+    _, pi, planner = _unc_messages("starting_left_turn")
+    assert abs(float(pi.ego_state[2])) > 3.0
+    text, frame = planner.scene_message(pi, planner.pdm.plan(pi))
+    assert text == _compact_at(pi, "starting_left_turn") and frame.frame == "ego_aligned"
+    cfg = planner.config
+    x, y, h = (float(v) for v in pi.ego_state[:3])
+    d = 2.0 * float(np.hypot(*pi.ego_state[3:5]))  # metres per 2 s at the current speed
+    reply = parse_unc_reply(f"Trajectory: [({d:.1f}, 0.0), ({2 * d:.1f}, 0.0), "
+                            f"({3 * d:.1f}, 0.0), ({4 * d:.1f}, 0.0)]", cfg.unc, cfg.parse)
+    traj = fit_reply(reply, frame, pi, cfg)
+    assert not isinstance(traj, str), traj
+    at_2s = traj.states[20, :2]  # 0.1 s steps
+    expected = (x + d * np.cos(h), y + d * np.sin(h))
+    assert np.hypot(at_2s[0] - expected[0], at_2s[1] - expected[1]) < 0.5, (at_2s, expected)
+
+
+def _compact_at(pi: Any, stype: str) -> str:
+    sc = generate_scenario(stype, 0, seed=0)
+    pdm = PDMClosedBackend()
+    pdm.initialize(initialization(sc), sc)
+    return format_compact(describe_compact(pi, sc.map, sc.route_roadblock_ids, pdm.plan(pi)))
+
+
+@pytest.mark.parametrize("stype", TYPES)
+def test_unc_embedded_prompt_fits_600_tokens_of_the_models_tokenizer(stype: str,
+                                                                      tokenizer: Any) -> None:
+    count = len(tokenizer.tokenize_chat(_unc_messages(stype)[0]))
+    assert count <= TOKEN_BUDGET, count

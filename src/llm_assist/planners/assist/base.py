@@ -37,6 +37,7 @@ from llm_assist.llm.types import ChatMessage, Completion, OutputConstraint, Samp
 from llm_assist.planners.assist.breaker import CircuitBreaker
 from llm_assist.planners.assist.candidates import Candidate, select
 from llm_assist.planners.assist.clients import SHARED_CLIENTS, ClientPool, clear_client_cache
+from llm_assist.planners.assist.compact import describe_compact, format_compact
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.param_search import HeldChoice
 from llm_assist.planners.assist.pdm_view import PDMBackend, PDMOutcome, ProposalScores
@@ -46,7 +47,13 @@ from llm_assist.planners.assist.reasoning_log import (
     QueryRecord,
     ReasoningLog,
 )
-from llm_assist.planners.assist.scene_text import EntityNamer, ProposalRow
+from llm_assist.planners.assist.scene_text import (
+    EntityNamer,
+    ProposalRow,
+    SceneFrame,
+    describe_scene,
+    format_scene,
+)
 from llm_assist.planners.assist.trigger import Trigger, TriggerDecision
 from llm_assist.sim.planner import Planner, PlannerInitialization, PlannerInput, Trajectory
 from llm_assist.world.scenario import Scenario
@@ -227,6 +234,29 @@ class AssistPlannerBase(Planner):
         if held.args:
             self._report["chosen_source"] = "held"
         return held.candidate.trajectory
+
+    def scene_message(self, planner_input: PlannerInput, outcome0: PDMOutcome, *,
+                      score_table: bool = False) -> tuple[str, SceneFrame]:
+        """The user message of a triggered step in the configured scene format, and its frame.
+
+        The compact scene is in the ego frame (x forward, y left, origin at the rear axle);
+        the paper's scene in ``config.scene.frame``. ``score_table`` adds PDM's proposal
+        scores to the paper's scene (PAR, when ``include_score_table``).
+        """
+        cfg = self.config
+        init = self.initialization
+        if cfg.scene_format == "compact":
+            ego = planner_input.ego_state
+            text = format_compact(describe_compact(planner_input, init.map,
+                                                   init.route_roadblock_ids, outcome0,
+                                                   cfg.compact))
+            return text, SceneFrame((float(ego[0]), float(ego[1]), float(ego[2])),
+                                    "ego_aligned")
+        desc = describe_scene(planner_input, init.map, init.route_roadblock_ids, cfg.scene,
+                              self.namer)
+        text = format_scene(desc, cfg.scene, score_rows(outcome0.scores) if score_table else None,
+                            diagnosis(outcome0) if cfg.include_diagnosis else None)
+        return text, desc.frame
 
     def llm_blocked(self) -> bool:
         """Whether the circuit breaker is open: this triggered step drives on PDM alone."""

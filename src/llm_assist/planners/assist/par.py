@@ -23,11 +23,9 @@ from llm_assist.planners.assist.base import (
     AssistPlannerBase,
     Candidate,
     QueryOutcome,
-    diagnosis,
     score_rows,
 )
 from llm_assist.planners.assist.clients import ClientPool
-from llm_assist.planners.assist.compact import describe_compact, format_compact
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.param_search import (
     ParameterSearch,
@@ -38,7 +36,7 @@ from llm_assist.planners.assist.pdm_view import PDMBackend, PDMOutcome
 from llm_assist.planners.assist.prompts import SystemPrompt, par_feedback, par_system_prompt
 from llm_assist.planners.assist.reply_grammars import par_paper_grammar
 from llm_assist.planners.assist.reply_par import parse_par_reply
-from llm_assist.planners.assist.scene_text import describe_scene, format_scene, format_score_table
+from llm_assist.planners.assist.scene_text import format_score_table
 from llm_assist.sim.planner import PlannerInitialization, PlannerInput, Trajectory
 from llm_assist.world.scenario import Scenario
 
@@ -161,14 +159,5 @@ class LLMAssistPAR(AssistPlannerBase):
 
     def scene_text(self, planner_input: PlannerInput, outcome0: PDMOutcome) -> str:
         """The user message of a triggered step in the configured scene format."""
-        cfg = self.config
-        init = self.initialization
-        if cfg.scene_format == "compact":
-            return format_compact(describe_compact(planner_input, init.map,
-                                                   init.route_roadblock_ids, outcome0,
-                                                   cfg.compact))
-        desc = describe_scene(planner_input, init.map, init.route_roadblock_ids, cfg.scene,
-                              self.namer)
-        return format_scene(desc, cfg.scene,
-                            score_rows(outcome0.scores) if cfg.include_score_table else None,
-                            diagnosis(outcome0) if cfg.include_diagnosis else None)
+        return self.scene_message(planner_input, outcome0,
+                                  score_table=self.config.include_score_table)[0]

@@ -18,7 +18,7 @@ import numpy as np
 from llm_assist.llm.client import LLMClient
 from llm_assist.llm.config import LLMConfig
 from llm_assist.llm.types import ChatMessage, OutputConstraint
-from llm_assist.planners.assist.base import AssistPlannerBase, Candidate, QueryOutcome, diagnosis
+from llm_assist.planners.assist.base import AssistPlannerBase, Candidate, QueryOutcome
 from llm_assist.planners.assist.clients import ClientPool
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.param_search import default_pdm_backend, outcome_candidate
@@ -27,7 +27,7 @@ from llm_assist.planners.assist.prompts import SystemPrompt, unc_feedback, unc_s
 from llm_assist.planners.assist.reply_grammars import unc_paper_grammar
 from llm_assist.planners.assist.reply_types import UncReply
 from llm_assist.planners.assist.reply_unc import parse_unc_reply
-from llm_assist.planners.assist.scene_text import SceneFrame, describe_scene, format_scene
+from llm_assist.planners.assist.scene_text import SceneFrame
 from llm_assist.planners.assist.trigger import TriggerDecision
 from llm_assist.planners.assist.waypoints import waypoints_to_trajectory
 from llm_assist.sim.planner import PlannerInitialization, PlannerInput, Trajectory
@@ -71,8 +71,9 @@ class LLMAssistUNC(AssistPlannerBase):
         """Start a scenario."""
         self.pdm.initialize(initialization, scenario)
         self._start(initialization, scenario)
+        builtin = "unc_compact" if self.config.scene_format == "compact" else "unc"
         self._system = unc_system_prompt(frame=self.config.scene.frame,
-                                         template=self.config.prompt_path or "unc")
+                                         template=self.config.prompt_path or builtin)
         self.log.register_prompt(self._system.sha256, self._system.text)
 
     def constraint(self) -> OutputConstraint | None:
@@ -106,10 +107,7 @@ class LLMAssistUNC(AssistPlannerBase):
         cfg = self.config
         cand0 = outcome_candidate(0, "pdm", outcome0, decision, self.trigger,
                                   outcome0.scores.best_score)
-        desc = describe_scene(planner_input, self.initialization.map,
-                              self.initialization.route_roadblock_ids, cfg.scene, self.namer)
-        text = format_scene(desc, cfg.scene, None,
-                            diagnosis(outcome0) if cfg.include_diagnosis else None)
+        text, frame = self.scene_message(planner_input, outcome0)
         assert self._system is not None
         system = self._system
         messages = [ChatMessage.system(system.text), ChatMessage.user(text)]
@@ -131,7 +129,7 @@ class LLMAssistUNC(AssistPlannerBase):
             if not parsed.ok:
                 cand = Candidate(index, "llm", query=q, error=f"{parsed.code}: {parsed.message}")
             else:
-                fitted = fit_reply(parsed, desc.frame, planner_input, cfg)
+                fitted = fit_reply(parsed, frame, planner_input, cfg)
                 if isinstance(fitted, str):
                     cand = Candidate(index, "llm", query=q, waypoints=parsed.waypoints,
                                      error=fitted)
