@@ -16,8 +16,10 @@ threads spin and stall when they lose their core); the CPU time and the load are
 ``--models base,taught,taught+q4_0`` times several model variants in one run (the raw model,
 the shipped adapter, converted weights), so their ratios are measured under the same load.
 
-Run: ``python benchmarks/bench_llm_latency.py [--threads 1] [--models base] [--sweep]
-[--markdown]``.
+``--planner unc`` times the compact UNC prompt and its waypoint grammar instead.
+
+Run: ``python benchmarks/bench_llm_latency.py [--threads 1] [--planner par|unc]
+[--models base] [--sweep] [--markdown]``.
 """
 
 from __future__ import annotations
@@ -34,13 +36,15 @@ from llm_assist.planners.assist.compact import describe_compact, format_compact
 from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.par import LLMAssistPAR
 from llm_assist.planners.assist.pdm_backend import PDMClosedBackend
-from llm_assist.planners.assist.prompts import par_system_prompt
+from llm_assist.planners.assist.prompts import par_system_prompt, unc_system_prompt
+from llm_assist.planners.assist.reply_grammars import unc_paper_grammar
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.planner import BUFFER_SIZE, PlannerInitialization, PlannerInput
 
 SCENES = ("hard_cones_intruding_lane", "hard_stopped_vehicle_blocking_lane",
           "hard_sharp_turn_too_fast", "following_lane_with_lead", "starting_left_turn")
 TARGET_PAR_S = 2.0
+TARGET_UNC_S = 3.0
 
 
 def _input(sc, iteration: int) -> PlannerInput:  # type: ignore[no-untyped-def]
@@ -57,12 +61,14 @@ def _input(sc, iteration: int) -> PlannerInput:  # type: ignore[no-untyped-def]
                         tuple(sc.tracks.observation(int(i)) for i in idx), lights)
 
 
-def real_prompts(seed: int = 100, step: int = 20) -> list[tuple[str, list[ChatMessage]]]:
-    """The embedded preset's PAR messages for each scene in :data:`SCENES`."""
+def real_prompts(seed: int = 100, step: int = 20, planner: str = "par"
+                 ) -> list[tuple[str, list[ChatMessage]]]:
+    """The embedded preset's PAR (or UNC) messages for each scene in :data:`SCENES`."""
     cfg = AssistConfig.preset("embedded")
     pdm = PDMClosedBackend()
-    system = par_system_prompt(dict(pdm.default_args), template="par_compact",
-                               include_brake=cfg.llm_controls_brake)
+    system = (unc_system_prompt(template="unc_compact") if planner == "unc" else
+              par_system_prompt(dict(pdm.default_args), template="par_compact",
+                                include_brake=cfg.llm_controls_brake))
     out = []
     for stype in SCENES:
         sc = generate_scenario(stype, 0, seed=seed)
@@ -82,8 +88,8 @@ def _timed(client: LlamaCppClient, messages: Sequence[ChatMessage], constraint, 
         comp.completion_tokens
 
 
-def queries(threads: int, quantize: str | None = None, taught: bool = False
-            ) -> list[dict[str, object]]:
+def queries(threads: int, quantize: str | None = None, taught: bool = False,
+            planner: str = "par") -> list[dict[str, object]]:
     """First and cached latency of every real prompt (one client, as in a simulation).
 
     ``quantize`` converts the weights (``q4_0`` / ``q8_0``); ``taught`` loads the shipped LoRA
@@ -91,14 +97,16 @@ def queries(threads: int, quantize: str | None = None, taught: bool = False
     """
     from llm_assist.llm.adapters import TAUGHT, resolve_adapter
 
-    par = LLMAssistPAR(None, AssistConfig.preset("embedded"), pdm=PDMClosedBackend())
-    constraint = par.constraint()
+    cfg = AssistConfig.preset("embedded")
+    constraint = (unc_paper_grammar(cfg.unc.num_waypoints, cfg.max_reason_chars)
+                  if planner == "unc" else
+                  LLMAssistPAR(None, cfg, pdm=PDMClosedBackend()).constraint())
     client = LlamaCppClient(n_threads=threads, n_ctx=2048, on_truncated="flag",
                             quantize=quantize,  # type: ignore[arg-type]
                             adapter_path=resolve_adapter(TAUGHT) if taught else None)
     rows = []
     try:
-        prompts = real_prompts()
+        prompts = real_prompts(planner=planner)
         # The first scene is asked again last, so that its cached query, like every other,
         # shares only the system prompt with the query before it.
         for i, (stype, msgs) in enumerate([*prompts, prompts[0]]):
@@ -153,6 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sweep", action="store_true", help="also measure prefill knobs")
+    ap.add_argument("--planner", choices=("par", "unc"), default="par",
+                    help="whose prompts and reply grammar to time (UNC target: 3 s)")
     ap.add_argument("--models", default="base",
                     help="comma-separated model variants to time in this run: base, taught "
                          "(the shipped adapter), each optionally +q4_0 or +q8_0, e.g. "
@@ -171,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("|---|---|---|---|---|---|---|")
     summary = []
     for name, quant, taught in variants:
-        rows = queries(args.threads, quant, taught)
+        rows = queries(args.threads, quant, taught, args.planner)
         for r in rows:
             print(f"{bar}{name} | {r['scene']} | {r['kind']} | {r['tokens']} | {r['reply']} | "
                   f"{r['wall_s']:.2f} | {r['cpu_s']:.2f}" + (" |" if args.markdown else ""))
@@ -179,10 +189,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary.append((name, max(float(r["wall_s"]) for r in cached),  # type: ignore[arg-type]
                         max(float(r["cpu_s"]) for r in cached)))  # type: ignore[arg-type]
     print()
+    target = TARGET_UNC_S if args.planner == "unc" else TARGET_PAR_S
     for name, wall, cpu in summary:
-        verdict = "meets" if wall <= TARGET_PAR_S else "misses"
-        print(f"{name}: slowest cached PAR query {wall:.2f} s wall, {cpu:.2f} s CPU "
-              f"({verdict} the {TARGET_PAR_S:.0f} s target at this load)")
+        verdict = "meets" if wall <= target else "misses"
+        print(f"{name}: slowest cached {args.planner.upper()} query {wall:.2f} s wall, "
+              f"{cpu:.2f} s CPU ({verdict} the {target:.0f} s target at this load)")
     if args.sweep:
         print()
         print(f"{bar}weights | threads | n_batch | prompt tokens | wall s | CPU s | tokens/s | "
