@@ -129,3 +129,17 @@ def test_label_rule_prefers_keep_and_earlier_items_on_ties() -> None:
     assert choose([keep, nudge, lane]).name == "nudge_left"  # tie: the earlier item
     assert choose([keep, nudge, lane], min_gain=0.02).name == "keep"  # gain too small
     assert choose([c("keep", 1.0), c("slow", 1.0)]).name == "keep"
+
+
+def test_without_ties_drops_only_scenarios_nothing_helped() -> None:
+    from llm_assist.distill.dataset import without_ties
+
+    def row(i: int, **scores: float) -> dict[str, object]:
+        return {"id": f"r{i}", "candidates": scores}
+
+    rows = [row(0, keep=0.0, left_lane=0.0, slow=0.0),   # every item fails alike: no signal
+            row(1, keep=1.0, left_lane=1.0, slow=1.0),   # all fine: keep is as good as any
+            row(2, keep=0.0, left_lane=1.0, slow=0.0),   # a real label
+            row(3, keep=0.4, left_lane=0.4 + 1e-12),     # a tie within the tolerance
+            row(4, keep=0.5)]                             # one candidate: nothing to compare
+    assert [r["id"] for r in without_ties(rows)] == ["r1", "r2", "r4"]

@@ -163,6 +163,9 @@ def finetune(
     seed: int = typer.Option(0, "--seed"),
     threads: int | None = typer.Option(None, "--threads", min=1,
                                        help="llama.cpp threads of the validation run."),
+    drop_ties: bool = typer.Option(False, "--drop-ties/--keep-ties",
+                                   help="Leave out scenarios where every menu item scored the "
+                                        "same below 1 (labelled keep by the tie rule)."),
 ) -> None:
     """LoRA-train the embedded model on a dataset (CPU, extra `train`) and export GGUF."""
     try:
@@ -173,7 +176,8 @@ def finetune(
         typer.echo(f"error: {exc}; install the `train` extra", err=True)
         raise typer.Exit(1) from exc
     try:
-        cfg = TrainConfig(rank=rank, epochs=epochs, adapt_blocks=adapt_blocks, lr=lr, seed=seed)
+        cfg = TrainConfig(rank=rank, epochs=epochs, adapt_blocks=adapt_blocks, lr=lr, seed=seed,
+                          drop_ties=drop_ties)
         report = run(data, out, cfg, n_threads=threads, log=typer.echo)
     except (DatasetError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

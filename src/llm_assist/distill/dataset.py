@@ -24,12 +24,19 @@ from pathlib import Path
 from typing import Any
 
 from llm_assist.core.jsonio import append_jsonl, read_jsonl, write_jsonl
-from llm_assist.distill.label import MIN_GAIN, LabelJob, ScenarioLabel, label_scenario
+from llm_assist.distill.label import (
+    MIN_GAIN,
+    TIE_TOLERANCE,
+    LabelJob,
+    ScenarioLabel,
+    label_scenario,
+)
 from llm_assist.distill.menu import menu_item, reply_for
 from llm_assist.experiments.store import git_commit
 
 __all__ = ["TRAIN_SEED_LIMIT", "DatasetError", "build_dataset", "label_jobs", "load_rows",
-           "load_scenarios", "scenarios_path", "seed_range", "to_openai", "type_groups"]
+           "load_scenarios", "scenarios_path", "seed_range", "to_openai", "type_groups",
+           "without_ties"]
 
 TRAIN_SEED_LIMIT = 100
 """Seeds below this are training seeds; evaluation uses seeds at or above it."""
@@ -133,6 +140,22 @@ def load_rows(path: str | Path) -> list[dict[str, Any]]:
                         for m in msgs)):
             raise DatasetError(f"{path}: row {n} needs two messages and a reply")
     return rows
+
+
+def without_ties(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` less those of scenarios where every menu item scored the same, below 1.
+
+    There nothing the menu offers changed the outcome, so the label is ``keep`` by the tie
+    rule: such rows teach "change nothing" in scenes (a blocked lane that no item passes) where
+    it was not the better answer. Ties at 1 stay: there ``keep`` is as good as anything.
+    """
+    out = []
+    for row in rows:
+        scores = [float(v) for v in (row.get("candidates") or {}).values()]
+        tied = len(scores) > 1 and max(scores) - min(scores) <= TIE_TOLERANCE
+        if not (tied and max(scores) < 1.0):
+            out.append(row)
+    return out
 
 
 def _read_jsonl(path: Path, missing_ok: bool = True) -> list[Any]:

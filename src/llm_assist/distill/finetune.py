@@ -21,7 +21,7 @@ import numpy as np
 
 from llm_assist.core.digest import file_sha256
 from llm_assist.core.jsonio import write_json
-from llm_assist.distill.dataset import TRAIN_SEED_LIMIT, DatasetError, load_rows
+from llm_assist.distill.dataset import TRAIN_SEED_LIMIT, DatasetError, load_rows, without_ties
 from llm_assist.distill.export import write_adapter
 from llm_assist.distill.train import (
     Tokenized,
@@ -112,6 +112,11 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
     if leaked:
         raise DatasetError(f"{data}: rows from evaluation seeds {leaked[:5]}; train on seeds "
                            f"< {TRAIN_SEED_LIMIT} only")
+    if config.drop_ties:
+        kept = without_ties(rows)
+        log(f"drop_ties: {len(rows) - len(kept)} rows of scenarios where every menu item "
+            "tied below 1 left out")
+        rows = kept
     train_rows, val_rows = split_rows(rows, config.val_fraction, config.seed,
                                       config.max_rows_per_scenario)
     if not train_rows:

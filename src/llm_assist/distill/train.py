@@ -58,6 +58,8 @@ class TrainConfig:
         seed: Row order, split and initialisation.
         val_fraction: Share of scenarios held out for validation (split by scenario).
         max_rows_per_scenario: Rows kept per labelled scenario (its first triggers).
+        drop_ties: Leave out the rows of scenarios where every menu item scored the same and
+            below 1 (nothing helped, so the label is ``keep`` by the tie rule, not by merit).
     """
 
     rank: int = 8
@@ -71,6 +73,7 @@ class TrainConfig:
     seed: int = 0
     val_fraction: float = 0.15
     max_rows_per_scenario: int = 3
+    drop_ties: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.rank <= 64 or not self.alpha > 0:
