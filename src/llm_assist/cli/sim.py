@@ -119,11 +119,9 @@ def simulate(
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--mode") from None
     try:
-        ctl = ControllerKind(controller)
-    except ValueError:
-        raise typer.BadParameter(f"unknown controller {controller!r} "
-                                 f"({' | '.join(c.value for c in ControllerKind)})",
-                                 param_hint="--controller") from None
+        ctl = ControllerKind.parse(controller)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--controller") from None
     params = _parse_params(param)
     # The planner is built as an experiment task builds it (registry needs, validation).
     try:
@@ -156,7 +154,7 @@ def simulate(
             entry: dict[str, Any] = {"token": scenario.token, "scenario_type": scenario.scenario_type}
             try:
                 result = adapters.run_closed_loop(scenario, adapters.build_planner(spec),
-                                                  sim_mode.value, controller=ctl.value,
+                                                  sim_mode, controller=ctl,
                                                   observers=[steps, writer])
                 entry.update(ok=result.ok, error=result.error,
                              samples=result.history.num_samples,

@@ -19,6 +19,7 @@ from llm_assist.sim.planner import Planner
 from llm_assist.world.scenario import Scenario
 
 if TYPE_CHECKING:
+    from llm_assist.sim.config import ControllerKind, SimMode
     from llm_assist.sim.observers import SimObserver
     from llm_assist.sim.simulator import SimulationResult
 
@@ -173,8 +174,8 @@ def build_planner(spec: PlannerSpec, *, llm: Any = None, seed: int | None = None
 
 
 # ------------------------------------------------------------------------------------ simulate
-def run_closed_loop(scenario: Scenario, planner: Planner, mode: str, *,
-                    controller: str = "two_stage",
+def run_closed_loop(scenario: Scenario, planner: Planner, mode: SimMode | str, *,
+                    controller: ControllerKind | str = "two_stage",
                     observers: Sequence[SimObserver] = ()) -> SimulationResult:
     """Run one scenario closed loop in a challenge mode (the ``simulate`` command's path too).
 
@@ -190,18 +191,15 @@ def run_closed_loop(scenario: Scenario, planner: Planner, mode: str, *,
     """
     from dataclasses import replace
 
-    from llm_assist.sim.config import ControllerKind, SimMode, preset
+    from llm_assist.sim.config import ControllerKind, preset
     from llm_assist.sim.simulator import run_simulation
 
     try:
-        config = preset(SimMode.parse(mode))
+        config = preset(mode)
+        kind = (controller if isinstance(controller, ControllerKind)
+                else ControllerKind.parse(controller))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    try:
-        kind = ControllerKind(controller)
-    except ValueError:
-        raise ConfigError(f"unknown controller {controller!r} "
-                          f"({' | '.join(c.value for c in ControllerKind)})") from None
     if kind != config.controller:
         config = replace(config, controller=kind)
     return run_simulation(scenario, planner, config=config, observers=observers)

@@ -40,6 +40,15 @@ class ControllerKind(StrEnum):
     TWO_STAGE = "two_stage"  # LQR tracker + kinematic bicycle (nuPlan closed loop)
     PERFECT_TRACKING = "perfect_tracking"  # the ego lands on the planned trajectory
 
+    @classmethod
+    def parse(cls, name: str) -> ControllerKind:
+        """Parse ``two_stage`` / ``perfect_tracking``."""
+        try:
+            return cls(name)
+        except ValueError:
+            raise ValueError(f"unknown controller {name!r} "
+                             f"({' | '.join(c.value for c in cls)})") from None
+
 
 @dataclass(frozen=True, slots=True)
 class IDMAgentsConfig:
