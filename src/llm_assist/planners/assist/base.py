@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from llm_assist.core.indices import EgoIndex
 from llm_assist.llm.client import LLMClient
 from llm_assist.llm.config import LLMConfig
 from llm_assist.llm.errors import (
@@ -250,8 +251,9 @@ class AssistPlannerBase(Planner):
             text = format_compact(describe_compact(planner_input, init.map,
                                                    init.route_roadblock_ids, outcome0,
                                                    cfg.compact))
-            return text, SceneFrame((float(ego[0]), float(ego[1]), float(ego[2])),
-                                    "ego_aligned")
+            origin = (float(ego[EgoIndex.X]), float(ego[EgoIndex.Y]),
+                      float(ego[EgoIndex.HEADING]))
+            return text, SceneFrame(origin, "ego_aligned")
         desc = describe_scene(planner_input, init.map, init.route_roadblock_ids, cfg.scene,
                               self.namer)
         text = format_scene(desc, cfg.scene, score_rows(outcome0.scores) if score_table else None,
