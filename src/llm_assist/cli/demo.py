@@ -40,11 +40,12 @@ def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # t
         ScenarioSetSpec,
         TableSpec,
     )
+    from llm_assist.llm.config import PRESETS
 
     par_params: dict[str, object] = {"config": {"max_queries": queries, "timeout_s": timeout_s}}
     if llm == "solver":
         par_params["llm"] = "solver"
-    local = llm.startswith("embedded")  # the in-process llama.cpp presets
+    local = llm in PRESETS and PRESETS[llm].backend == "llamacpp"  # in-process llama.cpp
     overrides = {"n_threads": threads} if threads is not None and local else {}
     return ExperimentConfig(
         name="demo",
