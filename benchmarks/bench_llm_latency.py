@@ -37,7 +37,7 @@ from llm_assist.planners.assist.config import AssistConfig
 from llm_assist.planners.assist.par import LLMAssistPAR
 from llm_assist.planners.assist.pdm_backend import PDMClosedBackend
 from llm_assist.planners.assist.prompts import par_system_prompt, unc_system_prompt
-from llm_assist.planners.assist.reply_grammars import unc_paper_grammar
+from llm_assist.planners.assist.unc import LLMAssistUNC
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.planner import BUFFER_SIZE, PlannerInitialization, PlannerInput
 
@@ -97,10 +97,8 @@ def queries(threads: int, quantize: str | None = None, taught: bool = False,
     """
     from llm_assist.llm.adapters import TAUGHT, resolve_adapter
 
-    cfg = AssistConfig.preset("embedded")
-    constraint = (unc_paper_grammar(cfg.unc.num_waypoints, cfg.max_reason_chars)
-                  if planner == "unc" else
-                  LLMAssistPAR(None, cfg, pdm=PDMClosedBackend()).constraint())
+    kind = LLMAssistUNC if planner == "unc" else LLMAssistPAR  # their own reply grammars
+    constraint = kind(None, AssistConfig.preset("embedded"), pdm=PDMClosedBackend()).constraint()
     client = LlamaCppClient(n_threads=threads, n_ctx=2048, on_truncated="flag",
                             quantize=quantize,  # type: ignore[arg-type]
                             adapter_path=resolve_adapter(TAUGHT) if taught else None)
