@@ -187,3 +187,46 @@ def test_drivable_containment_kernels_equal_numpy() -> None:
     assert [p for p, _ in fast] == [p for p, _ in ref] == [0, 1, 2]
     for (_, a), (_, b) in zip(fast, ref, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_corridor_candidates_kernel_equals_numpy() -> None:
+    from llm_assist.core.geometry import box_corners
+    from llm_assist.planners.pdm.corridor_leads import CorridorLeads
+    from llm_assist.planners.pdm.observation import Forecast
+    from llm_assist.planners.pdm.paths import PDMPath
+
+    rng = np.random.default_rng(8)
+    h = np.cumsum(rng.normal(0, 0.03, 200))
+    center = PDMPath(np.column_stack([np.cumsum(np.cos(h)), np.cumsum(np.sin(h)), h]))
+    paths = (center, center.offset(3.5), center.offset(-3.5))
+    k = 300
+    poses = np.column_stack([rng.uniform(-5, 120, k), rng.uniform(-15, 40, k),
+                             rng.uniform(-np.pi, np.pi, k)])
+    length, width = rng.uniform(0.5, 5, k), rng.uniform(0.5, 2.2, k)
+    corners = box_corners(poses, length, width)
+    speed = rng.uniform(0, 8, k) * (rng.random(k) < 0.7)
+    dxy = np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])]) * speed[:, None]
+    fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), speed > 0, corners,
+                  poses[:, :2].copy(), poses[:, 2].copy(), np.hypot(length, width) / 2,
+                  length / 2, width / 2, np.cos(poses[:, 2]), np.sin(poses[:, 2]), speed, dxy,
+                  (), np.zeros(0, object), 0.1, 2)
+    start = np.array([float(p.project(np.array([2.0, 0.0]))) for p in paths])
+
+    def leads() -> CorridorLeads:
+        return CorridorLeads(paths, start, fc, {"o3", "o7"}, 12.0, 1.1485,
+                             FAITHFUL.sampling, FAITHFUL.idm, FAITHFUL.quirks)
+
+    fast, ref = leads(), leads()
+    rate = FAITHFUL.idm.leading_agent_update_rate
+    steps = [t for t in range(1, FAITHFUL.sampling.trajectory_num_poses + 1) if t % rate == 0]
+    found = 0
+    for p in range(len(paths)):
+        for t in steps:
+            a = fast.candidates(p, t)
+            with numpy_reference():
+                b = ref.candidates(p, t)
+            np.testing.assert_array_equal(a.box_idx, b.box_idx)
+            np.testing.assert_array_equal(a.red_idx, b.red_idx)
+            np.testing.assert_array_equal(a.progress, b.progress)
+            found += len(a.box_idx)
+    assert found > 100

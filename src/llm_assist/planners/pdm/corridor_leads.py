@@ -17,7 +17,9 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
+from llm_assist.planners.pdm.kernels.corridor import corridor_hits
 from llm_assist.planners.pdm.observation import Forecast
 from llm_assist.planners.pdm.paths import PDMPath
 
@@ -158,16 +160,35 @@ class CorridorLeads:
         fc = self.forecast
         path = self.paths[p]
         corridor, s_lo, s_hi = self.corridor(p)
-        cminx, cminy, cmaxx, cmaxy = corridor.bounds
-        half_w = self._half_width
         # Red lights are static: one test for all steps.
         red = np.flatnonzero(self._red_ok)
         if len(red):
             red = red[shapely.intersects(corridor, fc.red_light_polygons[red])]
         red_prog = (path.project(shapely.get_coordinates(
             shapely.centroid(fc.red_light_polygons[red]))) if len(red) else np.zeros(0))
-        boxes = np.flatnonzero(self._box_ok)
         tt = np.asarray(times, np.intp)
+        hits = self._hits_compiled if compiled_enabled() and len(path.progress) > 1 else self._hits
+        box_ids, box_prog, bounds = hits(path, corridor, s_lo, s_hi, tt)
+        red_box = np.full(len(red), -1, np.intp)
+        no_box = np.zeros(0, np.intp)
+        for row, step in enumerate(tt.tolist()):
+            lo, hi = bounds[row], bounds[row + 1]
+            if len(red):
+                leads = PathLeads(np.concatenate([box_ids[lo:hi], red_box]),
+                                  np.concatenate([np.full(hi - lo, -1, np.intp), red]),
+                                  np.concatenate([box_prog[lo:hi], red_prog]))
+            else:
+                leads = PathLeads(box_ids[lo:hi], no_box, box_prog[lo:hi])
+            self._candidates[(p, step)] = leads
+
+    def _hits(self, path: PDMPath, corridor: shapely.Polygon, s_lo: float, s_hi: float,
+              tt: IntArray) -> tuple[IntArray, FloatArray, IntArray]:
+        """Boxes meeting the corridor at steps ``tt``: ids and progress in step-major order, and
+        each step's slice bounds ``(T + 1,)`` (the numpy reference of :meth:`_hits_compiled`)."""
+        fc = self.forecast
+        cminx, cminy, cmaxx, cmaxy = corridor.bounds
+        half_w = self._half_width
+        boxes = np.flatnonzero(self._box_ok)
         t_s = fc.sample_time_s(tt)
         if len(boxes) and len(tt):
             # Prefilter by the bounding box swept over the horizon.
@@ -200,15 +221,18 @@ class CorridorLeads:
                 hits[ti, bi] = shapely.intersects(corridor, shapely.polygons(corners))
         tt_hit, bb_hit = np.nonzero(hits)
         bounds = np.searchsorted(tt_hit, np.arange(len(tt) + 1))
-        box_ids, box_prog = boxes[bb_hit], prog[tt_hit, bb_hit]
-        red_box = np.full(len(red), -1, np.intp)
-        no_box = np.zeros(0, np.intp)
-        for row, step in enumerate(tt.tolist()):
-            lo, hi = bounds[row], bounds[row + 1]
-            if len(red):
-                leads = PathLeads(np.concatenate([box_ids[lo:hi], red_box]),
-                                  np.concatenate([np.full(hi - lo, -1, np.intp), red]),
-                                  np.concatenate([box_prog[lo:hi], red_prog]))
-            else:
-                leads = PathLeads(box_ids[lo:hi], no_box, box_prog[lo:hi])
-            self._candidates[(p, step)] = leads
+        return boxes[bb_hit], prog[tt_hit, bb_hit], bounds
+
+    def _hits_compiled(self, path: PDMPath, corridor: shapely.Polygon, s_lo: float,
+                       s_hi: float, tt: IntArray) -> tuple[IntArray, FloatArray, IntArray]:
+        """:meth:`_hits` with the pair loop compiled; the unsure boxes still go to shapely."""
+        fc = self.forecast
+        rows, ids, prog, unsure, corners = corridor_hits(
+            np.flatnonzero(self._box_ok), fc.corners, fc.centers, fc.dxy, fc.radii,
+            fc.sample_time_s(tt), np.asarray(corridor.bounds, np.float64), self._half_width,
+            s_lo, s_hi, *path.grid_tables())
+        if len(corners):
+            keep = ~unsure
+            keep[unsure] = shapely.intersects(corridor, shapely.polygons(corners))
+            rows, ids, prog = rows[keep], ids[keep], prog[keep]
+        return ids, prog, np.searchsorted(rows, np.arange(len(tt) + 1))

@@ -22,6 +22,9 @@ from llm_assist.planners.pdm.kernels.paths import project_points
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+GridTables = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+                   FloatArray, FloatArray, float, IntArray, IntArray, IntArray, float]
+"""A segment grid's arrays and constants, as ``kernels.paths.project_points`` takes them."""
 
 __all__ = ["PDMPath", "parallel_poses"]
 
@@ -150,6 +153,11 @@ class PDMPath:
     def _grid(self) -> _SegmentGrid:
         return _SegmentGrid(self.poses[:, :2], self.progress)
 
+    def grid_tables(self) -> GridTables:
+        """The segment grid in ``kernels.paths.project_points``'s argument order (paths with
+        more than one vertex)."""
+        return self._grid.tables()
+
     def substring(self, start_m: float, end_m: float) -> shapely.LineString:
         """The vertices whose progress lies in ``[start, end]`` (clipped to the path).
 
@@ -216,12 +224,15 @@ class _SegmentGrid:
         ex, ey = px - frac * dx, py - frac * dy
         return np.sqrt(ex * ex + ey * ey), self.start[seg] + frac * self.seg_len[seg]
 
+    def tables(self) -> GridTables:
+        """The arrays and constants :func:`project_points` takes after the points."""
+        return (self.ax, self.ay, self.dx, self.dy, self.len2, self.seg_len, self.start,
+                self.origin, self.cell, self.shape, self.cell_start, self.cell_segs, self.reach)
+
     def project(self, pts: FloatArray) -> tuple[FloatArray, FloatArray]:
         if compiled_enabled():
             out: tuple[FloatArray, FloatArray] = project_points(
-                np.ascontiguousarray(pts, np.float64), self.ax, self.ay, self.dx, self.dy,
-                self.len2, self.seg_len, self.start, self.origin, self.cell, self.shape,
-                self.cell_start, self.cell_segs, self.reach)
+                np.ascontiguousarray(pts, np.float64), *self.tables())
             return out
         n = len(pts)
         s_out = np.zeros(n)
