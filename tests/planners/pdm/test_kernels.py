@@ -230,3 +230,28 @@ def test_corridor_candidates_kernel_equals_numpy() -> None:
             np.testing.assert_array_equal(a.progress, b.progress)
             found += len(a.box_idx)
     assert found > 100
+
+
+def test_ego_area_kernels_equal_numpy() -> None:
+    import shapely
+
+    from llm_assist.planners.pdm.drivable import DrivableAreaMap
+    from llm_assist.planners.pdm.scorer import ego_areas
+
+    polys = np.empty(4, object)
+    polys[:] = [shapely.box(0, 0, 50, 3.5), shapely.box(0, 3.5, 50, 7),
+                shapely.Polygon([(40, -2), (70, -2), (70, 9), (45, 9)]),
+                shapely.Point(25, 3.5).buffer(4.0)]
+    area = DrivableAreaMap(("a", "b", "c", "d"), polys, np.asarray(shapely.bounds(polys)))
+    rng = np.random.default_rng(9)
+    for n in (7, 5000):  # shapely only; the raster for the large sets
+        centers = np.column_stack([rng.uniform(-5, 75, (n, 11)), rng.uniform(-3, 10, (n, 11))])
+        centers = centers.reshape(2, n, 11).transpose(1, 2, 0).copy()
+        corners = centers[:, :, None, :] + rng.uniform(-2.5, 2.5, (n, 11, 4, 2))
+        corners[0, 0] = [[0, 0], [3.5, 3.5], [50, 7], [0, 3.5]]  # on vertices and edges
+        on_route = np.array([True, False, True, False])
+        fast = ego_areas(corners, centers, area, on_route)
+        with numpy_reference():
+            ref = ego_areas(corners, centers, area, on_route)
+        np.testing.assert_array_equal(fast, ref)
+        assert fast.any(axis=(0, 1)).all() and not fast.all(axis=(0, 1)).any()

@@ -20,6 +20,7 @@ from llm_assist.world.map import Layer, Map
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.intp]
 
 __all__ = ["DrivableAreaMap", "build_drivable_area_map"]
 
@@ -163,32 +164,46 @@ class DrivableAreaMap:
                                 & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
         if len(active) == 0:
             return out
-        # Bucket the points along x (a linear-time stable radix sort on small integers), so a
-        # polygon only looks at the points in the buckets its bounds span.
+        # Bucket the points along x, so a polygon only looks at the points in the buckets its
+        # bounds span.
         width = max((hi_x - lo_x) / 4096.0, 1.0)
-        bucket = np.minimum(((x - lo_x) / width).astype(np.intp), 4095).astype(np.uint16)
-        order = np.argsort(bucket, kind="stable")
-        starts = np.searchsorted(bucket[order], np.arange(4097), side="left")
+        k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
+        k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
+        if compiled_enabled():
+            offsets, cands = kernels.bounds_candidates(
+                np.ascontiguousarray(pts), lo_x, width, k_lo, k_hi,
+                np.ascontiguousarray(b[active]))
+            per_poly = [cands[offsets[a]:offsets[a + 1]] for a in range(len(active))]
+        else:
+            per_poly = self._bounds_candidates(x, y, active, lo_x, width, k_lo, k_hi)
         prepared = self._prepared
-        for p in active.tolist():
-            k0 = int(np.clip((b[p, 0] - lo_x) // width, 0, 4095))
-            k1 = int(np.clip((b[p, 2] - lo_x) // width, 0, 4095))
-            cand = order[starts[k0]:starts[k1 + 1]]
-            if compiled_enabled():
-                cand = kernels.points_in_bounds(x, y, cand, *b[p].tolist())
-            else:
-                xc, yc = x[cand], y[cand]
-                sel = (xc >= b[p, 0]) & (xc <= b[p, 2]) & (yc >= b[p, 1]) & (yc <= b[p, 3])
-                cand = cand[sel]
+        for p, cand in zip(active.tolist(), per_poly, strict=True):
             if len(cand) == 0:
                 continue
             if len(cand) >= RASTER_MIN_POINTS:
                 inside = self._raster(p).contains(x[cand], y[cand], prepared[p])
             else:
                 inside = shapely.contains_xy(prepared[p], x[cand], y[cand])
-            hit = np.sort(cand[inside])
+            hit = cand[inside]
             if len(hit):
                 out.append((p, hit))
+        return out
+
+    def _bounds_candidates(self, x: FloatArray, y: FloatArray, active: IntArray, lo_x: float,
+                           width: float, k_lo: IntArray, k_hi: IntArray) -> list[IntArray]:
+        """Per active polygon, the points in its bucket window and closed bounds, ascending
+        (the numpy reference of ``kernels.drivable.bounds_candidates``)."""
+        # A linear-time stable radix sort on small integers.
+        bucket = np.minimum(((x - lo_x) / width).astype(np.intp), 4095).astype(np.uint16)
+        order = np.argsort(bucket, kind="stable")
+        starts = np.searchsorted(bucket[order], np.arange(4097), side="left")
+        b = self.bounds
+        out = []
+        for p, k0, k1 in zip(active.tolist(), k_lo.tolist(), k_hi.tolist(), strict=True):
+            cand = order[starts[k0]:starts[k1 + 1]]
+            xc, yc = x[cand], y[cand]
+            sel = (xc >= b[p, 0]) & (xc <= b[p, 2]) & (yc >= b[p, 1]) & (yc <= b[p, 3])
+            out.append(np.sort(cand[sel]))
         return out
 
 

@@ -178,6 +178,13 @@ def ego_areas(
     n, t = centers.shape[:2]
     poses = n * t
     pts = np.concatenate([corners, centers[:, :, None, :]], axis=2).reshape(-1, 2)
+    if compiled_enabled():
+        found = drivable.containment(pts)
+        hits = np.concatenate([h for _, h in found]) if found else np.zeros(0, np.intp)
+        offsets = np.cumsum([0] + [len(h) for _, h in found]).astype(np.intp)
+        route = np.asarray(on_route[[p for p, _ in found]], np.bool_)
+        flags: BoolArray = kernels.ego_area_flags(hits, offsets, route, poses)
+        return flags.reshape(n, t, 3)
     polys_with_corner = np.zeros(poses, np.intp)
     all_four = np.zeros(poses, bool)
     covered = np.zeros(poses * 5, bool)  # point (corner or centre) inside some polygon
@@ -280,10 +287,15 @@ def _bearing(pose: FloatArray, point: FloatArray) -> FloatArray:
     return out
 
 
-def _first_hits(prop: IntArray, obj: IntArray, order_key: IntArray) -> IntArray:
-    """Indices of the first hit (smallest ``order_key``) of every (proposal, object) pair."""
+def _first_hits(prop: IntArray, obj: IntArray, order_key: IntArray, n_prop: int, n_obj: int
+                ) -> IntArray:
+    """Indices of the first hit (smallest ``order_key``) of every (proposal, object) pair, in
+    (proposal, object) order; proposals below ``n_prop``, objects below ``n_obj``."""
     if len(prop) == 0:
         return np.zeros(0, np.intp)
+    if compiled_enabled():
+        first: IntArray = kernels.first_hits(prop, obj, order_key, n_prop, n_obj)
+        return first
     idx = np.lexsort((order_key, obj, prop))
     p, o = prop[idx], obj[idx]
     first = np.ones(len(idx), bool)
@@ -330,6 +342,52 @@ def _box_hits(
                           forecast.half_widths[kb], cos=b.cos[ib], sin=b.sin[ib])
     hit = sub_a.intersects(sub_b)
     return ia[hit], kb[hit]
+
+
+def _ttc_pairs(
+    states: FloatArray, centers: FloatArray, speed: FloatArray, cos_h: FloatArray,
+    sin_h: FloatArray, offsets: IntArray, forecast: Forecast, valid: BoolArray,
+    vehicle: VehicleParameters, cfg: ScorerConfig, dt: float,
+) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """First TTC overlaps: ``(proposal, step, offset index, object)`` of the first projected
+    ego box (in step, then offset order) that meets each object, in (proposal, object) order.
+
+    Ego boxes of moving steps are projected ``offsets`` steps ahead at constant speed along
+    their heading and tested against the forecast at the projected step.
+    """
+    n, t1 = speed.shape
+    n_f = len(offsets)
+    if compiled_enabled():
+        fc = forecast
+        flat, k = kernels.ttc_hits(
+            centers, cos_h, sin_h, speed, offsets, dt, cfg.ttc_stopped_speed_mps, fc.stride,
+            fc.dt_s, vehicle.half_length_m, vehicle.half_width_m, np.flatnonzero(valid),
+            fc.centers, fc.dxy, fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
+        per_prop = t1 * n_f
+        first = _first_hits(flat // per_prop, k, flat % per_prop, n, forecast.num_boxes)
+        flat, k = flat[first], k[first]
+        return flat // per_prop, (flat // n_f) % t1, flat % n_f, k
+    time_idx = np.tile(np.arange(t1), n)
+    prop_idx = np.repeat(np.arange(n), t1)
+    heading = states[..., EgoIndex.HEADING]
+    dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], -1)  # (N, T, 2)
+    shift = dxy[:, :, None, :] * (offsets * dt)[None, None, :, None]  # (N, T, F, 2)
+    proj_centers = centers[:, :, None, :] + shift
+    f_idx = np.tile(np.arange(n_f), n * t1)
+    tt = np.repeat(time_idx, n_f)
+    pp = np.repeat(prop_idx, n_f)
+    moving = speed[pp, tt] >= cfg.ttc_stopped_speed_mps
+    sel = np.flatnonzero(moving)
+    pc = proj_centers.reshape(-1, 2)[sel]
+    proj_boxes = OrientedBoxes(pc[:, 0], pc[:, 1], None, vehicle.half_length_m,
+                               vehicle.half_width_m, cos=np.repeat(cos_h.ravel(), n_f)[sel],
+                               sin=np.repeat(sin_h.ravel(), n_f)[sel])
+    ia, k = _box_hits(proj_boxes, (tt[sel] + offsets[f_idx[sel]]) // forecast.stride,
+                      forecast, valid)
+    ia = sel[ia]
+    first = _first_hits(pp[ia], k, tt[ia] * n_f + f_idx[ia], n, forecast.num_boxes)
+    ia, k = ia[first], k[first]
+    return pp[ia], tt[ia], f_idx[ia], k
 
 
 def score(
@@ -385,7 +443,7 @@ def score(
                               sin=sin_h.ravel())
     ia, k = _box_hits(ego_boxes, time_idx // stride, forecast, valid)
     if len(ia):
-        first = _first_hits(prop_idx[ia], k, time_idx[ia])
+        first = _first_hits(prop_idx[ia], k, time_idx[ia], n, forecast.num_boxes)
         ia, k = ia[first], k[first]
         pn, pt = prop_idx[ia], time_idx[ia]
         st = states[pn, pt]
@@ -419,26 +477,9 @@ def score(
     ttc = np.ones(n)
     ttc_idx = np.full(n, np.inf)
     offsets = np.asarray(cfg.ttc_future_steps, np.intp)
-    n_f = len(offsets)
-    heading = states[..., EgoIndex.HEADING]
-    dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], -1)  # (N, T, 2)
-    shift = dxy[:, :, None, :] * (offsets * dt)[None, None, :, None]  # (N, T, F, 2)
-    proj_centers = centers[:, :, None, :] + shift
-    f_idx = np.tile(np.arange(n_f), n * t1)
-    tt = np.repeat(time_idx, n_f)
-    pp = np.repeat(prop_idx, n_f)
-    moving = speed[pp, tt] >= cfg.ttc_stopped_speed_mps
-    sel = np.flatnonzero(moving)
-    pc = proj_centers.reshape(-1, 2)[sel]
-    proj_boxes = OrientedBoxes(pc[:, 0], pc[:, 1], None, vehicle.half_length_m,
-                               vehicle.half_width_m, cos=np.repeat(cos_h.ravel(), n_f)[sel],
-                               sin=np.repeat(sin_h.ravel(), n_f)[sel])
-    ia, k = _box_hits(proj_boxes, (tt[sel] + offsets[f_idx[sel]]) // stride, forecast, valid)
-    if len(ia):
-        ia = sel[ia]
-        first = _first_hits(pp[ia], k, tt[ia] * n_f + f_idx[ia])
-        ia, k = ia[first], k[first]
-        pn, pt, pf = pp[ia], tt[ia], f_idx[ia]
+    pn, pt, pf, k = _ttc_pairs(states, centers, speed, cos_h, sin_h, offsets, forecast, valid,
+                               vehicle, cfg, dt)
+    if len(pn):
         future = pt + offsets[pf]
         obj_center = forecast.centers[k] + forecast.sample_time_s(future)[:, None] * (
             forecast.dxy[k])

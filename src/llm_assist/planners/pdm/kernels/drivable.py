@@ -2,7 +2,8 @@
 (``drivable.DrivableAreaMap.containment``, ``_PolygonRaster.contains``), compiled.
 
 Both are exact integer / comparison work over up to millions of points (the 8505-proposal
-sweep); the exact tests of points near a polygon's boundary stay with shapely.
+sweep); the exact tests of points inside a polygon's bounds (or near its boundary, with a
+raster) stay with shapely.
 """
 
 from __future__ import annotations
@@ -15,21 +16,62 @@ from llm_assist.core.jit import njit
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-__all__ = ["points_in_bounds", "raster_states"]
+__all__ = ["bounds_candidates", "raster_states"]
 
 
 @njit
-def points_in_bounds(x: FloatArray, y: FloatArray, cand: IntArray, minx: float, miny: float,
-                     maxx: float, maxy: float) -> IntArray:
-    """The entries of ``cand`` whose point lies in the closed bounds (order kept)."""
-    out = np.empty(cand.shape[0], np.intp)
-    n = 0
-    for i in range(cand.shape[0]):
-        c = cand[i]
-        if x[c] >= minx and x[c] <= maxx and y[c] >= miny and y[c] <= maxy:
-            out[n] = c
-            n += 1
-    return out[:n].copy()
+def bounds_candidates(pts: FloatArray, lo_x: float, width: float, k_lo: IntArray,
+                      k_hi: IntArray, bounds: FloatArray) -> tuple[IntArray, IntArray]:
+    """The points of each polygon's closed bounds, ascending, as a CSR table.
+
+    A point belongs to polygon ``a`` when its x bucket (``int((x - lo_x) / width)``, at most
+    4095) lies in ``[k_lo[a], k_hi[a]]`` and the point in ``bounds[a]`` (minx, miny, maxx,
+    maxy): the numpy path's bucket window and bounds test.
+
+    Returns:
+        ``(offsets (A + 1,), points)``: polygon ``a``'s points are
+        ``points[offsets[a]:offsets[a + 1]]``.
+    """
+    m = pts.shape[0]
+    n_a = bounds.shape[0]
+    # Polygons of each bucket, in polygon order.
+    per_bucket = np.zeros(4097, np.intp)
+    for a in range(n_a):
+        for k in range(k_lo[a], k_hi[a] + 1):
+            per_bucket[k + 1] += 1
+    for k in range(4096):
+        per_bucket[k + 1] += per_bucket[k]
+    fill = per_bucket[:-1].copy()
+    polys = np.empty(per_bucket[4096], np.intp)
+    for a in range(n_a):
+        for k in range(k_lo[a], k_hi[a] + 1):
+            polys[fill[k]] = a
+            fill[k] += 1
+    bucket = np.empty(m, np.intp)
+    counts = np.zeros(n_a + 1, np.intp)
+    for i in range(m):
+        x, y = pts[i, 0], pts[i, 1]
+        k = min(int((x - lo_x) / width), 4095)
+        bucket[i] = k
+        for q in range(per_bucket[k], per_bucket[k + 1]):
+            a = polys[q]
+            if x >= bounds[a, 0] and x <= bounds[a, 2] and y >= bounds[a, 1] and (
+                    y <= bounds[a, 3]):
+                counts[a + 1] += 1
+    for a in range(n_a):
+        counts[a + 1] += counts[a]
+    out = np.empty(counts[n_a], np.intp)
+    pos = counts[:-1].copy()
+    for i in range(m):
+        x, y = pts[i, 0], pts[i, 1]
+        k = bucket[i]
+        for q in range(per_bucket[k], per_bucket[k + 1]):
+            a = polys[q]
+            if x >= bounds[a, 0] and x <= bounds[a, 2] and y >= bounds[a, 1] and (
+                    y <= bounds[a, 3]):
+                out[pos[a]] = i
+                pos[a] += 1
+    return counts, out
 
 
 @njit

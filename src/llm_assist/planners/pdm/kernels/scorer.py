@@ -17,7 +17,7 @@ from llm_assist.core.jit import njit
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-__all__ = ["box_hits"]
+__all__ = ["box_hits", "ego_area_flags", "first_hits", "ttc_hits"]
 
 
 @njit
@@ -104,3 +104,131 @@ def box_hits(
             out_e[count], out_k[count] = i, k
             count += 1
     return out_e[:count].copy(), out_k[:count].copy()
+
+
+@njit
+def ego_area_flags(hits: IntArray, offsets: IntArray, on_route: npt.NDArray[np.bool_],
+                   poses: int) -> npt.NDArray[np.bool_]:
+    """Ego-area flags ``(poses, 3)`` (``scorer.EgoAreaIndex`` columns) from the containment hits.
+
+    Args:
+        hits: Point indices (pose * 5 + slot; slots 0-3 the corners, 4 the centre) strictly
+            inside a polygon, ascending per polygon.
+        offsets: ``(A + 1,)`` polygon ``a``'s hits are ``hits[offsets[a]:offsets[a + 1]]``.
+        on_route: ``(A,)`` whether polygon ``a`` is an on-route lane.
+        poses: Number of poses.
+    """
+    polys_with_corner = np.zeros(poses, np.intp)
+    all_four = np.zeros(poses, np.bool_)
+    covered = np.zeros(poses * 5, np.bool_)
+    center_on_route = np.zeros(poses, np.bool_)
+    for a in range(offsets.shape[0] - 1):
+        last, count = -1, 0
+        for q in range(offsets[a], offsets[a + 1] + 1):
+            pose = hits[q] // 5 if q < offsets[a + 1] else -2
+            if pose != last:  # the corners of pose ``last`` in polygon a are counted
+                if count > 0:
+                    polys_with_corner[last] += 1
+                    if count == 4:
+                        all_four[last] = True
+                last, count = pose, 0
+            if q == offsets[a + 1]:
+                break
+            covered[hits[q]] = True
+            if hits[q] % 5 < 4:
+                count += 1
+            elif on_route[a]:
+                center_on_route[pose] = True
+    out = np.zeros((poses, 3), np.bool_)
+    for i in range(poses):
+        out[i, 0] = polys_with_corner[i] > 1 and not all_four[i]
+        out[i, 1] = not (covered[5 * i] and covered[5 * i + 1] and covered[5 * i + 2]
+                         and covered[5 * i + 3])
+        out[i, 2] = not center_on_route[i]
+    return out
+
+
+@njit
+def ttc_hits(
+    centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, speed: FloatArray,
+    offsets: IntArray, dt: float, stopped_mps: float, stride: int, fc_dt: float, e_hl: float,
+    e_hw: float, objs: IntArray, obj_centers: FloatArray, dxy: FloatArray,
+    half_lengths: FloatArray, half_widths: FloatArray, obj_cos: FloatArray,
+    obj_sin: FloatArray,
+) -> tuple[IntArray, IntArray]:
+    """The TTC check's overlapping pairs (``scorer.score``): every ego box of a moving step
+    projected ``offsets`` steps ahead at its speed, against the forecast at that step.
+
+    Args:
+        centers: ``(N, T, 2)`` ego box centres.
+        cos_h, sin_h, speed: ``(N, T)`` ego heading cos / sin and speed.
+        offsets: ``(F,)`` projection offsets [steps]; ``dt`` the step [s].
+        stopped_mps: Steps slower than this are skipped.
+        stride, fc_dt: The forecast's resolution [steps] and sampling interval [s].
+        e_hl, e_hw: Ego half length and width.
+        objs ... obj_sin: As :func:`box_hits`.
+
+    Returns:
+        ``(flat, object)``: ``flat = (proposal * T + step) * F + offset index`` of each pair.
+    """
+    n, t1 = speed.shape
+    n_f = offsets.shape[0]
+    count = 0
+    for p in range(n):
+        for t in range(t1):
+            if speed[p, t] >= stopped_mps:
+                count += n_f
+    flat = np.empty(count, np.intp)
+    ex = np.empty(count)
+    ey = np.empty(count)
+    ecos = np.empty(count)
+    esin = np.empty(count)
+    layer = np.empty(count, np.intp)
+    i = 0
+    n_maps = 0
+    for p in range(n):
+        for t in range(t1):
+            v = speed[p, t]
+            if not v >= stopped_mps:
+                continue
+            vx, vy = cos_h[p, t] * v, sin_h[p, t] * v
+            for f in range(n_f):
+                shift = offsets[f] * dt
+                flat[i] = (p * t1 + t) * n_f + f
+                ex[i] = centers[p, t, 0] + vx * shift
+                ey[i] = centers[p, t, 1] + vy * shift
+                ecos[i], esin[i] = cos_h[p, t], sin_h[p, t]
+                layer[i] = (t + offsets[f]) // stride
+                n_maps = max(n_maps, layer[i] + 1)
+                i += 1
+    if count == 0 or objs.shape[0] == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    layer_time = np.empty(n_maps)
+    for m in range(n_maps):
+        layer_time[m] = (m * stride) * fc_dt
+    ia, k = box_hits(ex, ey, ecos, esin, e_hl, e_hw, layer, objs, layer_time, obj_centers, dxy,
+                     half_lengths, half_widths, obj_cos, obj_sin)
+    return flat[ia], k
+
+
+@njit
+def first_hits(prop: IntArray, obj: IntArray, key: IntArray, n_prop: int, n_obj: int
+               ) -> IntArray:
+    """``scorer._first_hits``: the hit with the smallest ``key`` (the first on ties) of every
+    (proposal, object) pair, in (proposal, object) order."""
+    best = np.full(n_prop * n_obj, -1, np.intp)
+    for i in range(prop.shape[0]):
+        cell = prop[i] * n_obj + obj[i]
+        if best[cell] < 0 or key[i] < key[best[cell]]:
+            best[cell] = i
+    n = 0
+    for cell in range(best.shape[0]):
+        if best[cell] >= 0:
+            n += 1
+    out = np.empty(n, np.intp)
+    n = 0
+    for cell in range(best.shape[0]):
+        if best[cell] >= 0:
+            out[n] = best[cell]
+            n += 1
+    return out
