@@ -255,3 +255,39 @@ def test_ego_area_kernels_equal_numpy() -> None:
             ref = ego_areas(corners, centers, area, on_route)
         np.testing.assert_array_equal(fast, ref)
         assert fast.any(axis=(0, 1)).all() and not fast.all(axis=(0, 1)).any()
+
+
+def test_ttc_pairs_and_first_hits_kernels_equal_numpy() -> None:
+    from llm_assist.core.vehicle import VehicleParameters
+    from llm_assist.planners.pdm.observation import Forecast
+    from llm_assist.planners.pdm.scorer import _first_hits, _ttc_pairs
+
+    rng = np.random.default_rng(10)
+    k = 30
+    heading = rng.uniform(-np.pi, np.pi, k)
+    hl, hw = rng.uniform(0.3, 3, k), rng.uniform(0.3, 1.2, k)
+    fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
+                  np.zeros((k, 4, 2)), rng.uniform(-30, 30, (k, 2)), heading, np.hypot(hl, hw),
+                  hl, hw, np.cos(heading), np.sin(heading), np.full(k, 3.0),
+                  rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, 2)
+    n, t1 = 40, 41
+    states = np.zeros((n, t1, 11))
+    states[..., 2] = rng.uniform(-np.pi, np.pi, (n, t1))
+    speed = rng.uniform(0, 10, (n, t1)) * (rng.random((n, t1)) < 0.9)
+    centers = rng.uniform(-30, 30, (n, t1, 2))
+    cos_h, sin_h = np.cos(states[..., 2]), np.sin(states[..., 2])
+    offsets = np.asarray(FAITHFUL.scorer.ttc_future_steps, np.intp)
+    valid = rng.random(k) < 0.8
+    args = (states, centers, speed, cos_h, sin_h, offsets, fc, valid, VehicleParameters(),
+            FAITHFUL.scorer, 0.1)
+    fast = _ttc_pairs(*args)
+    with numpy_reference():
+        ref = _ttc_pairs(*args)
+    assert len(ref[0]) > 50
+    for a, b in zip(fast, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+    prop, obj = rng.integers(0, 9, 500), rng.integers(0, 7, 500)
+    key = rng.integers(0, 20, 500)  # with ties: the first of them wins
+    first = _first_hits(prop, obj, key, 9, 7)
+    with numpy_reference():
+        np.testing.assert_array_equal(first, _first_hits(prop, obj, key, 9, 7))
