@@ -168,27 +168,29 @@ class PDMStepResult:
     def proposal_records(self) -> list[dict[str, Any]]:
         """One JSON-safe dict per proposal: parameters, score and every sub-score."""
         p, s = self.proposals, self.scores
-        return [
-            {
-                "index": i,
-                "lateral_idx": int(p.lateral_idx[i]),
-                "longitudinal_idx": int(p.longitudinal_idx[i]),
-                "lateral_offset": float(p.lateral_offset_m[i]),
-                **{n: float(getattr(p, n)[i]) for n in IDM_PARAM_NAMES},
-                "target_velocity": float(p.target_velocity[i]),
-                "score": float(s.total[i]),
-                "no_collision": float(s.no_collision[i]),
-                "drivable_area": float(s.drivable_area[i]),
-                "driving_direction": float(s.driving_direction[i]),
-                "progress": float(s.progress[i]),
-                "progress_raw_m": float(s.progress_raw_m[i]),
-                "ttc": float(s.ttc[i]),
-                "comfortable": float(s.comfort[i]),
-                "time_to_at_fault_collision_s": json_number(float(s.collision_time_s[i])),
-                "time_to_ttc_infraction_s": json_number(float(s.ttc_time_s[i])),
-            }
-            for i in range(len(p))
-        ]
+        def floats(a: Any) -> list[float]:
+            out: list[float] = np.asarray(a, np.float64).tolist()
+            return out
+
+        columns: dict[str, list[Any]] = {
+            "lateral_idx": p.lateral_idx.tolist(),
+            "longitudinal_idx": p.longitudinal_idx.tolist(),
+            "lateral_offset": floats(p.lateral_offset_m),
+            **{n: floats(getattr(p, n)) for n in IDM_PARAM_NAMES},
+            "target_velocity": floats(p.target_velocity),
+            "score": floats(s.total),
+            "no_collision": floats(s.no_collision),
+            "drivable_area": floats(s.drivable_area),
+            "driving_direction": floats(s.driving_direction),
+            "progress": floats(s.progress),
+            "progress_raw_m": floats(s.progress_raw_m),
+            "ttc": floats(s.ttc),
+            "comfortable": floats(s.comfort),
+            "time_to_at_fault_collision_s": [json_number(v) for v in floats(s.collision_time_s)],
+            "time_to_ttc_infraction_s": [json_number(v) for v in floats(s.ttc_time_s)],
+        }
+        return [{"index": i, **{name: col[i] for name, col in columns.items()}}
+                for i in range(len(p))]
 
     def to_dict(self, *, include_proposals: bool = True) -> dict[str, Any]:
         """JSON-safe summary (the planner report)."""
