@@ -7,7 +7,9 @@ call and LLM time per step, beside PDM-Closed.
 
 ``--llm scripted`` answers every PAR query with a fixed reply, by default a cycle of three
 plausible edits (slower, wider offsets, more cautious following) so the loop and the choice are
-exercised; ``--llm embedded`` runs the in-process SmolLM2-135M model (slow on CPU: use few
+exercised; ``--llm solver`` the scripted solver (:mod:`llm_assist.planners.assist.solver`:
+what the compact scene calls for, so call rates and the mechanism's effect show without a
+model); ``--llm embedded`` runs the in-process SmolLM2-135M model (slow on CPU: use few
 scenarios and iterations). ``--preset improved`` adds the stuck / brake triggers and the joint
 comparison. "llm ms/step" is LLM latency for the LLM planners and the whole search loop
 (PDM evaluations included) for search_assist.
@@ -69,6 +71,8 @@ def build(name: str, llm: str, max_queries: int, preset: str | None) -> Planner:
         client = ScriptedClient.cycling(SCRIPTED_PAR if name == "llm_assist_par"
                                         else [SCRIPTED_UNC])
         return maker(llm=client, preset=preset or "paper", config=cfg)
+    if llm == "solver":  # the scripted solver (what the compact scene calls for)
+        return maker(llm="solver", preset=preset, config=cfg)
     llm_cfg = LLMConfig.preset(llm)
     if THREADS["n"] is not None and llm_cfg.backend == "llamacpp":
         llm_cfg = llm_cfg.replace(n_threads=THREADS["n"])

@@ -140,7 +140,7 @@ class AssistPlannerBase(Planner):
             else None
         self._client_error: str | None = None
         self._grammar_supported = True
-        self.trigger = Trigger(self.config.trigger)
+        self.trigger = Trigger(self.config.trigger, self.config.compact)
         self.namer = EntityNamer()
         self.log = ReasoningLog(self.config.log_dir)
         self._init: PlannerInitialization | None = None
@@ -345,7 +345,9 @@ class AssistPlannerBase(Planner):
             if out.stop:
                 stop_reason = "backend_error"
                 break
-        if self.config.comparison == "joint" and len(candidates) > 1:
+        if self.config.comparison == "joint" and len(candidates) > 1 and not decision.hazard:
+            # A hazard call asks for a slower plan: a joint evaluation would rank it below
+            # PDM's on progress alone, so hazard candidates keep their own evaluation.
             candidates = self._joint(planner_input, decision, candidates)
         chosen = candidates[select(candidates)]
         if not queries:  # search-assist: the whole loop (PDM evaluations included)

@@ -12,7 +12,9 @@ route corridor and says:
 * the route's next manoeuvre within ``lookahead_m``: a turn at an intersection, a sharp bend
   (radius and the comfortable speed for ``comfort_lat_accel``), the lane narrowing below the
   ego's width;
-* the nearest agents relative to the ego, the next traffic light on the route;
+* the nearest agents relative to the ego, the next traffic light on the route, and the nearest
+  pedestrian or cyclist ahead beside the ego lane (within ``roadside_m`` of its edge: someone
+  who may step out, listed even when parked cars are nearer);
 * PDM's proposals summarised: the best score and what fails (collisions, leaving the road,
   no progress), and how far the chosen plan moves against what the free route allows.
 
@@ -34,6 +36,7 @@ from llm_assist.core.geometry import to_local
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.path import Path
 from llm_assist.core.vehicle import PACIFICA
+from llm_assist.planners.assist.hazards import curvature_ahead
 from llm_assist.planners.assist.pdm_view import PDMOutcome
 from llm_assist.sim.planner import PlannerInput
 from llm_assist.world.map import Map
@@ -71,6 +74,8 @@ class CompactConfig:
         comfort_lat_accel: Lateral acceleration of the comfortable bend speed [m/s^2].
         sharp_radius_m: Bends tighter than this are reported [m].
         horizon_s: PDM's planning horizon, for the free-route distance [s].
+        roadside_m: Pedestrians and cyclists ahead this far beyond the ego lane's edge (or
+            in it) are reported as roadside hazards [m].
     """
 
     lookahead_m: float = 80.0
@@ -79,10 +84,11 @@ class CompactConfig:
     comfort_lat_accel: float = 2.0
     sharp_radius_m: float = 40.0
     horizon_s: float = 8.0
+    roadside_m: float = 4.0
 
     def __post_init__(self) -> None:
         for name in ("lookahead_m", "behind_m", "comfort_lat_accel", "sharp_radius_m",
-                     "horizon_s"):
+                     "horizon_s", "roadside_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"CompactConfig.{name} must be > 0, got {v}")
@@ -163,6 +169,7 @@ class CompactScene:
         pdm: One line summarising PDM's proposals, None without an outcome.
         pdm_progress_m: How far PDM's chosen plan moves over the horizon [m].
         free_progress_m: How far the free route allows over the horizon [m].
+        roadside: The nearest pedestrian or cyclist ahead beside (or in) the ego lane, if any.
     """
 
     speed_mps: float
@@ -179,6 +186,7 @@ class CompactScene:
     pdm: str | None = None
     pdm_progress_m: float | None = None
     free_progress_m: float | None = None
+    roadside: ObjectFact | None = None
 
     def lane(self, name: str) -> LaneFact:
         """A lane fact by name."""
@@ -275,6 +283,28 @@ def _lane_fact(name: str, m: Map, lane_id: str | None, ego: FloatArray, route: f
     return LaneFact(name, True, -lat_ego, on_route, blocker, free, nearest, lead)
 
 
+def _roadside(path: Path, s_ego: float, half_m: float, ego: FloatArray,
+              objects: Sequence[tuple[str, FloatArray, str]], cfg: CompactConfig
+              ) -> ObjectFact | None:
+    """The nearest pedestrian or cyclist ahead along ``path`` within ``cfg.roadside_m`` of the
+    lane's edge (``half_m`` from its centre); ``ahead_m`` is the gap from the ego's front."""
+    best: ObjectFact | None = None
+    for kind, st, token in objects:
+        if kind not in ("pedestrian", "cyclist"):
+            continue
+        s, lat = (float(v) for v in path.frenet(st[[AgentIndex.X, AgentIndex.Y]]))
+        gap = s - s_ego - _FRONT_M
+        if not (0.0 <= gap <= cfg.lookahead_m and abs(lat) <= half_m + cfg.roadside_m):
+            continue
+        if best is None or gap < best.ahead_m:
+            local = to_local(st[[AgentIndex.X, AgentIndex.Y]], ego[:3])
+            best = ObjectFact(kind, gap, float(local[1]), float(st[AgentIndex.LENGTH]),
+                              float(st[AgentIndex.WIDTH]),
+                              float(np.hypot(st[AgentIndex.VELOCITY_X],
+                                             st[AgentIndex.VELOCITY_Y])), token)
+    return best
+
+
 def _manoeuvre(m: Map, path: Path, ids: Sequence[str], s_ego: float,
                cfg: CompactConfig) -> tuple[str, float | None, float | None]:
     """The next turn in words, and the tightest bend ahead (radius, distance)."""
@@ -289,15 +319,13 @@ def _manoeuvre(m: Map, path: Path, ids: Sequence[str], s_ego: float,
         run += lane.baseline.length
         if run > cfg.lookahead_m:
             break
-    s = path.s
-    ahead = (s >= s_ego) & (s <= s_ego + cfg.lookahead_m)
-    if ahead.sum() < 3:
+    d, kappa = curvature_ahead(path, s_ego, cfg.lookahead_m)
+    if not len(d):
         return text, None, None
-    kappa = np.abs(path.curvature()[ahead])
     k = int(np.argmax(kappa))
     if kappa[k] <= 1.0 / cfg.sharp_radius_m:
         return text, None, None
-    return text, float(1.0 / kappa[k]), float(s[ahead][k] - s_ego)
+    return text, float(1.0 / kappa[k]), float(d[k])
 
 
 def _narrowing(m: Map, ids: Sequence[str], s_ego: float, cfg: CompactConfig) -> float | None:
@@ -360,11 +388,17 @@ class EgoLaneState:
         free_m: How far the route allows the ego to drive over the horizon [m]: the limit's
             distance, shortened by a red light and by agents in the lane (to their gap plus
             their own travel), but not by a stopped blocker.
+        path: The ego lane's centre line and its successors along the route (the corridor).
+        s_ego: The ego's arc length on ``path`` [m].
+        roadside: The nearest pedestrian or cyclist ahead beside the lane (:func:`_roadside`).
     """
 
     lane: LaneFact
     limit_mps: float | None
     free_m: float
+    path: Path
+    s_ego: float
+    roadside: ObjectFact | None = None
 
 
 def ego_lane_state(planner_input: PlannerInput, map_: Map, route_roadblock_ids: Sequence[str],
@@ -375,12 +409,15 @@ def ego_lane_state(planner_input: PlannerInput, map_: Map, route_roadblock_ids: 
     route = frozenset(route_roadblock_ids)
     ego_lane = map_.nearest_lane(float(ego[0]), float(ego[1]), float(ego[EgoIndex.HEADING]))
     lane = map_.lanes[ego_lane]
-    fact = _lane_fact("ego lane", map_, ego_lane, ego, route, _objects(planner_input), cfg)
+    objects = _objects(planner_input)
+    fact = _lane_fact("ego lane", map_, ego_lane, ego, route, objects, cfg)
     s_ego = float(lane.baseline.project(ego[:2]))
-    _, ids = _corridor(map_, ego_lane, route, cfg.lookahead_m, s_ego)
+    path, ids = _corridor(map_, ego_lane, route, cfg.lookahead_m, s_ego)
+    half = float(_width_at(map_, ego_lane, s_ego)[0]) / 2.0
     return EgoLaneState(fact, lane.speed_limit_mps,
                         _free_distance(planner_input, map_, ids, s_ego, fact,
-                                       lane.speed_limit_mps, cfg))
+                                       lane.speed_limit_mps, cfg),
+                        path, s_ego, _roadside(path, s_ego, half, ego, objects, cfg))
 
 
 def _free_distance(planner_input: PlannerInput, map_: Map, ids: Sequence[str], s_ego: float,
@@ -419,19 +456,21 @@ def describe_compact(planner_input: PlannerInput, map_: Map, route_roadblock_ids
     free_m = _free_distance(planner_input, map_, ids, s_ego, facts[0], limit, cfg)
     light = _light(planner_input, map_, ids, s_ego)
     agents = []
-    for kind, st, _ in objects:
+    for kind, st, token in objects:
         if kind not in _AGENT_KINDS:
             continue
         local = to_local(st[[AgentIndex.X, AgentIndex.Y]], ego[:3])
         agents.append(ObjectFact(kind, float(local[0]), float(local[1]),
                                  float(st[AgentIndex.LENGTH]), float(st[AgentIndex.WIDTH]),
                                  float(np.hypot(st[AgentIndex.VELOCITY_X],
-                                                st[AgentIndex.VELOCITY_Y]))))
+                                                st[AgentIndex.VELOCITY_Y])), token))
     agents.sort(key=lambda a: math.hypot(a.ahead_m, a.left_m))
     pdm, moved = (None, None) if outcome is None else _pdm_summary(outcome, free_m)
+    half = float(_width_at(map_, ego_lane, s_ego)[0]) / 2.0
     return CompactScene(speed, limit, lat_ego, facts, text, radius, bend_at, comfort,
                         _narrowing(map_, ids, s_ego, cfg), light,
-                        tuple(agents[: cfg.max_agents]), pdm, moved, free_m)
+                        tuple(agents[: cfg.max_agents]), pdm, moved, free_m,
+                        _roadside(path, s_ego, half, ego, objects, cfg))
 
 
 # ------------------------------------------------------------------------------ text
@@ -478,6 +517,10 @@ def format_compact(scene: CompactScene, extra: Mapping[str, str] | None = None) 
         lines.append("Near: " + "; ".join(
             f"{a.kind} at x {_m(a.ahead_m)} y {_m(a.left_m)} m, {a.speed_mps:.0f} m/s"
             for a in scene.agents) + ".")
+    ped = scene.roadside
+    if ped is not None and ped.token not in {a.token for a in scene.agents}:
+        lines.append(f"Roadside: {ped.kind} {_m(ped.ahead_m)} m ahead at y {_m(ped.left_m)} m, "
+                     f"{ped.speed_mps:.0f} m/s.")
     if scene.pdm:
         lines.append(scene.pdm)
     for k, v in (extra or {}).items():

@@ -99,7 +99,9 @@ class AssistConfig:
         comparison: How candidates are compared for the choice: ``"own"`` (the paper): each
             by the predicted score of its own evaluation, where progress is normalised within
             that evaluation (so a crawling parameter set can look perfect); ``"joint"``: all
-            candidates' trajectories re-scored in one evaluation beside PDM's proposals.
+            candidates' trajectories re-scored in one evaluation beside PDM's proposals, except
+            on calls a hazard trigger made (a bend, a pedestrian at the roadside), which ask
+            for a slower plan: those keep their own evaluation.
         scene_format: ``"paper"`` (the listings' scene text and prompts) or ``"compact"``
             (:mod:`compact`: lanes, blocker, manoeuvre, PDM summary; the short prompts).
         persist: How long a chosen PAR parameter set holds (see the module docstring).
@@ -243,7 +245,8 @@ def _tuples(d: Mapping[str, Any]) -> dict[str, Any]:
 _PAPER = AssistConfig()
 
 _STALLS = {"stuck_speed_mps": 0.3, "stuck_time_s": 3.0, "on_emergency_brake": True,
-           "blocked_within_m": 40.0, "progress_ratio_below": 0.3}
+           "blocked_within_m": 40.0, "progress_ratio_below": 0.3,
+           "bend_margin_mps": 1.0, "roadside_pass_mps": 5.0}
 
 PRESETS: Mapping[str, AssistConfig] = MappingProxyType({
     "paper": _PAPER,

@@ -6,7 +6,7 @@ It is a fixed rule set over the compact scene's text (:mod:`compact`), not a mod
 * the ego lane is BLOCKED and a neighbour lane is free: lateral offsets toward that lane's
   centre (half, three quarters and all of the way);
 * a sharp bend ahead: speed fractions at and below the comfortable speed over the limit;
-* a pedestrian close to the ego's path ahead: slow speed fractions;
+* a pedestrian close to the ego's path ahead (or at the roadside): slow speed fractions;
 * otherwise: no change (an empty block).
 
 Select it with ``llm="solver"`` in the planner factories (``simulate --llm solver``, the
@@ -30,6 +30,7 @@ _BLOCKED = re.compile(r"^- ego lane:.*BLOCKED", re.M)
 _LIMIT = re.compile(r"limit ([0-9.]+) m/s")
 _BEND = re.compile(r"comfortable below ([0-9.]+) m/s")
 _PED = re.compile(r"pedestrian at x ([-0-9.]+) y ([-0-9.]+) m")
+_ROADSIDE = re.compile(r"^Roadside: (?:pedestrian|cyclist) ([0-9.]+) m ahead", re.M)
 
 
 def _fmt(values: list[float]) -> str:
@@ -73,7 +74,8 @@ def solver_reply(request: LLMRequest) -> str:
         top = max(0.05, min(1.0, float(bend.group(1)) / limit))
         lines.append(f'new_args["speed_limit_fraction"] = {_fmt([0.6 * top, 0.8 * top, top])}')
         why = "a sharp bend is ahead"
-    elif any(0.0 < float(x) < 45.0 and abs(float(y)) < 8.0 for x, y in _PED.findall(text)):
+    elif _ROADSIDE.search(text) or any(0.0 < float(x) < 45.0 and abs(float(y)) < 8.0
+                                       for x, y in _PED.findall(text)):
         lines.append('new_args["speed_limit_fraction"] = [0.20, 0.30, 0.40]')
         why = "a pedestrian is close to the road ahead"
     body = "".join(line + "\n" for line in lines)

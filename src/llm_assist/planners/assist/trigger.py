@@ -24,6 +24,13 @@ for long, from the ego lane's state along the route (:func:`compact.ego_lane_sta
   by agents in the lane, but not by stopped static objects), when that distance is at least
   ``min_free_m``.
 
+Two hazard triggers (same presets) fire on what PDM's 4 s constant-velocity scoring cannot see
+(:mod:`hazards`): PDM's plan arrives at a sharp bend ahead faster than the comfortable bend speed
+by more than ``bend_margin_mps`` (**bend**), or passes a pedestrian or cyclist beside the ego
+lane faster than ``roadside_pass_mps`` (**roadside**). A candidate clears them when the same
+check passes on its plan. Hazard calls are asked for a slower plan, so PAR compares their
+candidates by their own evaluation (see ``AssistConfig.comparison``).
+
 Every decision lists all the reasons that fired, in a fixed order, for the reasoning log.
 """
 
@@ -38,11 +45,15 @@ import numpy as np
 from llm_assist.core.geometry import to_local
 from llm_assist.core.indices import AgentIndex, EgoIndex, TrafficLightStatus
 from llm_assist.core.vehicle import PACIFICA
-from llm_assist.planners.assist.compact import ego_lane_state
+from llm_assist.planners.assist.compact import CompactConfig, EgoLaneState, ego_lane_state
+from llm_assist.planners.assist.hazards import arrival_excess, bend_excess, plan_profile
 from llm_assist.planners.assist.pdm_view import PDMOutcome, ProposalScores
 from llm_assist.sim.planner import PlannerInitialization, PlannerInput
 
-__all__ = ["Trigger", "TriggerConfig", "TriggerDecision", "TriggerReason"]
+__all__ = ["HAZARDS", "Trigger", "TriggerConfig", "TriggerDecision", "TriggerReason"]
+
+HAZARDS = frozenset({"bend", "roadside"})
+"""The hazard triggers' names (their calls want a slower plan)."""
 
 _METRIC_FIELDS = (
     ("collision", "collision_below"),
@@ -81,6 +92,12 @@ class TriggerConfig:
         progress_ratio_below: Fire when PDM's plan moves less than this fraction of what the
             free route allows (None: off).
         min_free_m: ... and only when the free route allows at least this much [m].
+        bend_margin_mps: Fire when PDM's plan reaches a sharp bend ahead this much faster
+            than its comfortable speed (None: off) [m/s].
+        roadside_pass_mps: Fire when PDM's plan passes a pedestrian or cyclist beside the
+            ego lane faster than this (None: off) [m/s].
+        hazard_decel_mps2: Beyond the plan's horizon, its end speed is braked at this rate
+            until the hazard [m/s^2].
         always: Fire on every step (LLM-only planner, tests).
     """
 
@@ -101,6 +118,9 @@ class TriggerConfig:
     static_vehicle_s: float = 5.0
     progress_ratio_below: float | None = None
     min_free_m: float = 20.0
+    bend_margin_mps: float | None = None
+    roadside_pass_mps: float | None = None
+    hazard_decel_mps2: float = 2.0
     always: bool = False
 
     def __post_init__(self) -> None:
@@ -112,7 +132,7 @@ class TriggerConfig:
             math.isfinite(self.stuck_speed_mps) and self.stuck_speed_mps > 0
         ):
             raise ValueError("stuck_speed_mps must be > 0 or None")
-        for name in ("blocked_within_m", "progress_ratio_below"):
+        for name in ("blocked_within_m", "progress_ratio_below", "roadside_pass_mps"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"TriggerConfig.{name} must be > 0 or None, got {v}")
@@ -121,6 +141,10 @@ class TriggerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"TriggerConfig.{name} must be >= 0, got {v}")
+        if self.bend_margin_mps is not None and not math.isfinite(self.bend_margin_mps):
+            raise ValueError("TriggerConfig.bend_margin_mps must be finite or None")
+        if not (math.isfinite(self.hazard_decel_mps2) and self.hazard_decel_mps2 > 0):
+            raise ValueError("TriggerConfig.hazard_decel_mps2 must be > 0")
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,6 +168,8 @@ class TriggerReason:
             return f"blocked {self.value:.0f}m<={self.threshold:.0f}m"
         if self.name == "low_progress":
             return f"progress {self.value:.2f}<{self.threshold:.2f} of free route"
+        if self.name in HAZARDS:
+            return f"{self.name} {self.value:+.1f}m/s>{self.threshold:.1f}m/s"
         if self.name in ("emergency_brake", "always"):
             return self.name
         return f"{self.name}={self.value:.2f}<{self.threshold:.2f}"
@@ -165,6 +191,11 @@ class TriggerDecision:
         """Names of the reasons."""
         return tuple(r.name for r in self.reasons)
 
+    @property
+    def hazard(self) -> bool:
+        """Whether a hazard trigger (bend, roadside) fired."""
+        return any(r.name in HAZARDS for r in self.reasons)
+
     def to_list(self) -> list[dict[str, Any]]:
         """JSON-ready form."""
         return [{"name": r.name, "value": round(r.value, 6), "threshold": r.threshold,
@@ -176,10 +207,15 @@ class Trigger:
 
     Args:
         config: Thresholds.
+        compact: What the lane state looks at (lookahead, comfortable bend speed, roadside
+            margin): the compact scene's settings, so the triggers and the prompt agree.
     """
 
-    def __init__(self, config: TriggerConfig | None = None) -> None:
+    def __init__(self, config: TriggerConfig | None = None,
+                 compact: CompactConfig | None = None) -> None:
         self.config = config or TriggerConfig()
+        self.compact = compact or CompactConfig()
+        self._state: tuple[int, EgoLaneState] | None = None
         self._init: PlannerInitialization | None = None
         self._route_connectors: frozenset[str] = frozenset()
         self._below_since_us: int | None = None
@@ -197,6 +233,7 @@ class Trigger:
         self._below_since_us = None
         self._last_now_us = None
         self._still_since_us = {}
+        self._state = None
 
     # ----------------------------------------------------------------------------- scores
 
@@ -280,6 +317,44 @@ class Trigger:
                     since = int(t_us)
                 self._still_since_us[tok] = since
 
+    def lane_state(self, planner_input: PlannerInput) -> EgoLaneState | None:
+        """The ego lane's state at this step (computed once per step; None without a map)."""
+        if self._init is None:
+            return None
+        now = planner_input.now_us
+        if self._state is None or self._state[0] != now:
+            self._state = (now, ego_lane_state(planner_input, self._init.map,
+                                               self._init.route_roadblock_ids, self.compact))
+        return self._state[1]
+
+    def hazard_reasons(self, planner_input: PlannerInput, outcome: PDMOutcome
+                       ) -> list[TriggerReason]:
+        """The bend / roadside triggers for a plan (empty when both are off)."""
+        cfg = self.config
+        if cfg.bend_margin_mps is None and cfg.roadside_pass_mps is None:
+            return []
+        state = self.lane_state(planner_input)
+        return [] if state is None else self._hazards(state, outcome)
+
+    def _hazards(self, state: EgoLaneState, outcome: PDMOutcome) -> list[TriggerReason]:
+        cfg, cc = self.config, self.compact
+        s, v = plan_profile(outcome.trajectory)
+        out: list[TriggerReason] = []
+        if cfg.bend_margin_mps is not None:
+            excess, _ = bend_excess(state.path, state.s_ego, s, v,
+                                    lat_accel_mps2=cc.comfort_lat_accel,
+                                    sharp_radius_m=cc.sharp_radius_m,
+                                    lookahead_m=cc.lookahead_m, decel_mps2=cfg.hazard_decel_mps2)
+            if excess > cfg.bend_margin_mps:
+                out.append(TriggerReason("bend", excess, cfg.bend_margin_mps))
+        ped = state.roadside
+        if cfg.roadside_pass_mps is not None and ped is not None:
+            excess = arrival_excess(s, v, ped.ahead_m, cfg.roadside_pass_mps,
+                                    cfg.hazard_decel_mps2)
+            if excess > 0.0:
+                out.append(TriggerReason("roadside", excess, cfg.roadside_pass_mps))
+        return out
+
     def stall_reasons(self, planner_input: PlannerInput, outcome: PDMOutcome
                       ) -> list[TriggerReason]:
         """The blocked / low-progress triggers (empty when both are off or no map is known)."""
@@ -288,7 +363,8 @@ class Trigger:
                                   and cfg.progress_ratio_below is None):
             return []
         self._update_still(planner_input)
-        state = ego_lane_state(planner_input, self._init.map, self._init.route_roadblock_ids)
+        state = self.lane_state(planner_input)
+        assert state is not None
         xy = outcome.trajectory.states[:, :2]
         moved = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
         out: list[TriggerReason] = []
@@ -325,6 +401,7 @@ class Trigger:
             if cfg.on_emergency_brake and outcome.scores.emergency_brake:
                 reasons.append(TriggerReason("emergency_brake", 1.0, 1.0))
             reasons.extend(self.stall_reasons(planner_input, outcome))
+            reasons.extend(self.hazard_reasons(planner_input, outcome))
         stuck_s = self.stuck_seconds(planner_input)
         if (cfg.stuck_speed_mps is not None and stuck_s >= cfg.stuck_time_s
                 and self.route_is_free(planner_input)):
@@ -335,11 +412,15 @@ class Trigger:
         """Whether a candidate resolves what triggered the call (ends the query loop early).
 
         Score triggers must not fire on the candidate; if the brake triggered, the candidate's
-        brake must not fire; if the ego was stuck, the candidate must move at least 1 m.
+        brake must not fire; if the ego was stuck, the candidate must move at least 1 m; a
+        hazard that fired must not fire on the candidate's plan (the step's lane state).
         """
         if self.score_reasons(candidate.scores):
             return False
         names = decision.names
+        if decision.hazard and self._state is not None and any(
+                r.name in names for r in self._hazards(self._state[1], candidate)):
+            return False
         if "emergency_brake" in names and candidate.scores.emergency_brake:
             return False
         if "stuck" in names or "blocked" in names or "low_progress" in names:

@@ -1,0 +1,94 @@
+"""Hazards ahead that PDM's scorer cannot see: a bend too sharp for the planned speed, a
+pedestrian beside the road who may step out.
+
+PDM-Closed targets fractions of the lane's speed limit and scores 4 s with a constant-velocity
+forecast, so it drives into a sharp bend at the limit and passes a pedestrian on the kerb at full
+speed while every sub-score reads 1.0; by the time a score drops (a TTC breach, a wide line into
+the neighbour lane) braking is too late. These checks read a plan against the road ahead, the
+way a driver would: how fast does it arrive where it must be slow?
+
+Both return an *excess speed* [m/s]: how much faster than allowed the plan is where it matters
+(positive: the hazard trigger fires; the same check on an LLM candidate decides whether it
+clears). Where the plan's horizon ends before the hazard, its end speed is carried forward at a
+comfortable deceleration (what the plan could still do about it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from llm_assist.core.path import Path
+from llm_assist.sim.planner import Trajectory
+
+__all__ = ["BEND_WINDOW_M", "arrival_excess", "bend_excess", "curvature_ahead", "plan_profile"]
+
+FloatArray = npt.NDArray[np.float64]
+
+BEND_WINDOW_M = 6.0
+"""Curvature is the heading change over this much arc length: a kink where two lane centre
+lines meet, or a short lane shift, is not a bend a driver slows for."""
+
+
+def curvature_ahead(path: Path, s_ego: float, lookahead_m: float, step_m: float = 1.0
+                    ) -> tuple[FloatArray, FloatArray]:
+    """Distances ahead ``(M,)`` [m] and unsigned curvature there ``(M,)`` [1/m], the heading
+    change over :data:`BEND_WINDOW_M` centred on each sample (clipped to the path)."""
+    end = min(s_ego + lookahead_m, float(path.s[-1]))
+    if end - s_ego < step_m:
+        return np.zeros(0), np.zeros(0)
+    d = np.arange(0.0, end - s_ego, step_m)
+    half = 0.5 * BEND_WINDOW_M
+    lo = np.clip(s_ego + d - half, 0.0, float(path.s[-1]))
+    hi = np.clip(s_ego + d + half, 0.0, float(path.s[-1]))
+    # Wrapped: the joined centre lines of a route need not share one unwrapped heading.
+    dh = np.angle(np.exp(1j * (path.interpolate(hi)[:, 2] - path.interpolate(lo)[:, 2])))
+    kappa: FloatArray = np.abs(dh) / np.maximum(hi - lo, 1e-6)
+    return d, kappa
+
+
+def plan_profile(trajectory: Trajectory) -> tuple[FloatArray, FloatArray]:
+    """Arc length travelled ``(K,)`` [m] and speed ``(K,)`` [m/s] along a planned trajectory,
+    from its positions (planners fill the velocity columns differently)."""
+    xy = trajectory.states[:, :2]
+    step = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(step)])
+    dt = np.diff(trajectory.time_us).astype(np.float64) / 1e6
+    v = step / np.maximum(dt, 1e-6)
+    speed = np.concatenate([v[:1], v]) if len(v) else np.zeros(len(s))
+    return s, speed
+
+
+def arrival_excess(s: FloatArray, v: FloatArray, at_m: float, allowed_mps: float,
+                   decel_mps2: float) -> float:
+    """How much faster than ``allowed_mps`` the plan ``(s, v)`` is when it has travelled
+    ``at_m``; beyond its horizon, its end speed braked at ``decel_mps2`` until there."""
+    if at_m <= s[-1]:
+        k = int(np.searchsorted(s, at_m))
+        return float(v[min(k, len(v) - 1)]) - allowed_mps
+    left = at_m - float(s[-1])
+    reach = math.sqrt(max(float(v[-1]) ** 2 - 2.0 * decel_mps2 * left, 0.0))
+    return reach - allowed_mps
+
+
+def bend_excess(path: Path, s_ego: float, s: FloatArray, v: FloatArray, *,
+                lat_accel_mps2: float, sharp_radius_m: float, lookahead_m: float,
+                decel_mps2: float) -> tuple[float, float | None]:
+    """The largest excess of the plan's speed over the comfortable bend speed
+    ``sqrt(lat_accel / curvature)`` along ``path`` ahead, and the radius where it occurs.
+
+    Only stretches sharper than ``sharp_radius_m`` within ``lookahead_m`` count; ``s_ego`` is
+    the ego's arc length on ``path``. Returns ``(-inf, None)`` when no sharp bend is ahead.
+    """
+    d, kappa = curvature_ahead(path, s_ego, lookahead_m)
+    sharp = kappa > 1.0 / sharp_radius_m
+    if not sharp.any():
+        return -math.inf, None
+    dist = d[sharp]
+    comfort = np.sqrt(lat_accel_mps2 / kappa[sharp])
+    excess = np.array([arrival_excess(s, v, float(d), float(c), decel_mps2)
+                       for d, c in zip(dist, comfort, strict=True)])
+    k = int(np.argmax(excess))
+    return float(excess[k]), float(1.0 / kappa[sharp][k])
