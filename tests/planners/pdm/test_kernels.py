@@ -291,3 +291,20 @@ def test_ttc_pairs_and_first_hits_kernels_equal_numpy() -> None:
     first = _first_hits(prop, obj, key, 9, 7)
     with numpy_reference():
         np.testing.assert_array_equal(first, _first_hits(prop, obj, key, 9, 7))
+
+
+def test_corner_box_intersection_kernel_equals_numpy() -> None:
+    from llm_assist.core.geometry import box_corners
+    from llm_assist.planners.pdm.boxes import boxes_intersect
+
+    rng = np.random.default_rng(11)
+    poses = np.column_stack([rng.uniform(-8, 8, (400, 2)), rng.uniform(-np.pi, np.pi, 400)])
+    b = box_corners(poses, rng.uniform(0.5, 5, 400), rng.uniform(0.5, 2.5, 400))
+    a = box_corners(np.array([[0.0, 0.0, 0.3]]), 4.6, 1.9)
+    b[0] = box_corners(np.array([[4.6 * np.cos(0.3), 4.6 * np.sin(0.3), 0.3]]), 4.6, 1.9)[0]
+    for pair in ((a, b), (b, b[::-1]), (b[:, None], b[None, :50])):
+        fast = boxes_intersect(*pair)
+        with numpy_reference():
+            ref = boxes_intersect(*pair)
+        np.testing.assert_array_equal(fast, ref)
+        assert fast.any() and not fast.all()

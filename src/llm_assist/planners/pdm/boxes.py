@@ -23,6 +23,8 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.geometry import box_corners
+from llm_assist.core.jit import compiled_enabled
+from llm_assist.planners.pdm.kernels.scorer import corner_boxes_intersect
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -173,6 +175,12 @@ def _separated_on(axis: FloatArray, a: FloatArray, b: FloatArray) -> BoolArray:
 def boxes_intersect(a: FloatArray, b: FloatArray) -> BoolArray:
     """Whether boxes ``a`` and ``b`` (``(..., 4, 2)``, broadcast) share at least one point."""
     a, b = np.broadcast_arrays(a, b)
+    if compiled_enabled():
+        shape = a.shape[:-2]
+        hit: BoolArray = corner_boxes_intersect(
+            np.ascontiguousarray(a, np.float64).reshape(-1, 4, 2),
+            np.ascontiguousarray(b, np.float64).reshape(-1, 4, 2))
+        return hit.reshape(shape)
     sep = np.zeros(a.shape[:-2], dtype=bool)
     for box in (a, b):
         for i, j in ((0, 1), (1, 2)):

@@ -326,10 +326,18 @@ class PDMClosedPlanner(Planner):
                                params.emergency_brake, None, commit=True)
         else:
             result = self._run(planner_input, params.path_offsets[1:],
-                               IDMPolicySet.from_params(params), params.emergency_brake, params,
+                               self._policies(params), params.emergency_brake, params,
                                commit=True)
         self._last = result
         return result.trajectory
+
+    def _policies(self, params: PDMParams) -> IDMPolicySet:
+        """The IDM policies of ``params``, kept while the (frozen) record stays the same."""
+        cached: tuple[PDMParams, IDMPolicySet] | None = getattr(self, "_policy_cache", None)
+        if cached is None or cached[0] is not params:
+            cached = (params, IDMPolicySet.from_params(params))
+            self._policy_cache = cached
+        return cached[1]
 
     def evaluate(self, planner_input: PlannerInput,
                  params: PDMParams | Mapping[str, Any] | None = None) -> PDMStepResult:

@@ -17,7 +17,7 @@ from llm_assist.core.jit import njit
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-__all__ = ["box_hits", "ego_area_flags", "first_hits", "ttc_hits"]
+__all__ = ["box_hits", "corner_boxes_intersect", "ego_area_flags", "first_hits", "ttc_hits"]
 
 
 @njit
@@ -231,4 +231,30 @@ def first_hits(prop: IntArray, obj: IntArray, key: IntArray, n_prop: int, n_obj:
         if best[cell] >= 0:
             out[n] = best[cell]
             n += 1
+    return out
+
+
+@njit
+def corner_boxes_intersect(a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_]:
+    """``boxes.boxes_intersect`` of box pairs ``(M, 4, 2)``: the same four separating axes
+    (two edges of each box) and the same projections."""
+    m = a.shape[0]
+    out = np.empty(m, np.bool_)
+    for i in range(m):
+        sep = False
+        for box in range(2):
+            src = a if box == 0 else b
+            for e in range(2):
+                ax = src[i, e + 1, 0] - src[i, e, 0]
+                ay = src[i, e + 1, 1] - src[i, e, 1]
+                a_lo, a_hi = np.inf, -np.inf
+                b_lo, b_hi = np.inf, -np.inf
+                for c in range(4):
+                    pa = a[i, c, 0] * ax + a[i, c, 1] * ay
+                    pb = b[i, c, 0] * ax + b[i, c, 1] * ay
+                    a_lo, a_hi = min(a_lo, pa), max(a_hi, pa)
+                    b_lo, b_hi = min(b_lo, pb), max(b_hi, pb)
+                if a_hi < b_lo or b_hi < a_lo:
+                    sep = True
+        out[i] = not sep
     return out
