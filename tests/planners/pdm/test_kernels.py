@@ -308,3 +308,17 @@ def test_corner_box_intersection_kernel_equals_numpy() -> None:
             ref = boxes_intersect(*pair)
         np.testing.assert_array_equal(fast, ref)
         assert fast.any() and not fast.all()
+
+
+def test_rear_axle_box_kernel_equals_numpy() -> None:
+    from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
+
+    rng = np.random.default_rng(12)
+    states = rng.normal(0, 30, (20, 41, 11))
+    for poses in (states[..., :3], states[3, 7, :3].copy()):
+        fast = box_corners_from_rear_axle(poses, 1.461, 2.588, 1.1485)
+        with numpy_reference():
+            ref = box_corners_from_rear_axle(poses, 1.461, 2.588, 1.1485)
+        for a, b in zip(fast, ref, strict=True):
+            assert a.shape == b.shape
+            np.testing.assert_array_equal(a, b)

@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from llm_assist.core.geometry import box_corners
 from llm_assist.core.jit import compiled_enabled
-from llm_assist.planners.pdm.kernels.scorer import corner_boxes_intersect
+from llm_assist.planners.pdm.kernels.scorer import corner_boxes_intersect, rear_axle_boxes
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -158,6 +158,14 @@ def box_corners_from_rear_axle(
     """
     h = poses[..., 2]
     c, s = np.cos(h), np.sin(h)
+    if compiled_enabled():
+        # numpy's trig of the headings serves both of the reference's evaluations (same
+        # values, elementwise); the kernel does the arithmetic.
+        shape = h.shape
+        centers, corners = rear_axle_boxes(
+            poses.reshape(-1, poses.shape[-1]), c.reshape(-1), s.reshape(-1),
+            float(rear_axle_to_center_m), float(half_length_m), float(half_width_m))
+        return centers.reshape(*shape, 2), corners.reshape(*shape, 4, 2)
     cx = poses[..., 0] + rear_axle_to_center_m * c
     cy = poses[..., 1] + rear_axle_to_center_m * s
     corners = box_corners(np.stack([cx, cy, h], -1), 2.0 * half_length_m, 2.0 * half_width_m)

@@ -17,7 +17,14 @@ from llm_assist.core.jit import njit
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-__all__ = ["box_hits", "corner_boxes_intersect", "ego_area_flags", "first_hits", "ttc_hits"]
+__all__ = [
+    "box_hits",
+    "corner_boxes_intersect",
+    "ego_area_flags",
+    "first_hits",
+    "rear_axle_boxes",
+    "ttc_hits",
+]
 
 
 @njit
@@ -258,3 +265,26 @@ def corner_boxes_intersect(a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_
                     sep = True
         out[i] = not sep
     return out
+
+
+@njit
+def rear_axle_boxes(poses: FloatArray, cos_h: FloatArray, sin_h: FloatArray, rear_to_center: float,
+                    half_l: float, half_w: float) -> tuple[FloatArray, FloatArray]:
+    """``boxes.box_corners_from_rear_axle``: centres ``(M, 2)`` and corners ``(M, 4, 2)`` (FL,
+    RL, RR, FR) of rear-axle poses ``(M, >= 2)`` with heading cos / sin ``(M,)``, in the
+    reference's operation order."""
+    m = poses.shape[0]
+    centers = np.empty((m, 2))
+    corners = np.empty((m, 4, 2))
+    for i in range(m):
+        c, s = cos_h[i], sin_h[i]
+        cx = poses[i, 0] + rear_to_center * c
+        cy = poses[i, 1] + rear_to_center * s
+        lon_x, lon_y = c * half_l, s * half_l
+        lat_x, lat_y = -s * half_w, c * half_w
+        centers[i, 0], centers[i, 1] = cx, cy
+        corners[i, 0, 0], corners[i, 0, 1] = cx + lon_x + lat_x, cy + lon_y + lat_y
+        corners[i, 1, 0], corners[i, 1, 1] = cx - lon_x + lat_x, cy - lon_y + lat_y
+        corners[i, 2, 0], corners[i, 2, 1] = cx - lon_x - lat_x, cy - lon_y - lat_y
+        corners[i, 3, 0], corners[i, 3, 1] = cx + lon_x - lat_x, cy + lon_y - lat_y
+    return centers, corners
