@@ -3,10 +3,12 @@ real, extra metrics that can fail."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
-from llm_assist.core.indices import EgoIndex, ObjectType
+from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType
 from llm_assist.metrics.interplan import interplan_metrics
 from llm_assist.scenarios import (
     INTERPLAN_TYPES,
@@ -146,10 +148,10 @@ def test_docs_list_the_behaviour_mix() -> None:
     """docs/scenarios.md carries the probabilities of ``val14.MIX`` as they are in the code."""
     from pathlib import Path
 
-    from llm_assist.scenarios.builtin.calibrated.val14 import OPTIONAL
+    from llm_assist.scenarios.builtin.calibrated.val14 import OPTIONAL, OPTIONAL_4
 
     doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
-    names = list(OPTIONAL)
+    names = list(OPTIONAL) + list(OPTIONAL_4)
     assert "| type | " + " | ".join(names) + " |" in doc
     for t, mix in MIX.items():
         row = f"| `{t}` | " + " | ".join(f"{mix[n]:.1f}" if n in mix else "–" for n in names)
@@ -233,3 +235,113 @@ def test_interplan_stopped_vehicle_stays_put_under_reactive_agents() -> None:
     now = obs.states[obs.tokens.index(blocker)]
     assert np.hypot(*(now[:2] - start[:2])) < 0.05
     assert s.tracks.types[tri] == ObjectType.TRAFFIC_CONE
+
+
+VAL14_3_SHA256 = {
+    ("stopping_with_lead", 0, 11): "e70b4c803325472dc7bfb4caa0fbf20f8366ef54b650badf0251857ab11eac93",
+    ("near_multiple_vehicles", 1, 11): "9acc78e4ea7208f170cef71d0a4abdcd8e014eca5ad00132401d174e2cb67407",
+    ("starting_left_turn", 0, 7): "e86fe4b785be8f0d1856d8aa5df3079541bfce69cf7395d9f36bd3333c5cf0b6",
+}
+"""Hashes of scenario files as ``val14-3`` wrote them (recorded before ``val14-4`` existed)."""
+
+
+def test_val14_3_stays_reproducible() -> None:
+    """``version="val14-3"`` gives byte-identical files to what that version wrote; the
+    current version is the default and unknown versions are refused."""
+    import hashlib
+
+    from llm_assist.scenarios.builtin.suite import REPRODUCIBLE_VERSIONS, SUITE_VERSIONS
+
+    assert REPRODUCIBLE_VERSIONS["val14"][-1] == SUITE_VERSIONS["val14"] == "val14-4"
+    for (t, i, seed), digest in VAL14_3_SHA256.items():
+        s = generate_scenario(t, i, seed, "val14", version="val14-3")
+        assert hashlib.sha256(scenario_to_bytes(s)).hexdigest() == digest, (t, i, seed)
+    assert generate_scenario("stopping_with_lead", 0, 11, "val14").metadata["generator"] == "val14-4"
+    with pytest.raises(ValueError, match="cannot reproduce version"):
+        generate_scenario("stopping_with_lead", 0, 11, "val14", version="val14-2")
+
+
+def test_tight_queue_closes_up_a_standing_queue() -> None:
+    """Standing vehicles ahead of the expert end under nuPlan's 1 m IDM jam gap from the one
+    in front (the front one stays), and keep that gap as their own jam distance."""
+    from llm_assist.scenarios.builtin import types as easy
+
+    done = 0
+    for k in range(8):
+        rng = np.random.default_rng(k)
+        spec = easy.GENERATORS["stationary_in_traffic"](rng)
+        after = bh.tight_queue(spec, rng)
+        if after is spec:
+            continue
+        chain = [k for k, _ in bh._ahead_on_path(after)
+                 if after.vehicles[k].v_mps < bh.QUEUE_STANDING_MPS]
+        front = after.vehicles[chain[0]]
+        assert front == spec.vehicles[chain[0]]
+        for a, b in itertools.pairwise(chain[:after.details["tight_queue"] + 1]):
+            va, vb = after.vehicles[a], after.vehicles[b]
+            ca = float(after.ego.path.project(va.path.interpolate(va.s_m)[:2]))
+            cb = float(after.ego.path.project(vb.path.interpolate(vb.s_m)[:2]))
+            gap = ca - va.length_m / 2 - (cb + vb.length_m / 2)
+            assert bh.QUEUE_GAP.lo - 0.05 <= gap <= bh.QUEUE_GAP.hi + 0.05, gap
+            assert vb.driver.min_gap_m <= bh.QUEUE_GAP.hi
+        done += 1
+    assert done >= 3
+
+
+def test_obstruction_reaches_into_the_lane_and_the_expert_clears_it() -> None:
+    """The object is a static generic object that a centred ego's footprint would hit; the
+    calibrated expert passes it with the nudge clearance."""
+    import shapely
+
+    from llm_assist.core.geometry import box_corners
+
+    done = 0
+    for k in range(10):
+        s = generate_scenario("high_lateral_acceleration", k, 3, "val14")
+        if "obstruction" not in s.metadata["behaviours"]:
+            continue
+        j = s.tracks.tokens.index("obstacle_000")
+        assert s.tracks.types[j] == ObjectType.GENERIC_OBJECT
+        st = s.tracks.states[:, j]
+        assert np.ptp(st[:, :2], axis=0).max() == 0.0
+        pen = s.metadata["obstruction"]["penetration_m"]
+        assert bh.OBSTRUCTION_PENETRATION.lo <= pen <= bh.OBSTRUCTION_PENETRATION.hi
+        assert checks.min_clearance(s) > 0.6
+        # An ego box centred on the lane baseline beside it overlaps it by the penetration.
+        poses = [la.baseline.interpolate(la.baseline.project(st[0, :2]))
+                 for la in s.map.lanes.values() if not la.is_connector]
+        aligned = [q for q in poses if np.cos(q[2] - st[0, AgentIndex.HEADING]) > 0.9]
+        pose = min(aligned, key=lambda q: float(np.hypot(*(q[:2] - st[0, :2]))))
+        ego = shapely.Polygon(box_corners(pose[None], np.array([2.0]),
+                                          np.array([s.vehicle.width_m]))[0])
+        obj = shapely.Polygon(box_corners(st[:1, :3], st[:1, AgentIndex.LENGTH],
+                                          st[:1, AgentIndex.WIDTH])[0])
+        assert ego.intersects(obj)
+        done += 1
+    assert done >= 1
+
+
+def test_no_turn_on_red_holds_the_whole_lane() -> None:
+    """While the expert's connector is red, so is every other connector out of its lane (a
+    reactive agent stopped there finds no green route to turn off on); nothing else changes."""
+    from llm_assist.core.indices import TrafficLightStatus as TL
+    from llm_assist.scenarios.builtin import types as easy
+
+    done = 0
+    for k in range(12):
+        rng = np.random.default_rng(k)
+        spec = easy.GENERATORS["stopping_with_lead"](rng)
+        after = bh.no_turn_on_red(spec, rng)
+        if after is spec:
+            continue
+        ids = list(spec.light_ids)
+        mine = next(c for c in spec.ego.lanes if c in ids)
+        into = next(i for i in spec.ego.lanes if mine in spec.map.lanes[i].outgoing)
+        cols = [ids.index(c) for c in spec.map.lanes[into].outgoing if c in ids]
+        red = spec.light_status[:, ids.index(mine)] == TL.RED
+        assert (after.light_status[np.ix_(red, cols)] == TL.RED).all()
+        assert np.array_equal(after.light_status[~red], spec.light_status[~red])
+        rest = [j for j in range(len(ids)) if j not in cols]
+        assert np.array_equal(after.light_status[:, rest], spec.light_status[:, rest])
+        done += 1
+    assert done >= 2

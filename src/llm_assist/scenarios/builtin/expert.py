@@ -119,6 +119,18 @@ def build_ego_path(
     return EgoPath(path, kappa, limits, tuple(lane_seq), lane_s)
 
 
+def offset_ego_path(m: Map, ego: EgoPath, lateral_m: FloatArray, *, smooth_m: float = 1.0,
+                    vehicle: VehicleParameters = PACIFICA) -> EgoPath:
+    """``ego`` shifted sideways by ``lateral_m`` at each vertex (left +), smoothed and
+    annotated again (a nudge added to a finished path)."""
+    xy = _smooth(shapes.offset(ego.path.xy, lateral_m), smooth_m / STEP_M)
+    path = Path(shapes.resample(xy, STEP_M))
+    kappa = gaussian_filter1d(np.gradient(path.heading, path.s), 2.0, mode="nearest")
+    lane_s = _lane_starts(m, ego.lanes, path)
+    limits = _speed_limits(m, path, ego.lanes, lane_s, vehicle)
+    return EgoPath(path, kappa, limits, ego.lanes, lane_s)
+
+
 def _smooth(xy: FloatArray, sigma: float) -> FloatArray:
     """Gaussian smoothing along the polyline, extrapolating straight past both ends."""
     if sigma <= 0:

@@ -10,6 +10,8 @@ Suites (``SUITES``): ``easy`` is the original generator, kept unchanged so exist
 reproducible; ``val14`` is the same 14 types with the calibrated behaviours of
 ``builtin.calibrated`` (human-like experts, cut-ins, hard braking, jaywalkers, ...);
 ``interplan`` is the interPlan-style long tail of ``builtin.calibrated.interplan``.
+A suite's earlier generator versions that are still reproducible are listed in
+``REPRODUCIBLE_VERSIONS`` and selected with ``generate_scenario(..., version=)``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 import zlib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path as FsPath
 
@@ -71,8 +73,13 @@ SUITES: tuple[str, ...] = ("easy", "val14", "interplan")
 
 DEFAULT_SUITE = "easy"
 
-SUITE_VERSIONS = {"easy": GENERATOR_VERSION, "val14": "val14-3", "interplan": "interplan-2"}
+SUITE_VERSIONS = {"easy": GENERATOR_VERSION, "val14": _val14.VERSIONS[-1], "interplan": "interplan-2"}
 """Generator version per suite (bumped whenever its scenarios change for the same seed)."""
+
+REPRODUCIBLE_VERSIONS: dict[str, tuple[str, ...]] = {
+    "easy": (GENERATOR_VERSION,), "val14": _val14.VERSIONS, "interplan": ("interplan-2",)}
+"""Every version of each suite that ``generate_scenario(..., version=)`` still produces (the
+last one is the current version)."""
 
 
 def suite_types(suite: str = DEFAULT_SUITE) -> tuple[str, ...]:
@@ -86,11 +93,24 @@ def _check_suite(suite: str) -> None:
         raise ValueError(f"unknown built-in suite {suite!r}; choose from {', '.join(SUITES)}")
 
 
-def suite_generators(suite: str) -> dict[str, _types.Generator]:
-    """The generators of one built-in suite (``easy``, ``val14`` or ``interplan``) by type."""
+def _check_version(suite: str, version: str | None) -> str:
+    """The version to generate (``None``: the current one); ValueError if not reproducible."""
     _check_suite(suite)
+    known = REPRODUCIBLE_VERSIONS[suite]
+    if version is None:
+        return SUITE_VERSIONS[suite]
+    if version not in known:
+        raise ValueError(f"suite {suite!r} cannot reproduce version {version!r}; choose from "
+                         f"{', '.join(known)}")
+    return version
+
+
+def suite_generators(suite: str, version: str | None = None) -> Mapping[str, _types.Generator]:
+    """The generators of one built-in suite (``easy``, ``val14`` or ``interplan``) by type, at
+    ``version`` (default: the current one; see ``REPRODUCIBLE_VERSIONS``)."""
+    version = _check_version(suite, version)
     if suite == "val14":
-        return _val14.GENERATORS
+        return _val14.GENERATORS_BY_VERSION[version]
     if suite == "interplan":
         return _interplan.GENERATORS
     return _types.GENERATORS
@@ -120,7 +140,7 @@ def _rng(scenario_type: str, index: int, seed: int, attempt: int, suite: str = D
 
 
 def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0,
-                      suite: str = DEFAULT_SUITE) -> Scenario:
+                      suite: str = DEFAULT_SUITE, version: str | None = None) -> Scenario:
     """Generate one built-in scenario (deterministic in ``(scenario_type, index, seed, suite)``).
 
     Args:
@@ -128,13 +148,16 @@ def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0,
         index: Index within the type (any non-negative integer).
         seed: Suite seed.
         suite: One of ``SUITES``.
+        version: An earlier version of the suite's generator to reproduce (one of
+            ``REPRODUCIBLE_VERSIONS[suite]``; default: the current ``SUITE_VERSIONS[suite]``).
+            Tokens do not name the version; ``metadata["generator"]`` does.
 
     Raises:
-        ValueError: Unknown suite or type, or negative index / seed.
+        ValueError: Unknown suite, version or type, or negative index / seed.
         GenerationError: Every attempt was rejected.
     """
-    _check_suite(suite)
-    generators = suite_generators(suite)
+    version = _check_version(suite, version)
+    generators = suite_generators(suite, version)
     if scenario_type not in generators:
         raise ValueError(f"unknown built-in scenario type {scenario_type!r} in suite {suite!r}; "
                          f"choose from {', '.join(suite_types(suite))}")
@@ -148,7 +171,7 @@ def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0,
             "seed": seed,
             "index": index,
             "attempt": attempt,
-            "generator": SUITE_VERSIONS[suite],
+            "generator": version,
             "hard": scenario_type in HARD_TYPES or suite == "interplan",
         }
         if suite != DEFAULT_SUITE:

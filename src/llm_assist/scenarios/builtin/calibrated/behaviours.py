@@ -17,11 +17,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
+import shapely
 
+from llm_assist.core.indices import ObjectType
 from llm_assist.core.path import Path
 from llm_assist.core.vehicle import PACIFICA
 from llm_assist.scenarios.builtin import shapes, traffic
 from llm_assist.scenarios.builtin.compose import NUM_SAMPLES, T0_S, Ctx, Spec
+from llm_assist.scenarios.builtin.expert import offset_ego_path
 from llm_assist.scenarios.builtin.traffic import Driver, Hold, Vehicle, Walk
 from llm_assist.world.map import Map
 
@@ -352,6 +355,182 @@ def jaywalker(spec: Spec, rng: np.random.Generator, *, kind: str = "pedestrian")
                                                           "s_m": round(s_x, 2)}})
 
 
+# ============================================================================== tight queues
+QUEUE_GAP = Range(0.6, 1.0)
+"""Bumper gap [m] of a standing queue ahead of the expert once it has closed up (under nuPlan's
+1 m IDM jam distance: a reactive agent spawned there stands instead of creeping forward)."""
+QUEUE_STANDING_MPS = 0.5
+"""A vehicle slower than this at the first sample counts as standing."""
+QUEUE_LINK_M = 6.0
+"""Vehicles this close (bumper to bumper) belong to the same queue."""
+
+
+def _ahead_on_path(spec: Spec) -> list[tuple[int, float]]:
+    """``(index, centre arc on the expert's path)`` of the vehicles whose centre lies on the
+    expert's path (within 1 m laterally) ahead of it, nearest last."""
+    own = set(spec.ego.lanes)
+    out = []
+    for k, v in enumerate(spec.vehicles):
+        if not own & set(v.lanes):
+            continue
+        xy = v.path.interpolate(v.s_m)[:2]
+        s_on = float(spec.ego.path.project(xy))
+        if np.hypot(*(spec.ego.path.interpolate(s_on)[:2] - xy)) > 1.0:
+            continue
+        if s_on > spec.ego_s_m:
+            out.append((k, s_on))
+    return sorted(out, key=lambda kv: -kv[1])
+
+
+def tight_queue(spec: Spec, rng: np.random.Generator) -> Spec:
+    """A standing queue ahead of the expert closes up to ``QUEUE_GAP`` bumper gaps, as people
+    queue at lights: the front vehicle stays where it is, the ones behind it move up (and keep
+    that jam gap), and a standing expert moves up by as much as its own lead did. In the log
+    nothing changes for the expert; nuPlan's reactive IDM agents (1 m jam gap) spawned there
+    stand instead of creeping forward, so the queue no longer opens room for a follower that
+    creeps into it (what nuPlan's IDM planner does in both challenges). No-op without a
+    standing queue of at least two vehicles ahead."""
+    chain = [(k, s_c) for k, s_c in _ahead_on_path(spec)
+             if spec.vehicles[k].v_mps < QUEUE_STANDING_MPS and not spec.vehicles[k].holds]
+    if len(chain) < 2:
+        return spec
+    vehicles = list(spec.vehicles)
+    k0, old_c = chain[0]
+    new_c, prev_len = old_c, vehicles[k0].length_m
+    shift, moved, whole = 0.0, 0, True
+    for k, s_c in chain[1:]:
+        v = vehicles[k]
+        if old_c - prev_len / 2 - (s_c + v.length_m / 2) > QUEUE_LINK_M:
+            whole = False
+            break
+        gap = QUEUE_GAP.draw(rng)
+        shift = max(new_c - prev_len / 2 - gap - v.length_m / 2 - s_c, 0.0)
+        vehicles[k] = replace(v, s_m=v.s_m + shift,
+                              driver=replace(v.driver, min_gap_m=min(v.driver.min_gap_m, gap)))
+        moved += 1
+        old_c, new_c, prev_len = s_c, s_c + shift, v.length_m
+    if not moved:
+        return spec
+    standing = whole and spec.ego_v_mps < QUEUE_STANDING_MPS
+    ego_s = spec.ego_s_m + (shift if standing else 0.0)
+    return replace(spec, vehicles=vehicles, ego_s_m=ego_s,
+                   details={**spec.details, "tight_queue": moved})
+
+
+# ============================================================================= no turn on red
+def no_turn_on_red(spec: Spec, rng: np.random.Generator) -> Spec:
+    """While the expert's own connector into a signalised junction is red, every other
+    connector out of the same lane is red too (no turn on red, no protected-left phase for
+    that lane meanwhile). In the log nothing the expert does changes; nuPlan's reactive IDM
+    agents extend their route through any green connector out of their lane, so without this
+    the expert's lead, stopped at red, turns off on the next green arrow instead of standing
+    in front of the expert. No-op without lights on the expert's route."""
+    from llm_assist.core.indices import TrafficLightStatus as TL
+
+    if spec.light_status is None or not spec.light_ids:
+        return spec
+    ids = list(spec.light_ids)
+    mine = next((c for c in spec.ego.lanes if c in ids), None)
+    if mine is None:
+        return spec
+    m = spec.map
+    into = next((i for i in spec.ego.lanes if mine in m.lanes[i].outgoing), None)
+    if into is None:
+        return spec
+    others = [ids.index(c) for c in m.lanes[into].outgoing if c != mine and c in ids]
+    st = spec.light_status.copy()
+    red = st[:, ids.index(mine)] == TL.RED
+    if not others or not red.any():
+        return spec
+    for j in others:
+        st[red, j] = TL.RED
+    if np.array_equal(st, spec.light_status):
+        return spec
+    return replace(spec, light_status=st.astype(np.int8),
+                   details={**spec.details, "no_turn_on_red": True})
+
+
+# ============================================================================== obstructions
+OBSTRUCTION_AHEAD = Range(8.0, 20.0)
+"""Gap from the expert's front at iteration 0 (constant speed) to the object [m]."""
+OBSTRUCTION_PENETRATION = Range(0.15, 0.4)
+"""How far the object reaches into the footprint of an ego centred in the lane [m]."""
+OBSTRUCTION_LENGTH = Range(1.2, 3.0)
+OBSTRUCTION_WIDTH = Range(0.8, 1.6)
+NUDGE_CLEARANCE_M = 0.7
+"""The expert passes the object with this gap (more than ``val14.CLEARANCE_M``)."""
+
+
+def _clear_ahead(spec: Spec, xy: np.ndarray, reach_m: float) -> bool:
+    """No vehicle other than the expert would meet a static object at ``xy`` (its path passes
+    within ``reach_m`` + its half width of it, ahead of where it starts)."""
+    for v in spec.vehicles:
+        s_o = float(v.path.project(xy))
+        if s_o < v.s_m - v.length_m:
+            continue
+        if np.hypot(*(v.path.interpolate(s_o)[:2] - xy)) < reach_m + v.width_m / 2 + 0.5:
+            return False
+    return True
+
+
+def _kerb_place(spec: Spec, s_c: float, length: float) -> np.ndarray | None:
+    """The expert's path pose at arc ``s_c`` where it drives in the kerb lane, or None
+    where the expert changes lane, the route ends within 40 m after the object, or the lane
+    is not the kerb (rightmost) lane."""
+    m = spec.map
+    lanes = _ego_lane_ids(spec)
+    if len(lanes) != len({m.lanes[i].roadblock_id for i in spec.ego.lanes}):
+        return None  # a lane change somewhere on the route
+    if s_c + length / 2 + 40.0 > spec.ego.path.length:
+        return None
+    pose = spec.ego.path.interpolate(np.array([s_c]))[0]
+    lane = next((i for i in lanes if not m.lanes[i].is_connector
+                 and shapely.contains_xy(m.lanes[i].polygon, float(pose[0]), float(pose[1]))),
+                None)
+    if lane is None or _siblings(m, lane, 1) is not None:
+        return None
+    return pose
+
+
+def _nudge_past(spec: Spec, s_c: float, length: float, shift: float) -> Spec:
+    """The expert's path shifted left by ``shift`` while it passes an object centred at arc
+    ``s_c`` (in over up to 25 m before its front reaches the object, out over 20 m)."""
+    s = spec.ego.path.s
+    s0 = s_c - length / 2 - FRONT_M  # fully nudged from here ...
+    s1 = s_c + length / 2 + REAR_M  # ... to here
+    ramp_in = max(min(s0 - _ego_s_at(spec, T0_S - 1.0), 25.0), 8.0)
+    prof = shift * (shapes.smoothstep((s - (s0 - ramp_in)) / ramp_in)
+                    - shapes.smoothstep((s - s1) / 20.0))
+    return replace(spec, ego=offset_ego_path(spec.map, spec.ego, prof))
+
+
+def obstruction(spec: Spec, rng: np.random.Generator) -> Spec:
+    """A static object (a skip, a delivery cage, road-works kit: nuPlan's ``generic_object``)
+    stands at the kerb and reaches ``OBSTRUCTION_PENETRATION`` into the footprint of an ego
+    centred in its lane, ``OBSTRUCTION_AHEAD`` ahead; the expert nudges past it with
+    ``NUDGE_CLEARANCE_M``. A planner that keeps to the centerline stops behind it for good (it
+    is replayed in both challenges: static objects are not reactive agents); PDM-Closed's
+    +-1 m proposals pass it. No-op unless the expert's lane is the kerb lane there, has no
+    lane change, and no other vehicle would meet the object."""
+    length, width = OBSTRUCTION_LENGTH.draw(rng), OBSTRUCTION_WIDTH.draw(rng)
+    s_c = _ego_s_at(spec, T0_S) + FRONT_M + OBSTRUCTION_AHEAD.draw(rng) + length / 2
+    pen = OBSTRUCTION_PENETRATION.draw(rng)
+    pose = _kerb_place(spec, s_c, length)
+    if pose is None:
+        return spec
+    lat = -(PACIFICA.half_width_m - pen + width / 2)  # its centre, right of the expert's line
+    xy = spec.ego.path.from_frenet(np.array([s_c]), np.array([lat]))[0, :2]
+    if not _clear_ahead(spec, xy, max(length, width) / 2):
+        return spec
+    obj = traffic.static_object("obstacle_000", ObjectType.GENERIC_OBJECT,
+                                (float(xy[0]), float(xy[1]), float(pose[2])), length, width,
+                                NUM_SAMPLES)
+    spec = _nudge_past(spec, s_c, length, pen + NUDGE_CLEARANCE_M)
+    return replace(spec, fixed=[*spec.fixed, obj],
+                   details={**spec.details, "obstruction": {"penetration_m": round(pen, 3),
+                                                            "s_m": round(s_c, 2)}})
+
+
 # ============================================================================= permissive turns
 PERMISSIVE_GREEN = Range(14.0, 22.0)
 """Green time of the expert's axis once its own signal turns green [s]."""
@@ -411,7 +590,10 @@ __all__ = [
     "human_expert",
     "human_traffic",
     "jaywalker",
+    "no_turn_on_red",
+    "obstruction",
     "parallel_lanes",
     "permissive_lights",
     "tailgater",
+    "tight_queue",
 ]

@@ -40,7 +40,7 @@ OPTIONAL: Mapping[str, Behaviour] = MappingProxyType({
 _LEAD = {"cut_in": 0.4, "hard_brake": 0.5, "tailgater": 0.3, "jaywalker": 0.1}
 _JUNCTION = {"permissive": 0.8, "all_way_stop": 0.9, "tailgater": 0.3, "jaywalker": 0.2, "cyclist": 0.1}
 
-MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
+MIX_3: Mapping[str, Mapping[str, float]] = MappingProxyType({
     "starting_left_turn": _JUNCTION,
     "starting_right_turn": _JUNCTION,
     "starting_straight_traffic_light_intersection_traversal": _JUNCTION,
@@ -57,7 +57,35 @@ MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
     "traversing_pickup_dropoff": {"jaywalker": 0.5, "tailgater": 0.2},
     "waiting_for_pedestrian_to_cross": {"jaywalker": 0.3, "tailgater": 0.3},
 })
-"""Per type: probability of each optional behaviour (types not listed in a row never get it)."""
+"""``val14-3``: per type, probability of each optional behaviour (types not listed in a row
+never get it)."""
+
+OPTIONAL_4: Mapping[str, Behaviour] = MappingProxyType({
+    "tight_queue": bh.tight_queue,
+    "obstruction": bh.obstruction,
+    "no_turn_on_red": bh.no_turn_on_red,
+})
+"""Behaviours added in ``val14-4`` (drawn after those of ``OPTIONAL``)."""
+
+_ADDED_4: Mapping[str, Mapping[str, float]] = {
+    "starting_left_turn": {"tight_queue": 0.6},
+    "starting_right_turn": {"tight_queue": 0.6},
+    "starting_straight_traffic_light_intersection_traversal": {"tight_queue": 0.6},
+    "stationary_in_traffic": {"tight_queue": 0.9},
+    "stopping_with_lead": {"tight_queue": 0.9, "no_turn_on_red": 0.9},
+    "high_lateral_acceleration": {"obstruction": 0.7},
+    "high_magnitude_speed": {"obstruction": 0.7},
+    "traversing_pickup_dropoff": {"obstruction": 0.7},
+    "waiting_for_pedestrian_to_cross": {"obstruction": 0.5},
+    "following_lane_with_lead": {"obstruction": 0.3},
+    "near_multiple_vehicles": {"obstruction": 0.3},
+    "behind_long_vehicle": {"obstruction": 0.3},
+    "low_magnitude_speed": {"obstruction": 0.3},
+}
+
+MIX: Mapping[str, Mapping[str, float]] = MappingProxyType({
+    name: MappingProxyType({**mix, **_ADDED_4.get(name, {})}) for name, mix in MIX_3.items()})
+"""The current version's mix (``val14-4``): ``MIX_3`` plus the ``OPTIONAL_4`` behaviours."""
 
 
 CLEARANCE_M = 0.6
@@ -93,30 +121,42 @@ JUNCTION_TYPES = frozenset({"starting_left_turn", "starting_right_turn",
 """Types at intersections: the expert keeps the type's cornering (see ``human_expert``)."""
 
 
-def calibrate(spec: Spec, rng: np.random.Generator, mix: Mapping[str, float], *,
-              corners: bool = True) -> Spec:
-    """Apply the human expert, human traffic and the drawn optional behaviours."""
-    spec = bh.human_expert(spec, rng, corners=corners)
-    spec = bh.human_traffic(spec, rng)
-    drawn = {name: bool(rng.uniform() < mix.get(name, 0.0)) for name in OPTIONAL}
-    applied = []
-    for name, behaviour in OPTIONAL.items():
+def _apply(spec: Spec, rng: np.random.Generator, behaviours: Mapping[str, Behaviour],
+           mix: Mapping[str, float], applied: list[str]) -> Spec:
+    """One Bernoulli draw per behaviour (all drawn first), then the drawn ones in order."""
+    drawn = {name: bool(rng.uniform() < mix.get(name, 0.0)) for name in behaviours}
+    for name, behaviour in behaviours.items():
         if drawn[name]:
             before = spec
             spec = behaviour(spec, rng)
             if spec is not before:
                 applied.append(name)
+    return spec
+
+
+def calibrate(spec: Spec, rng: np.random.Generator, mix: Mapping[str, float], *,
+              corners: bool = True, version: int = 3) -> Spec:
+    """Apply the human expert, human traffic and the drawn optional behaviours (``version``
+    4 on: then the behaviours of ``OPTIONAL_4``, drawn after the others so that version 3's
+    draws stay the same)."""
+    spec = bh.human_expert(spec, rng, corners=corners)
+    spec = bh.human_traffic(spec, rng)
+    applied: list[str] = []
+    spec = _apply(spec, rng, OPTIONAL, mix, applied)
+    if version >= 4:
+        spec = _apply(spec, rng, OPTIONAL_4, mix, applied)
     return replace(spec, details={**spec.details, "behaviours": applied})
 
 
-def _make(name: str) -> Callable[[np.random.Generator], Spec]:
+def _make(name: str, version: int) -> Callable[[np.random.Generator], Spec]:
     base = easy.GENERATORS[name]
-    mix = MIX[name]
+    mix = (MIX_3 if version == 3 else MIX)[name]
 
     check = _checked(name)
 
     def generate(rng: np.random.Generator) -> Spec:
-        spec = calibrate(base(rng), rng, mix, corners=name not in JUNCTION_TYPES)
+        spec = calibrate(base(rng), rng, mix, corners=name not in JUNCTION_TYPES,
+                         version=version)
         return replace(spec, check=check)
 
     generate.__doc__ = base.__doc__
@@ -124,4 +164,12 @@ def _make(name: str) -> Callable[[np.random.Generator], Spec]:
     return generate
 
 
-GENERATORS: dict[str, Callable[[np.random.Generator], Spec]] = {name: _make(name) for name in MIX}
+VERSIONS: tuple[str, ...] = ("val14-3", "val14-4")
+"""Generator versions this code reproduces (the last one is the suite's current version)."""
+
+GENERATORS_BY_VERSION: Mapping[str, Mapping[str, Callable[[np.random.Generator], Spec]]] = (
+    MappingProxyType({v: MappingProxyType({name: _make(name, int(v.rsplit("-", 1)[1]))
+                                           for name in MIX}) for v in VERSIONS}))
+"""The generators of every reproducible version, by version and type."""
+
+GENERATORS: Mapping[str, Callable[[np.random.Generator], Spec]] = GENERATORS_BY_VERSION[VERSIONS[-1]]
