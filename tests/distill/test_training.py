@@ -138,3 +138,16 @@ def test_adapter_round_trips_and_llama_cpp_applies_it(tmp_path: Path, weights) -
     (tmp_path / "junk.gguf").write_bytes(b"GGUF" + b"\0" * 64)
     with pytest.raises(LLMConfigError):
         LlamaCppClient(n_threads=TEST_THREADS, adapter_path=tmp_path / "junk.gguf")
+
+
+def test_validation_counts_a_reply_that_does_not_come_and_goes_on() -> None:
+    """Validation runs after the training: a reply past its deadline is counted, not raised
+    (on a loaded machine a raise lost a trained adapter's manifest)."""
+    from llm_assist.distill.finetune import validate_replies
+
+    logged: list[str] = []
+    late = validate_replies(ROWS[:2], None, TEST_THREADS, timeout_s=1e-9, log=logged.append)
+    assert late["failed"] == 2 and late["replies"] == [None, None] and late["parsed"] == 0
+    assert len(logged) == 2 and "LLMTimeoutError" in logged[0]
+    ok = validate_replies(ROWS[:1], None, TEST_THREADS, log=logged.append)
+    assert ok["failed"] == 0 and isinstance(ok["replies"][0], str) and ok["parsed"] == 1.0

@@ -54,13 +54,18 @@ def _messages(row: dict[str, Any]) -> list[Any]:
 
 
 def validate_replies(rows: Sequence[dict[str, Any]], adapter: Path | None,
-                     n_threads: int | None = None, grammar: bool = True) -> dict[str, Any]:
+                     n_threads: int | None = None, grammar: bool = True,
+                     timeout_s: float = 600.0, log: Callable[[str], None] = print
+                     ) -> dict[str, Any]:
     """Greedy llama.cpp replies (with the adapter) to ``rows``' prompts, scored against labels.
 
     Returns:
         ``rows``, ``parsed`` (share that parse), ``non_empty`` (share with a parameter set),
-        ``label_match`` (share whose parameters equal the label's), ``replies``, ``latency_s``.
+        ``label_match`` (share whose parameters equal the label's), ``failed`` (replies that
+        did not come within ``timeout_s`` or failed in the backend), ``replies`` (None where
+        failed), ``latency_s``.
     """
+    from llm_assist.llm.errors import LLMError
     from llm_assist.llm.llamacpp_client import LlamaCppClient
     from llm_assist.llm.types import SamplingParams
     from llm_assist.planners.assist.reply_grammars import par_paper_grammar
@@ -70,13 +75,21 @@ def validate_replies(rows: Sequence[dict[str, Any]], adapter: Path | None,
     client = LlamaCppClient(n_ctx=2048, n_threads=n_threads, adapter_path=adapter,
                             on_truncated="flag")
     constraint = par_paper_grammar(60, include_brake=False) if grammar else None
-    replies, parsed, non_empty, match, lat = [], 0, 0, 0, []
+    replies: list[str | None] = []
+    parsed, non_empty, match, failed, lat = 0, 0, 0, 0, []
+    # Validation comes after the training: a slow or failing reply is counted, never raised,
+    # so a loaded machine cannot lose the trained adapter's manifest.
+    params = SamplingParams(temperature=0.0, max_tokens=96, timeout_s=timeout_s)
     try:
         for row in rows:
             t0 = time.perf_counter()
-            (c,) = client.complete(_messages(row), SamplingParams(temperature=0.0,
-                                                                   max_tokens=96),
-                                   constraint)
+            try:
+                (c,) = client.complete(_messages(row), params, constraint)
+            except LLMError as exc:
+                failed += 1
+                replies.append(None)
+                log(f"validation: no reply ({type(exc).__name__}: {exc})")
+                continue
             lat.append(time.perf_counter() - t0)
             replies.append(c.text)
             got = parse_par_reply(c.text)
@@ -89,7 +102,7 @@ def validate_replies(rows: Sequence[dict[str, Any]], adapter: Path | None,
         client.close()
     n = max(1, len(rows))
     return {"rows": len(rows), "parsed": parsed / n, "non_empty": non_empty / n,
-            "label_match": match / n, "latency_s_median": float(np.median(lat)) if lat else None,
+            "label_match": match / n, "failed": failed, "latency_s_median": float(np.median(lat)) if lat else None,
             "replies": replies}
 
 
@@ -141,7 +154,9 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
     if check_jax and val_rows:
         # llama.cpp's greedy replies (adapter, no grammar) against the trained JAX model.
         probe = val_rows[:check_jax]
-        replies = validate_replies(probe, out, n_threads, grammar=False)["replies"]
+        got = validate_replies(probe, out, n_threads, grammar=False, log=log)["replies"]
+        probe, replies = ([r for r, t in zip(probe, got, strict=True) if t is not None],
+                          [t for t in got if t is not None])
         client = LlamaCppClient(n_ctx=2048, n_threads=n_threads)
         try:
             seqs, starts = [], []
@@ -154,10 +169,10 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
         preds = predict_next(weights, result.loras, config, seqs)
         same = sum(bool(np.array_equal(p[s - 1:len(q) - 1], np.asarray(q[s:])))
                    for p, q, s in zip(preds, seqs, starts, strict=True))
-        jax_agree = same / len(probe)
+        jax_agree = same / len(probe) if probe else None
     log("validating with llama.cpp")
-    val_check = validate_replies(val_rows, out, n_threads) if val_rows else {}
-    base_check = validate_replies(val_rows, None, n_threads) if val_rows else {}
+    val_check = validate_replies(val_rows, out, n_threads, log=log) if val_rows else {}
+    base_check = validate_replies(val_rows, None, n_threads, log=log) if val_rows else {}
     loss_png = _plot(result, out.with_suffix(".loss.png"))
     manifest = {
         "adapter": out.name, "adapter_sha256": file_sha256(out),
