@@ -64,3 +64,26 @@ def test_polygon_predicates_equal_shapely_on_buffered_paths() -> None:
         assert polygon_intersects(ra, rb) == shapely.intersects(a, b)
         assert polygon_intersects(rb, ra) == shapely.intersects(a, b)
         assert polygon_distance(ra, rb) == shapely.distance(a, b)
+
+
+def test_polygon_predicates_equal_shapely_on_small_rings() -> None:
+    """Rings of at most one chunk of segments (boxes, straight footprints) take the short path."""
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        rings = []
+        for _ in range(2):
+            centre = rng.normal(0, 4, 2)
+            if rng.random() < 0.5:  # an oriented box, as the agents' footprints
+                h, half = rng.uniform(-np.pi, np.pi), rng.uniform(0.5, 3.0, 2)
+                u, v = np.array([np.cos(h), np.sin(h)]) * half[0], np.array([-np.sin(h), np.cos(h)]) * half[1]
+                pts = centre + np.array([u + v, -u + v, -u - v, u - v])
+            else:
+                pts = centre + rng.normal(0, 2, (rng.integers(3, 9), 2))
+            rings.append(shapely.Polygon(pts).convex_hull)
+        a, b = rings
+        if a.geom_type != "Polygon" or b.geom_type != "Polygon":
+            continue
+        ra, rb = np.asarray(a.exterior.coords), np.asarray(b.exterior.coords)
+        assert polygon_intersects(ra, rb) == shapely.intersects(a, b)
+        assert polygon_distance(ra, rb) == shapely.distance(a, b)
+        assert polygon_distance(rb, ra) == shapely.distance(b, a)

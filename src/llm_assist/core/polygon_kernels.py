@@ -108,10 +108,48 @@ def _chunk_boxes(a: FloatArray) -> FloatArray:
 
 
 @njit
+def _chunk_pairs_min(a: FloatArray, b: FloatArray, i0: int, j0: int, best: float,
+                     zero_only: bool) -> float:
+    """``best`` lowered by the segment pairs of the chunks starting at segments ``i0`` of ``a``
+    and ``j0`` of ``b`` (pairs whose boxes lie too far are skipped; stops at 0)."""
+    touch = _PRUNE_MARGIN_M * _PRUNE_MARGIN_M
+    for i in range(i0, min(i0 + _CHUNK, a.shape[0] - 1)):
+        ax0, ax1 = min(a[i, 0], a[i + 1, 0]), max(a[i, 0], a[i + 1, 0])
+        ay0, ay1 = min(a[i, 1], a[i + 1, 1]), max(a[i, 1], a[i + 1, 1])
+        for j in range(j0, min(j0 + _CHUNK, b.shape[0] - 1)):
+            g = _box_gap2(ax0, ay0, ax1, ay1, min(b[j, 0], b[j + 1, 0]),
+                          min(b[j, 1], b[j + 1, 1]), max(b[j, 0], b[j + 1, 0]),
+                          max(b[j, 1], b[j + 1, 1]))
+            if _far(g, best) or (zero_only and g > touch):
+                continue
+            d = _segment_segment(a[i, 0], a[i, 1], a[i + 1, 0], a[i + 1, 1],
+                                 b[j, 0], b[j, 1], b[j + 1, 0], b[j + 1, 1])
+            if d < best:
+                best = d
+                if d == 0.0:
+                    return 0.0
+    return best
+
+
+@njit
+def _ring_box_gap2(a: FloatArray, b: FloatArray) -> float:
+    """Squared distance of the bounding boxes of two rings (0 where they overlap)."""
+    return _box_gap2(a[:, 0].min(), a[:, 1].min(), a[:, 0].max(), a[:, 1].max(),
+                     b[:, 0].min(), b[:, 1].min(), b[:, 0].max(), b[:, 1].max())
+
+
+@njit
 def _segments_min(a: FloatArray, b: FloatArray, zero_only: bool) -> float:
     """Smallest ``Distance::segmentToSegment`` over the segment pairs of two rings. Pairs of chunks
     and of segments are visited nearest box first and skipped once their boxes lie farther than
     the best so far (``zero_only``: farther than touching); the first 0 returns."""
+    touch = _PRUNE_MARGIN_M * _PRUNE_MARGIN_M
+    if a.shape[0] - 1 <= _CHUNK and b.shape[0] - 1 <= _CHUNK:
+        # One chunk each (boxes, footprints' rectangles): the same visit without the chunk
+        # tables and their sort.
+        if zero_only and _ring_box_gap2(a, b) > touch:
+            return math.inf
+        return _chunk_pairs_min(a, b, 0, 0, math.inf, zero_only)
     ca, cb = _chunk_boxes(a), _chunk_boxes(b)
     na, nb = ca.shape[0], cb.shape[0]
     gaps = np.empty(na * nb)
@@ -121,27 +159,13 @@ def _segments_min(a: FloatArray, b: FloatArray, zero_only: bool) -> float:
                                          cb[j, 0], cb[j, 1], cb[j, 2], cb[j, 3])
     order = np.argsort(gaps, kind="mergesort")
     best = math.inf
-    touch = _PRUNE_MARGIN_M * _PRUNE_MARGIN_M
     for q in order:
         g = gaps[q]
         if _far(g, best) or (zero_only and g > touch):
             break
-        i0, j0 = (q // nb) * _CHUNK, (q % nb) * _CHUNK
-        for i in range(i0, min(i0 + _CHUNK, a.shape[0] - 1)):
-            ax0, ax1 = min(a[i, 0], a[i + 1, 0]), max(a[i, 0], a[i + 1, 0])
-            ay0, ay1 = min(a[i, 1], a[i + 1, 1]), max(a[i, 1], a[i + 1, 1])
-            for j in range(j0, min(j0 + _CHUNK, b.shape[0] - 1)):
-                g = _box_gap2(ax0, ay0, ax1, ay1, min(b[j, 0], b[j + 1, 0]),
-                              min(b[j, 1], b[j + 1, 1]), max(b[j, 0], b[j + 1, 0]),
-                              max(b[j, 1], b[j + 1, 1]))
-                if _far(g, best) or (zero_only and g > touch):
-                    continue
-                d = _segment_segment(a[i, 0], a[i, 1], a[i + 1, 0], a[i + 1, 1],
-                                     b[j, 0], b[j, 1], b[j + 1, 0], b[j + 1, 1])
-                if d < best:
-                    best = d
-                    if d == 0.0:
-                        return 0.0
+        best = _chunk_pairs_min(a, b, (q // nb) * _CHUNK, (q % nb) * _CHUNK, best, zero_only)
+        if best == 0.0:
+            return 0.0
     return best
 
 

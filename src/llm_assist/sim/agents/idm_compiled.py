@@ -1,6 +1,8 @@
-"""Driver of the compiled IDM update (:mod:`idm_kernel`): packs the polygons of one update into a
-ring table, runs the pass (buffering bent footprint pieces with GEOS when a later agent needs
-them) and keeps each agent's new footprint rings for the next update.
+"""Driver of the compiled IDM update (:mod:`idm_kernel`): keeps every agent's entry rings in one
+table across updates (rewritten from the pass's output), adds the corridors (rectangles from
+the kernel, GEOS buffers only where the path ahead bends), the fixed entries and stop lines, runs
+the pass (buffering bent footprint pieces with GEOS when a later agent needs them) and keeps the
+new footprint rings for the next update.
 
 The numpy path (``IDMAgents._exact``, the waves) stays the reference; both give the same
 trajectories (``tests/sim/test_idm_compiled.py``).
@@ -16,17 +18,19 @@ import numpy.typing as npt
 import shapely
 
 from llm_assist.sim.agents.idm_geometry import AgentShapes
-from llm_assist.sim.agents.idm_kernel import NEW_CURVED, NEW_CURVED_BUILT, NEW_RECT, update_pass
+from llm_assist.sim.agents.idm_kernel import (
+    NEW_CURVED,
+    NEW_CURVED_BUILT,
+    NEW_RECT,
+    corridor_rings,
+    update_pass,
+)
 from llm_assist.sim.agents.idm_store import Occupancy, lines
 from llm_assist.sim.config import IDMAgentsConfig
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
-
-Rings = tuple[FloatArray, FloatArray | None]
-"""An entry's closed rings: part 0 (the box, or the footprint's path piece) and part 1 (the
-footprint's box, None for a box entry)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,36 +62,69 @@ def _exterior(polys: Any) -> list[FloatArray] | None:
 
 class CompiledAgents:
     """The compiled update of :class:`~llm_assist.sim.agents.idm.IDMAgents` and the rings of
-    every agent's current entry (None: to take from the occupancy's shapely polygons)."""
+    every agent's current entry, kept from one update to the next as one table (``xy``, with
+    ``off``/``cnt (agents, 2)`` for part 0 and part 1; ``cnt[k, 0] == 0``: to take from the
+    occupancy's shapely polygons, ``cnt[k, 1] == 0``: no part 1)."""
 
     def __init__(self, n: int, shapes: AgentShapes, config: IDMAgentsConfig) -> None:
-        self.rings: list[Rings | None] = [None] * n
+        self.xy = np.zeros((0, 2))
+        self.off = np.zeros((n, 2), dtype=np.int64)
+        self.cnt = np.zeros((n, 2), dtype=np.int64)
         self.shapes = shapes
         self.config = config
 
     def forget(self, agents: IntArray) -> None:
         """The entries of ``agents`` changed outside the compiled pass."""
-        for k in agents.tolist():
-            self.rings[k] = None
+        self.cnt[agents] = 0
 
-    def _entry_rings(self, occ: Occupancy, act: IntArray) -> list[Rings] | None:
-        missing = np.array([k for k in act.tolist() if self.rings[k] is None], dtype=np.int64)
-        if len(missing):
-            self.shapes.materialise(occ, missing)
-            part0 = _exterior(occ.part0[missing])
-            has1 = np.asarray(shapely.is_empty(occ.part1[missing]) == False)  # noqa: E712
-            part1 = _exterior(occ.part1[missing][has1])
-            if part0 is None or part1 is None:
-                return None
-            it = iter(part1)
-            for k, r0, h1 in zip(missing.tolist(), part0, has1.tolist(), strict=True):
-                self.rings[k] = (r0, next(it) if h1 else None)
-        out: list[Rings] = []
-        for k in act.tolist():
-            rings = self.rings[k]
-            assert rings is not None
-            out.append(rings)
-        return out
+    def _entry_rings(self, occ: Occupancy, act: IntArray) -> bool:
+        """Add the rings of the entries of ``act`` that have none to the table (False: a
+        polygon has holes)."""
+        missing = act[self.cnt[act, 0] == 0]
+        if not len(missing):
+            return True
+        self.shapes.materialise(occ, missing)
+        part0 = _exterior(occ.part0[missing])
+        has1 = np.asarray(shapely.is_empty(occ.part1[missing]) == False)  # noqa: E712
+        part1 = _exterior(occ.part1[missing][has1])
+        if part0 is None or part1 is None:
+            return False
+        cnt0 = np.array([len(r) for r in part0], dtype=np.int64)
+        cnt1 = np.array([len(r) for r in part1], dtype=np.int64)
+        base = len(self.xy)
+        self.off[missing, 0] = base + np.cumsum(cnt0) - cnt0
+        self.cnt[missing, 0] = cnt0
+        base += int(cnt0.sum())
+        with1 = missing[has1]
+        self.off[with1, 1] = base + np.cumsum(cnt1) - cnt1
+        self.cnt[missing, 1] = 0
+        self.cnt[with1, 1] = cnt1
+        self.xy = np.concatenate([self.xy, *part0, *part1])
+        return True
+
+    def _corridors(self, agents: IntArray, bounded: FloatArray) -> tuple[FloatArray, IntArray,
+                                                                         IntArray] | None:
+        """Closed corridor rings of ``agents`` as a table (rows, first row and vertex count of
+        each): rectangles from the kernel, GEOS buffers where the path ahead bends."""
+        m = len(agents)
+        rect = np.empty((m, 5, 2))
+        radius = self.shapes.width[agents] / 2.0
+        path, run, path_off, path_n = self.shapes.store.kernel_arrays()
+        straight = corridor_rings(path, run, path_off, path_n, agents, bounded, radius, rect)
+        cnt = np.full(m, 5, dtype=np.int64)
+        off = 5 * np.arange(m, dtype=np.int64)
+        if straight.all():
+            return rect.reshape(-1, 2), off, cnt
+        bent = np.flatnonzero(~straight)
+        pieces = [self.shapes.paths[int(agents[i])].to_go_piece(float(bounded[i]),
+                                                                float(radius[i]))[1]
+                  for i in bent.tolist()]
+        built = _exterior(shapely.buffer(lines(pieces), radius[bent], cap_style="flat"))
+        if built is None:
+            return None
+        cnt[bent] = [len(r) for r in built]
+        off[bent] = 5 * m + np.cumsum(cnt[bent]) - cnt[bent]
+        return np.concatenate([rect.reshape(-1, 2), *built]), off, cnt
 
     def run(self, *, act: IntArray, near: BoolArray, cover: FloatArray, interacting: BoolArray,
             occ: Occupancy, bounded: FloatArray, fixed_corners: FloatArray, fixed_bbox: FloatArray,
@@ -99,32 +136,35 @@ class CompiledAgents:
         ``occ``), or return None, changing nothing, where a polygon has holes (the numpy path
         then runs)."""
         n = len(act)
-        old = self._entry_rings(occ, act)
         rows = np.flatnonzero(interacting)
-        corr = _exterior(self.shapes.corridors(act[rows], bounded[act[rows]])) if len(rows) else []
+        corr = self._corridors(act[rows], bounded[act[rows]])
         stop_items = [(r, sid, poly) for r in sorted(stop_lines) for sid, poly in stop_lines[r]]
         stops = _exterior([e[2] for e in stop_items])
-        if old is None or corr is None or stops is None:
+        if not self._entry_rings(occ, act) or corr is None or stops is None:
             return None
-        closed = np.concatenate([fixed_corners, fixed_corners[:, :1]], axis=1)
-        table: list[FloatArray] = []
-        old_ring = np.full((n, 2), -1, dtype=np.int64)
-        for r, (r0, r1) in enumerate(old):
-            old_ring[r, 0] = len(table)
-            table.append(r0)
-            if r1 is not None:
-                old_ring[r, 1] = len(table)
-                table.append(r1)
+        # The ring table: every agent's entry (ids 2k, 2k + 1), the corridors, the fixed
+        # entries' boxes, the stop lines.
+        corr_xy, corr_off, corr_cnt = corr
+        n_agents = len(self.cnt)
+        stop_cnt = np.array([len(r) for r in stops], dtype=np.int64)
+        base = np.cumsum([len(self.xy), len(corr_xy), 5 * len(fixed_corners)])
+        ring_xy = np.concatenate([self.xy, corr_xy,
+                                  np.concatenate([fixed_corners, fixed_corners[:, :1]], axis=1
+                                                 ).reshape(-1, 2), *stops])
+        ring_off = np.concatenate([self.off.ravel(), base[0] + corr_off,
+                                   base[1] + 5 * np.arange(len(fixed_corners), dtype=np.int64),
+                                   base[2] + np.cumsum(stop_cnt) - stop_cnt])
+        cnt = np.concatenate([self.cnt.ravel(), corr_cnt,
+                              np.full(len(fixed_corners), 5, dtype=np.int64), stop_cnt])
+        off = ring_off.astype(np.int64)
+        old_ring = np.empty((n, 2), dtype=np.int64)
+        old_ring[:, 0] = 2 * act
+        old_ring[:, 1] = np.where(self.cnt[act, 1] > 0, 2 * act + 1, -1)
         corridor = np.full(n, -1, dtype=np.int64)
-        corridor[rows] = len(table) + np.arange(len(rows))
-        table += corr
-        fixed_ring = len(table) + np.arange(len(closed), dtype=np.int64)
-        table += list(closed)
-        stop_ring = len(table) + np.arange(len(stops), dtype=np.int64)
-        table += stops
-        cnt = np.array([len(t) for t in table], dtype=np.int64)
-        off = np.concatenate([[0], np.cumsum(cnt)[:-1]]).astype(np.int64)
-        ring_xy = np.concatenate(table) if table else np.zeros((0, 2))
+        corridor[rows] = 2 * n_agents + np.arange(len(rows))
+        first_fixed = 2 * n_agents + len(rows)
+        fixed_ring = first_fixed + np.arange(len(fixed_corners), dtype=np.int64)
+        stop_ring = first_fixed + len(fixed_corners) + np.arange(len(stops), dtype=np.int64)
         stop_row = np.array([e[0] for e in stop_items], dtype=np.int64)
         stop_bbox = (np.asarray(shapely.bounds(np.array([e[2] for e in stop_items], dtype=object)))
                      if stop_items else np.zeros((0, 4)))
@@ -166,7 +206,9 @@ class CompiledAgents:
             curved_off = np.concatenate([[0], np.cumsum(curved_cnt)[:-1]]).astype(np.int64)
             curved = np.concatenate(curved_parts)
 
-        # Commit: state, footprint parameters, and the rings for the next update.
+        # Commit: state, footprint parameters, and the rings for the next update (the new
+        # rectangles and boxes, then the buffered bends; bends not buffered yet are built from
+        # the occupancy when needed).
         progress[:], velocity[:], pose[:] = new_progress, new_velocity, new_pose
         occ.start[act], occ.end[act] = fp_start[act], fp_end[act]
         occ.is_footprint[act] = True
@@ -174,9 +216,15 @@ class CompiledAgents:
         occ.version[act] = self.shapes.store.version[act]
         occ.part0[act] = None
         occ.part1[act] = None
-        for r, k in enumerate(act.tolist()):
-            occ.paths[k] = self.shapes.paths[k]
-            kind = new_kind[r]
-            piece = new_quads[r, 0].copy() if kind == NEW_RECT else curved_parts[r]
-            self.rings[k] = (piece, new_quads[r, 1].copy()) if kind != NEW_CURVED else None
+        paths = self.shapes.paths
+        for k in act.tolist():
+            occ.paths[k] = paths[k]
+        first = 10 * np.arange(n, dtype=np.int64)
+        rect = new_kind == NEW_RECT
+        self.xy = np.concatenate([new_quads.reshape(-1, 2), curved])
+        self.cnt[:] = 0
+        self.off[act, 0] = np.where(rect, first, 10 * n + curved_off)
+        self.cnt[act, 0] = np.where(rect, 5, np.where(new_kind == NEW_CURVED_BUILT, curved_cnt, 0))
+        self.off[act, 1] = first + 5
+        self.cnt[act, 1] = 5
         return PassResult(lead_key, lead)

@@ -27,7 +27,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["NEW_CURVED", "NEW_CURVED_BUILT", "NEW_NONE", "NEW_RECT", "update_pass"]
+__all__ = ["NEW_CURVED", "NEW_CURVED_BUILT", "NEW_NONE", "NEW_RECT", "corridor_rings", "update_pass"]
 
 NEW_NONE, NEW_RECT, NEW_CURVED, NEW_CURVED_BUILT = 0, 1, 2, 3
 """States of an agent's new footprint piece: not made yet, a rectangle, a bend waiting for its
@@ -94,6 +94,14 @@ def _piece(path: FloatArray, run: IntArray, lo: int, n: int, start: float, end: 
         last = min(max(tail, front - 1), n - 2)
     if run[lo + first] != run[lo + last]:
         return False
+    return _rectangle(ax, ay, bx, by, radius, out)
+
+
+@njit
+def _rectangle(ax: float, ay: float, bx: float, by: float, radius: float, out: FloatArray
+               ) -> bool:
+    """Closed ring ``(5, 2)`` of the flat-capped buffer of the segment ``a -> b`` into ``out``
+    (``idm_store.rectangles``' formulas); False for a zero-length segment."""
     dx, dy = bx - ax, by - ay
     length = math.hypot(dx, dy)
     if length <= 0.0:
@@ -105,6 +113,29 @@ def _piece(path: FloatArray, run: IntArray, lo: int, n: int, start: float, end: 
     out[3, 0], out[3, 1] = bx + nx, by + ny
     out[4, 0], out[4, 1] = out[0, 0], out[0, 1]
     return True
+
+
+@njit
+def corridor_rings(path: FloatArray, run: IntArray, path_off: IntArray, path_n: IntArray,
+                   agents: IntArray, bounded: FloatArray, radius: FloatArray, out: FloatArray
+                   ) -> BoolArray:
+    """``AgentShapes.corridors`` where the path ahead is straight: the closed rectangle rings
+    ``(m, 5, 2)`` into ``out``; returns the straight mask (the others need GEOS buffers)."""
+    m = agents.shape[0]
+    straight = np.zeros(m, dtype=np.bool_)
+    x, y = path[1], path[2]
+    for i in range(m):
+        k = agents[i]
+        lo, n = path_off[k], path_n[k]
+        front = _count(path[0], lo, n, bounded[i], False)
+        if front >= n:
+            ax, ay, first = x[lo + n - 2], y[lo + n - 2], n - 2
+        else:
+            ax, ay, _ = _state(path, lo, n, bounded[i])
+            first = front - 1
+        if run[lo + first] == run[lo + n - 2]:
+            straight[i] = _rectangle(ax, ay, x[lo + n - 1], y[lo + n - 1], radius[i], out[i])
+    return straight
 
 
 @njit
