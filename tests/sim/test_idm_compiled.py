@@ -14,6 +14,7 @@ from llm_assist.core.jit import numpy_reference
 from llm_assist.core.polygon_kernels import polygon_distance, polygon_intersects
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.agents.idm import IDMAgents
+from llm_assist.sim.agents.idm_compiled import CompiledAgents
 from llm_assist.world.scenario import Scenario
 from tests.sim.scenes import road_scenario
 
@@ -87,3 +88,35 @@ def test_polygon_predicates_equal_shapely_on_small_rings() -> None:
         assert polygon_intersects(ra, rb) == shapely.intersects(a, b)
         assert polygon_distance(ra, rb) == shapely.distance(a, b)
         assert polygon_distance(rb, ra) == shapely.distance(b, a)
+
+
+@pytest.mark.parametrize("name", ["near_multiple_vehicles", "high_magnitude_speed"])
+def test_compiled_box_bounds_equal_the_numpy_ones(name: str, monkeypatch: pytest.MonkeyPatch
+                                                  ) -> None:
+    """The compiled broad phase and footprint boxes equal ``AgentShapes``' bit for bit."""
+    compiled = CompiledAgents.near_entries
+    seen = []
+
+    def both(self: CompiledAgents, act, progress, velocity, start, end, old_bbox, bounded,  # type: ignore[no-untyped-def]
+             fixed, tspan):
+        near, cover = compiled(self, act, progress, velocity, start, end, old_bbox, bounded,
+                               fixed, tspan)
+        ref_near, ref_cover = self.shapes.near_entries(
+            act, progress, velocity, start, end, old_bbox, bounded, fixed, tspan,
+            self.config.accel_max_mps2, self.config.headway_time_s)
+        np.testing.assert_array_equal(near, ref_near)
+        np.testing.assert_array_equal(cover, ref_cover)
+        seen.append(int(near.sum()))
+        return near, cover
+
+    monkeypatch.setattr(CompiledAgents, "near_entries", both)
+    scenario = generate_scenario(name, 0, seed=100)
+    agents = IDMAgents()
+    agents.reset(scenario)
+    for k in range(1, 21):
+        agents.update(k - 1, k, scenario.ego_states[scenario.index(k - 1)])
+        occ = agents._occ.copy()
+        act = np.flatnonzero(agents._active)
+        agents._shapes.footprint_bounds(occ, act, agents._pose)
+        np.testing.assert_array_equal(agents._occ.bbox[act], occ.bbox[act], err_msg=f"update {k}")
+    assert sum(seen) > 0

@@ -332,9 +332,11 @@ class IDMAgents(AgentsModel):
         fixed_len = np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]])
         fixed_wid = np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]])
         fixed_bbox = box_bounds(fixed_pose, fixed_len, fixed_wid)
-        near, cover = self._shapes.near_entries(
+        near, cover = (self._compiled.near_entries(
             act, self._progress, self._velocity, self._start, self._end, self._occ.bbox, bounded,
-            fixed_bbox, tspan, self.config.accel_max_mps2, self.config.headway_time_s)
+            fixed_bbox, tspan) if compiled_enabled() else self._shapes.near_entries(
+            act, self._progress, self._velocity, self._start, self._end, self._occ.bbox, bounded,
+            fixed_bbox, tspan, self.config.accel_max_mps2, self.config.headway_time_s))
         interacting: BoolArray = np.asarray(near.any(axis=1), dtype=bool)
         stop_lines: dict[int, list[tuple[str, Any]]] = {}
         if red:
@@ -360,8 +362,7 @@ class IDMAgents(AgentsModel):
                 stop_lines=stop_lines, tspan=tspan, progress=self._progress,
                 velocity=self._velocity, pose=self._pose, length=self._length, width=self._width,
                 target=self._target)
-            if done is not None:
-                self._shapes.footprint_bounds(self._occ, act, self._pose)
+            if done is not None:  # (the footprints' boxes are set by the pass)
                 if self.record_updates:
                     self._record_pass(act, done, fixed_ids, stop_lines)
                 return

@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.sim.agents.idm_broad_kernel import broad_phase, footprint_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes
 from llm_assist.sim.agents.idm_kernel import (
     NEW_CURVED,
@@ -25,7 +26,7 @@ from llm_assist.sim.agents.idm_kernel import (
     corridor_rings,
     update_pass,
 )
-from llm_assist.sim.agents.idm_store import Occupancy, lines
+from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, lines
 from llm_assist.sim.config import IDMAgentsConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -76,6 +77,16 @@ class CompiledAgents:
     def forget(self, agents: IntArray) -> None:
         """The entries of ``agents`` changed outside the compiled pass."""
         self.cnt[agents] = 0
+
+    def near_entries(self, act: IntArray, progress: FloatArray, velocity: FloatArray,
+                     start: FloatArray, end: FloatArray, old_bbox: FloatArray,
+                     bounded: FloatArray, fixed: FloatArray, tspan: float
+                     ) -> tuple[BoolArray, FloatArray]:
+        """``AgentShapes.near_entries``, compiled (the same boxes)."""
+        s = self.shapes
+        return broad_phase(act, progress, velocity, start, end, bounded, s.length, s.width,
+                           old_bbox, fixed, *s.store.bound_arrays(), tspan,
+                           self.config.accel_max_mps2, self.config.headway_time_s, BUFFER_SLACK)
 
     def _entry_rings(self, occ: Occupancy, act: IntArray) -> bool:
         """Add the rings of the entries of ``act`` that have none to the table (False: a
@@ -227,4 +238,6 @@ class CompiledAgents:
         self.cnt[act, 0] = np.where(rect, 5, np.where(new_kind == NEW_CURVED_BUILT, curved_cnt, 0))
         self.off[act, 1] = first + 5
         self.cnt[act, 1] = 5
+        footprint_boxes(act, occ.start, occ.end, pose, self.shapes.length, self.shapes.width,
+                        *self.shapes.store.bound_arrays(), BUFFER_SLACK, occ.bbox)
         return PassResult(lead_key, lead)

@@ -131,6 +131,13 @@ class PathStore:
         self._fresh()
         return self.table, self.run, self.offset, self.n_vertices
 
+    def bound_arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+                                    IntArray, IntArray]:
+        """Global search key, each row's base, x, y, unwrapped heading, each row's first vertex
+        and vertex count (the compiled box bounds' path arrays)."""
+        self._fresh()
+        return self.key, self.base, self.x, self.y, self.h, self.offset, self.n_vertices
+
     def count(self, rows: IntArray, p: FloatArray, *, strict: bool = False) -> IntArray:
         """Vertices of each row with ``s <= p`` (``strict``: ``s < p``): bisect right / left."""
         self._fresh()

@@ -1,0 +1,139 @@
+"""The reactive IDM agents' box bounds, compiled: the broad phase of an update
+(``AgentShapes.near_entries``) and the bounding boxes of the new footprints
+(``AgentShapes.footprint_bounds``), with the numpy path's formulas and the path store's vertex
+search (``searchsorted`` on the global key), so that both give the same boxes bit for bit.
+
+Path store arrays: ``key``, ``base`` (the global search key and each row's base), ``x``, ``y``,
+``h`` (vertex coordinates and unwrapped headings), ``off``/``nv`` (each row's first vertex and
+vertex count).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from llm_assist.core.jit import njit
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+__all__ = ["broad_phase", "footprint_boxes"]
+
+
+@njit
+def _clip(v: float, lo: float, hi: float) -> float:
+    return min(max(v, lo), hi)
+
+
+@njit
+def _count(key: FloatArray, base: float, off: int, n: int, p: float, strict: bool) -> int:
+    """``PathStore.count``: vertices of the row with ``s <= p`` (``strict``: ``s < p``)."""
+    q = p + base
+    a, b = off, off + n
+    while a < b:
+        mid = (a + b) // 2
+        if (key[mid] < q) if strict else (key[mid] <= q):
+            a = mid + 1
+        else:
+            b = mid
+    return a - off
+
+
+@njit
+def _bounds(key: FloatArray, base: FloatArray, x: FloatArray, y: FloatArray, h: FloatArray,
+            off: IntArray, nv: IntArray, k: int, lo: float, hi: float, out: FloatArray) -> None:
+    """``PathStore.bounds`` of one piece with headings: xmin, ymin, xmax, ymax, hmin, hmax."""
+    n = nv[k]
+    first = max(_count(key, base[k], off[k], n, lo, True) - 1, 0)
+    last = min(_count(key, base[k], off[k], n, hi, False), n - 1)
+    a, b = off[k] + first, off[k] + max(last, first) + 1
+    out[0], out[1], out[2], out[3] = x[a], y[a], x[a], y[a]
+    out[4], out[5] = h[a], h[a]
+    for i in range(a + 1, b):
+        out[0], out[1] = min(out[0], x[i]), min(out[1], y[i])
+        out[2], out[3] = max(out[2], x[i]), max(out[3], y[i])
+        out[4], out[5] = min(out[4], h[i]), max(out[5], h[i])
+
+
+@njit
+def _peak(lo: float, hi: float) -> bool:
+    """Whether ``[lo, hi]`` holds a multiple of pi (``max_abs_cos_sin``'s test)."""
+    return np.floor(hi / math.pi) > np.floor(lo / math.pi) - (1.0 if lo % math.pi == 0 else 0.0)
+
+
+@njit
+def broad_phase(act: IntArray, progress: FloatArray, velocity: FloatArray, start: FloatArray,
+                end: FloatArray, bounded: FloatArray, length: FloatArray, width: FloatArray,
+                old_bbox: FloatArray, fixed: FloatArray, key: FloatArray, base: FloatArray,
+                x: FloatArray, y: FloatArray, h: FloatArray, off: IntArray, nv: IntArray,
+                tspan: float, accel_max: float, headway: float, slack: float
+                ) -> tuple[BoolArray, FloatArray]:
+    """``AgentShapes.near_entries``: ``near (n, n + f)`` (may the entry, agents of ``act`` then
+    the fixed boxes ``(f, 4)``, touch the agent's corridor) and ``cover (n, 4)``."""
+    n, f = act.shape[0], fixed.shape[0]
+    corridor = np.empty((n, 4))
+    cover = np.empty((n, 4))
+    piece = np.empty(6)
+    for r in range(n):
+        k = act[r]
+        lk, wk, vk, p = length[k], width[k], velocity[k], progress[k]
+        half_w = wk / 2.0 * slack + 1e-6
+        s_lo, s_hi = start[k], end[k]
+        v_max = vk + accel_max * tspan
+        # The corridor: from the bounded progress to the end.
+        _bounds(key, base, x, y, h, off, nv, k, bounded[k], math.inf, piece)
+        corridor[r, 0], corridor[r, 1] = piece[0] - half_w, piece[1] - half_w
+        corridor[r, 2], corridor[r, 3] = piece[2] + half_w, piece[3] + half_w
+        # The longest footprint after this update.
+        _bounds(key, base, x, y, h, off, nv, k, _clip(p - lk / 2.0, s_lo, s_hi),
+                _clip(p + vk * tspan + lk / 2.0 + headway * v_max, s_lo, s_hi), piece)
+        nx0, ny0, nx1, ny1 = (piece[0] - half_w, piece[1] - half_w, piece[2] + half_w,
+                              piece[3] + half_w)
+        # The stretch the box centre can move along, and the box around it.
+        _bounds(key, base, x, y, h, off, nv, k, bounded[k], _clip(p + vk * tspan, s_lo, s_hi),
+                piece)
+        h_lo, h_hi = piece[4], piece[5]
+        wide = h_hi - h_lo >= math.pi
+        cmax = (1.0 if wide or _peak(h_lo, h_hi)
+                else max(abs(math.cos(h_lo)), abs(math.cos(h_hi))))
+        smax = (1.0 if wide or _peak(h_lo - math.pi / 2, h_hi - math.pi / 2)
+                else max(abs(math.sin(h_lo)), abs(math.sin(h_hi))))
+        ex = lk / 2.0 * cmax + wk / 2.0 * smax + 1e-6
+        ey = lk / 2.0 * smax + wk / 2.0 * cmax + 1e-6
+        ob = old_bbox[k]
+        cover[r, 0] = min(ob[0], nx0, piece[0] - ex)
+        cover[r, 1] = min(ob[1], ny0, piece[1] - ey)
+        cover[r, 2] = max(ob[2], nx1, piece[2] + ex)
+        cover[r, 3] = max(ob[3], ny1, piece[3] + ey)
+    near = np.zeros((n, n + f), dtype=np.bool_)
+    for r in range(n):
+        c = corridor[r]
+        for col in range(n + f):
+            e = cover[col] if col < n else fixed[col - n]
+            near[r, col] = (col != r and e[2] >= c[0] and e[0] <= c[2] and e[3] >= c[1]
+                            and e[1] <= c[3])
+    return near, cover
+
+
+@njit
+def footprint_boxes(agents: IntArray, fp_start: FloatArray, fp_end: FloatArray,
+                    pose: FloatArray, length: FloatArray, width: FloatArray, key: FloatArray,
+                    base: FloatArray, x: FloatArray, y: FloatArray, h: FloatArray, off: IntArray,
+                    nv: IntArray, slack: float, bbox: FloatArray) -> None:
+    """``AgentShapes.footprint_bounds``: the boxes of the footprints of ``agents`` (the path
+    piece with bracketing vertices, buffered, and the box) into ``bbox``."""
+    piece = np.empty(6)
+    for k in agents:
+        half_w = width[k] / 2.0 * slack + 1e-6
+        _bounds(key, base, x, y, h, off, nv, k, fp_start[k], fp_end[k], piece)
+        c, s = abs(math.cos(pose[k, 2])), abs(math.sin(pose[k, 2]))
+        ex = length[k] / 2.0 * c + width[k] / 2.0 * s
+        ey = length[k] / 2.0 * s + width[k] / 2.0 * c
+        bbox[k, 0] = min(piece[0] - half_w, pose[k, 0] - ex)
+        bbox[k, 1] = min(piece[1] - half_w, pose[k, 1] - ey)
+        bbox[k, 2] = max(piece[2] + half_w, pose[k, 0] + ex)
+        bbox[k, 3] = max(piece[3] + half_w, pose[k, 1] + ey)
