@@ -14,7 +14,7 @@ from llm_assist.core.jit import numpy_reference
 from llm_assist.core.polygon_kernels import polygon_distance, polygon_intersects
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.agents.idm import IDMAgents
-from llm_assist.sim.agents.idm_compiled import CompiledAgents
+from llm_assist.sim.agents.idm_compiled import CompiledAgents, fixed_boxes
 from llm_assist.world.scenario import Scenario
 from tests.sim.scenes import road_scenario
 
@@ -120,3 +120,15 @@ def test_compiled_box_bounds_equal_the_numpy_ones(name: str, monkeypatch: pytest
         agents._shapes.footprint_bounds(occ, act, agents._pose)
         np.testing.assert_array_equal(agents._occ.bbox[act], occ.bbox[act], err_msg=f"update {k}")
     assert sum(seen) > 0
+
+
+def test_compiled_fixed_boxes_equal_the_numpy_ones() -> None:
+    rng = np.random.default_rng(3)
+    pose = np.column_stack([rng.normal(0, 300, 500), rng.normal(0, 300, 500),
+                            rng.uniform(-10, 10, 500)])
+    length, width = rng.uniform(0.3, 20, 500), rng.uniform(0.3, 4, 500)
+    corners, bbox = fixed_boxes(pose, length, width)
+    with numpy_reference():
+        ref_corners, ref_bbox = fixed_boxes(pose, length, width)
+    np.testing.assert_array_equal(corners, ref_corners)
+    np.testing.assert_array_equal(bbox, ref_bbox)

@@ -45,7 +45,7 @@ from llm_assist.core.idm import idm_acceleration
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.sim.agents.base import AgentsModel
-from llm_assist.sim.agents.idm_compiled import CompiledAgents, PassResult
+from llm_assist.sim.agents.idm_compiled import CompiledAgents, PassResult, fixed_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes, LeadSearch
 from llm_assist.sim.agents.idm_lanes import LaneCache, nearest_pose, starting_segment
 from llm_assist.sim.agents.idm_path import AgentPath, path_from_states
@@ -54,7 +54,6 @@ from llm_assist.sim.agents.idm_store import (
     SMALL_BATCH,
     Occupancy,
     PathStore,
-    box_bounds,
     box_gap,
     clip,
     cols,
@@ -331,7 +330,7 @@ class IDMAgents(AgentsModel):
         fixed_pose = np.vstack([ego_c[None, :], ol_states[:, :3]])
         fixed_len = np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]])
         fixed_wid = np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]])
-        fixed_bbox = box_bounds(fixed_pose, fixed_len, fixed_wid)
+        fixed_corners, fixed_bbox = fixed_boxes(fixed_pose, fixed_len, fixed_wid)
         near, cover = (self._compiled.near_entries(
             act, self._progress, self._velocity, self._start, self._end, self._occ.bbox, bounded,
             fixed_bbox, tspan) if compiled_enabled() else self._shapes.near_entries(
@@ -353,7 +352,6 @@ class IDMAgents(AgentsModel):
                                                   float(ego_state[EgoIndex.VELOCITY_Y]))],
                                       np.zeros(len(ol))])
         fixed_heading = np.concatenate([[float(ego_state[EgoIndex.HEADING])], np.zeros(len(ol))])
-        fixed_corners = box_corners(fixed_pose, fixed_len, fixed_wid)
         if compiled_enabled():
             done = self._compiled.run(
                 act=act, near=near, cover=cover, interacting=interacting, occ=self._occ,

@@ -21,7 +21,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["broad_phase", "footprint_boxes"]
+__all__ = ["broad_phase", "footprint_boxes", "oriented_boxes"]
 
 
 @njit
@@ -137,3 +137,26 @@ def footprint_boxes(agents: IntArray, fp_start: FloatArray, fp_end: FloatArray,
         bbox[k, 1] = min(piece[1] - half_w, pose[k, 1] - ey)
         bbox[k, 2] = max(piece[2] + half_w, pose[k, 0] + ex)
         bbox[k, 3] = max(piece[3] + half_w, pose[k, 1] + ey)
+
+
+@njit
+def oriented_boxes(pose: FloatArray, length: FloatArray, width: FloatArray
+                   ) -> tuple[FloatArray, FloatArray]:
+    """``geometry.box_corners`` ``(n, 4, 2)`` and ``idm_store.box_bounds`` ``(n, 4)`` of
+    oriented boxes with centre poses ``(n, 3)``, with their formulas."""
+    n = pose.shape[0]
+    corners = np.empty((n, 4, 2))
+    bbox = np.empty((n, 4))
+    for i in range(n):
+        x, y, h = pose[i, 0], pose[i, 1], pose[i, 2]
+        c, s = math.cos(h), math.sin(h)
+        lon_x, lon_y = c * (length[i] / 2.0), s * (length[i] / 2.0)
+        lat_x, lat_y = -s * (width[i] / 2.0), c * (width[i] / 2.0)
+        corners[i, 0, 0], corners[i, 0, 1] = x + lon_x + lat_x, y + lon_y + lat_y
+        corners[i, 1, 0], corners[i, 1, 1] = x - lon_x + lat_x, y - lon_y + lat_y
+        corners[i, 2, 0], corners[i, 2, 1] = x - lon_x - lat_x, y - lon_y - lat_y
+        corners[i, 3, 0], corners[i, 3, 1] = x + lon_x - lat_x, y + lon_y - lat_y
+        ex = length[i] / 2.0 * abs(c) + width[i] / 2.0 * abs(s)
+        ey = length[i] / 2.0 * abs(s) + width[i] / 2.0 * abs(c)
+        bbox[i, 0], bbox[i, 1], bbox[i, 2], bbox[i, 3] = x - ex, y - ey, x + ex, y + ey
+    return corners, bbox

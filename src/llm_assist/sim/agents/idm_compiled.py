@@ -17,7 +17,9 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from llm_assist.sim.agents.idm_broad_kernel import broad_phase, footprint_boxes
+from llm_assist.core.geometry import box_corners
+from llm_assist.core.jit import compiled_enabled
+from llm_assist.sim.agents.idm_broad_kernel import broad_phase, footprint_boxes, oriented_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes
 from llm_assist.sim.agents.idm_kernel import (
     NEW_CURVED,
@@ -26,7 +28,7 @@ from llm_assist.sim.agents.idm_kernel import (
     corridor_rings,
     update_pass,
 )
-from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, lines
+from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, box_bounds, lines
 from llm_assist.sim.config import IDMAgentsConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -59,6 +61,16 @@ def _exterior(polys: Any) -> list[FloatArray] | None:
     xy, idx = shapely.get_coordinates(arr, return_index=True)
     cut = np.flatnonzero(np.diff(idx)) + 1
     return np.split(xy, cut)
+
+
+def fixed_boxes(pose: FloatArray, length: FloatArray, width: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Corners ``(n, 4, 2)`` and bounding boxes ``(n, 4)`` of the fixed entries' boxes (centre
+    poses ``(n, 3)``): compiled, or the numpy reference."""
+    if compiled_enabled():
+        corners, bbox = oriented_boxes(pose, length, width)
+        return corners, bbox
+    return box_corners(pose, length, width), box_bounds(pose, length, width)
 
 
 class CompiledAgents:
