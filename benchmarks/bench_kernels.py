@@ -1,7 +1,7 @@
 """Compiled kernels against the numpy reference, measured in the same run (one core).
 
 Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_kernels.py [--steps 30] [--sweeps 1]
-[--agents 60] [--suite 14] [--jit] [--profile]``
+[--agents 60] [--suite 14] [--jit] [--profile] [--profile-agents]``
 
 Every case runs both paths alternately on the same inputs (the reference through
 ``llm_assist.core.jit.numpy_reference``) and reports CPU time (``time.process_time``) per step,
@@ -14,7 +14,8 @@ Cases: PDM-Closed with 15 proposals and 1, 10 and 50 other cars on a straight ro
 observation model only, logged ego) on the built-in scenes with 10 and 56 vehicles; ``--suite N``: PDM-Closed closed loop (non-reactive) on the
 first N Val14 types of the built-in suite, one scenario each, full length. ``--jit`` measures
 the first-call cost in fresh processes: with an empty kernel cache (compilation) and with the
-cache just written (loading). ``--profile`` prints cProfile's top functions of the compiled path.
+cache just written (loading). ``--profile`` prints cProfile's top functions of the compiled path
+(``--profile-agents``: of the compiled reactive-agent update on the 56-vehicle scene).
 """
 
 from __future__ import annotations
@@ -162,6 +163,26 @@ def bench_agents(scenario_type: str, steps: int) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in out.items()}
 
 
+def profile_agents(scenario_type: str, steps: int) -> str:
+    """cProfile's top functions of ``steps`` compiled reactive-agent updates (after a warm-up)."""
+    from llm_assist.scenarios.builtin.suite import generate_scenario
+    from llm_assist.sim.agents.idm import IDMAgents
+
+    s = generate_scenario(scenario_type, 0, seed=100)
+    agents = IDMAgents()
+    agents.reset(s)
+    for i in range(3):
+        _update(agents, i, s.ego_states[s.index(i)])
+    prof = cProfile.Profile()
+    prof.enable()
+    for i in range(3, min(3 + steps, s.num_iterations - 2)):
+        _update(agents, i, s.ego_states[s.index(i)])
+    prof.disable()
+    text = io.StringIO()
+    pstats.Stats(prof, stream=text).sort_stats("tottime").print_stats(15)
+    return text.getvalue().replace(str(ROOT) + "/", "")
+
+
 def bench_suite(n_types: int) -> dict[str, float]:
     """Total CPU [s] of closed-loop PDM-Closed runs (non-reactive) on built-in scenarios."""
     from llm_assist.scenarios.builtin.suite import SCENARIO_TYPES, generate_scenario
@@ -224,6 +245,8 @@ def main() -> None:
     parser.add_argument("--suite", type=int, default=0, help="built-in Val14 types to simulate")
     parser.add_argument("--jit", action="store_true", help="measure the first-call cost")
     parser.add_argument("--profile", action="store_true", help="cProfile the compiled path")
+    parser.add_argument("--profile-agents", action="store_true",
+                        help="cProfile the compiled reactive-agent update (56 vehicles)")
     args = parser.parse_args()
     print(f"numpy op (15-element multiply): {numpy_op_us():.2f} us CPU; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
@@ -252,6 +275,8 @@ def main() -> None:
         t = bench_suite(args.suite)
         print(f"suite, {args.suite} scenarios ({int(t['steps'])} steps): compiled {t['cpu']:.1f} s "
               f"CPU, numpy {t['cpu_np']:.1f} s CPU, ratio {t['cpu_np'] / t['cpu']:.1f}x")
+    if args.profile_agents:
+        print(profile_agents(AGENT_SCENES[-1][0], max(args.agents, 1)))
     if args.profile:
         fast, _ = _planners()
         obs = dense
