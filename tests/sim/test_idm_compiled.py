@@ -15,6 +15,8 @@ from llm_assist.core.polygon_kernels import polygon_distance, polygon_intersects
 from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.agents.idm import IDMAgents
 from llm_assist.sim.agents.idm_compiled import CompiledAgents, fixed_boxes
+from llm_assist.sim.agents.idm_kernel import NEW_CURVED, NEW_CURVED_BUILT, NEW_RECT
+from llm_assist.sim.agents.idm_table_kernel import entry_table, pass_table
 from llm_assist.world.scenario import Scenario
 from tests.sim.scenes import road_scenario
 
@@ -132,3 +134,56 @@ def test_compiled_fixed_boxes_equal_the_numpy_ones() -> None:
         ref_corners, ref_bbox = fixed_boxes(pose, length, width)
     np.testing.assert_array_equal(corners, ref_corners)
     np.testing.assert_array_equal(bbox, ref_bbox)
+
+
+def test_ring_tables_equal_the_numpy_assembly() -> None:
+    """``pass_table`` / ``entry_table`` against the numpy concatenation they replace."""
+    rng = np.random.default_rng(5)
+    n_agents = 9
+    act = np.array([0, 2, 3, 5, 8], dtype=np.int64)
+    entry_cnt = np.zeros((n_agents, 2), dtype=np.int64)
+    entry_cnt[act, 0] = rng.integers(5, 30, len(act))
+    entry_cnt[act[::2], 1] = 5
+    entry_off = np.zeros((n_agents, 2), dtype=np.int64)
+    entry_off.ravel()[:] = np.cumsum(entry_cnt.ravel()) - entry_cnt.ravel()
+    entry_xy = rng.normal(size=(int(entry_cnt.sum()), 2))
+    rows = np.array([1, 3, 4], dtype=np.int64)
+    corr_cnt = np.array([5, 17, 5], dtype=np.int64)
+    corr_off = np.cumsum(corr_cnt) - corr_cnt
+    corr_xy = rng.normal(size=(int(corr_cnt.sum()), 2))
+    fixed = rng.normal(size=(4, 4, 2))
+    stops = [rng.normal(size=(c, 2)) for c in (5, 8)]
+    stop_cnt = np.array([5, 8], dtype=np.int64)
+    xy, off, cnt, old_ring, corridor, fixed_ring, stop_ring = pass_table(
+        entry_xy, entry_off, entry_cnt, act, rows, corr_xy, corr_off, corr_cnt, fixed,
+        np.concatenate(stops), stop_cnt)
+    closed = np.concatenate([fixed, fixed[:, :1]], axis=1)
+
+    def ring(i: int) -> np.ndarray:
+        return xy[off[i]:off[i] + cnt[i]]
+
+    for r, k in enumerate(act.tolist()):
+        e0 = entry_xy[entry_off[k, 0]:entry_off[k, 0] + entry_cnt[k, 0]]
+        np.testing.assert_array_equal(ring(old_ring[r, 0]), e0)
+        assert (old_ring[r, 1] >= 0) == (entry_cnt[k, 1] > 0)
+    for i, r in enumerate(rows.tolist()):
+        np.testing.assert_array_equal(ring(corridor[r]), corr_xy[corr_off[i]:corr_off[i] + corr_cnt[i]])
+    assert set(np.flatnonzero(corridor >= 0).tolist()) == set(rows.tolist())
+    for i in range(len(fixed)):
+        np.testing.assert_array_equal(ring(fixed_ring[i]), closed[i])
+    for i, stop in enumerate(stops):
+        np.testing.assert_array_equal(ring(stop_ring[i]), stop)
+
+    kind = np.array([NEW_RECT, NEW_CURVED_BUILT, NEW_CURVED, NEW_RECT, NEW_CURVED_BUILT])
+    quads = rng.normal(size=(len(act), 2, 5, 2))
+    curved_cnt = np.array([0, 12, 0, 0, 7], dtype=np.int64)
+    curved_off = np.cumsum(curved_cnt) - curved_cnt
+    curved = rng.normal(size=(int(curved_cnt.sum()), 2))
+    xy, off, cnt = entry_table(n_agents, act, kind, quads, curved, curved_off, curved_cnt)
+    for r, k in enumerate(act.tolist()):
+        part0 = xy[off[k, 0]:off[k, 0] + cnt[k, 0]]
+        want = (quads[r, 0] if kind[r] == NEW_RECT else curved[curved_off[r]:curved_off[r] + curved_cnt[r]]
+                if kind[r] == NEW_CURVED_BUILT else np.zeros((0, 2)))
+        np.testing.assert_array_equal(part0, want)
+        np.testing.assert_array_equal(xy[off[k, 1]:off[k, 1] + cnt[k, 1]], quads[r, 1])
+    assert not cnt[np.setdiff1d(np.arange(n_agents), act)].any()

@@ -24,11 +24,11 @@ from llm_assist.sim.agents.idm_geometry import AgentShapes
 from llm_assist.sim.agents.idm_kernel import (
     NEW_CURVED,
     NEW_CURVED_BUILT,
-    NEW_RECT,
     corridor_rings,
     update_pass,
 )
 from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, box_bounds, lines
+from llm_assist.sim.agents.idm_table_kernel import entry_table, pass_table
 from llm_assist.sim.config import IDMAgentsConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -168,26 +168,10 @@ class CompiledAgents:
         # The ring table: every agent's entry (ids 2k, 2k + 1), the corridors, the fixed
         # entries' boxes, the stop lines.
         corr_xy, corr_off, corr_cnt = corr
-        n_agents = len(self.cnt)
         stop_cnt = np.array([len(r) for r in stops], dtype=np.int64)
-        base = np.cumsum([len(self.xy), len(corr_xy), 5 * len(fixed_corners)])
-        ring_xy = np.concatenate([self.xy, corr_xy,
-                                  np.concatenate([fixed_corners, fixed_corners[:, :1]], axis=1
-                                                 ).reshape(-1, 2), *stops])
-        ring_off = np.concatenate([self.off.ravel(), base[0] + corr_off,
-                                   base[1] + 5 * np.arange(len(fixed_corners), dtype=np.int64),
-                                   base[2] + np.cumsum(stop_cnt) - stop_cnt])
-        cnt = np.concatenate([self.cnt.ravel(), corr_cnt,
-                              np.full(len(fixed_corners), 5, dtype=np.int64), stop_cnt])
-        off = ring_off.astype(np.int64)
-        old_ring = np.empty((n, 2), dtype=np.int64)
-        old_ring[:, 0] = 2 * act
-        old_ring[:, 1] = np.where(self.cnt[act, 1] > 0, 2 * act + 1, -1)
-        corridor = np.full(n, -1, dtype=np.int64)
-        corridor[rows] = 2 * n_agents + np.arange(len(rows))
-        first_fixed = 2 * n_agents + len(rows)
-        fixed_ring = first_fixed + np.arange(len(fixed_corners), dtype=np.int64)
-        stop_ring = first_fixed + len(fixed_corners) + np.arange(len(stops), dtype=np.int64)
+        ring_xy, off, cnt, old_ring, corridor, fixed_ring, stop_ring = pass_table(
+            self.xy, self.off, self.cnt, act, rows, corr_xy, corr_off, corr_cnt, fixed_corners,
+            np.concatenate(stops) if stops else np.zeros((0, 2)), stop_cnt)
         stop_row = np.array([e[0] for e in stop_items], dtype=np.int64)
         stop_bbox = (np.asarray(shapely.bounds(np.array([e[2] for e in stop_items], dtype=object)))
                      if stop_items else np.zeros((0, 4)))
@@ -242,14 +226,8 @@ class CompiledAgents:
         paths = self.shapes.paths
         for k in act.tolist():
             occ.paths[k] = paths[k]
-        first = 10 * np.arange(n, dtype=np.int64)
-        rect = new_kind == NEW_RECT
-        self.xy = np.concatenate([new_quads.reshape(-1, 2), curved])
-        self.cnt[:] = 0
-        self.off[act, 0] = np.where(rect, first, 10 * n + curved_off)
-        self.cnt[act, 0] = np.where(rect, 5, np.where(new_kind == NEW_CURVED_BUILT, curved_cnt, 0))
-        self.off[act, 1] = first + 5
-        self.cnt[act, 1] = 5
+        self.xy, self.off, self.cnt = entry_table(len(self.cnt), act, new_kind, new_quads, curved,
+                                                  curved_off, curved_cnt)
         footprint_boxes(act, occ.start, occ.end, pose, self.shapes.length, self.shapes.width,
                         *self.shapes.store.bound_arrays(), BUFFER_SLACK, occ.bbox)
         return PassResult(lead_key, lead)
