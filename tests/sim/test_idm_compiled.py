@@ -187,3 +187,28 @@ def test_ring_tables_equal_the_numpy_assembly() -> None:
         np.testing.assert_array_equal(part0, want)
         np.testing.assert_array_equal(xy[off[k, 1]:off[k, 1] + cnt[k, 1]], quads[r, 1])
     assert not cnt[np.setdiff1d(np.arange(n_agents), act)].any()
+
+
+class _NoRouteMemo(IDMAgents):
+    """Reference: the route checks redone at every update."""
+
+    def update(self, iteration: int, next_iteration: int, ego_state: np.ndarray) -> None:
+        self._light_key = None
+        super().update(iteration, next_iteration, ego_state)
+
+
+def test_route_checks_skipped_while_the_lights_hold_change_nothing() -> None:
+    scenario = generate_scenario("starting_straight_traffic_light_intersection_traversal", 0,
+                                 seed=100)
+    fast, ref = IDMAgents(record_updates=True), _NoRouteMemo(record_updates=True)
+    fast.reset(scenario)
+    ref.reset(scenario)
+    stuck = 0
+    for k in range(1, min(90, scenario.num_iterations - 1)):
+        ego = scenario.ego_states[scenario.index(k - 1)]
+        fast.update(k - 1, k, ego)
+        ref.update(k - 1, k, ego)
+        np.testing.assert_array_equal(fast.observation().states, ref.observation().states)
+        assert fast.last_updates == ref.last_updates
+        stuck += int(fast._stuck.sum())
+    assert stuck > 0  # the scene has agents at a route end that cannot extend

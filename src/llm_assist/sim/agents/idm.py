@@ -228,6 +228,8 @@ class IDMAgents(AgentsModel):
             self._occ.part0[k], self._occ.part1[k] = box, EMPTY
         if n:
             self._occ.bbox[:] = shapely.bounds(np.array(boxes, dtype=object))
+        # Agents whose route found no eligible continuation under the lights of ``_light_key``.
+        self._stuck, self._light_key = np.zeros(n, dtype=bool), None
         self.spawned = tuple(tokens)
         self.not_spawned = tuple(dropped)
 
@@ -299,7 +301,10 @@ class IDMAgents(AgentsModel):
         t0_us, t1_us = int(s.time_us[s.index(iteration)]), int(s.time_us[s.index(next_iteration)])
         tspan = t1_us * 1e-6 - t0_us * 1e-6  # float seconds of absolute times, as the reference
         nxt = s.index(next_iteration)
-        green, red = self._lights(nxt)
+        key = s.traffic_lights.status[nxt].tobytes()
+        if key != self._light_key:  # the route checks' answers hold while the lights do
+            self._light_key, self._light_sets, self._stuck[:] = key, self._lights(nxt), False
+        green, red = self._light_sets
         self._iteration = next_iteration
         self._observation = None
         self.last_updates = []
@@ -317,7 +322,7 @@ class IDMAgents(AgentsModel):
         # Route planning depends only on each agent's own state and the lights.
         need = act[self._end[act] - self._progress[act]
                    < cfg.minimum_path_length_m + self._target[act] * cfg.headway_time_s]
-        for k in need.tolist():
+        for k in need[~self._stuck[need]].tolist():
             self._plan_route(k, green, red)
         # Target speed: the last route segment's limit, where it has one.
         limit = self._end_limit[act]
@@ -442,6 +447,7 @@ class IDMAgents(AgentsModel):
             eligible = [e for e in outgoing
                         if (e.id in green if e.has_traffic_light else e.id not in red)]
             if not eligible:
+                self._stuck[k] = True
                 break
             new = eligible[int(np.argmin([self._lanes.start_curvature(e) for e in eligible]))]
             route.append(new.id)
