@@ -102,7 +102,8 @@ def validate_replies(rows: Sequence[dict[str, Any]], adapter: Path | None,
         client.close()
     n = max(1, len(rows))
     return {"rows": len(rows), "parsed": parsed / n, "non_empty": non_empty / n,
-            "label_match": match / n, "failed": failed, "latency_s_median": float(np.median(lat)) if lat else None,
+            "label_match": match / n, "failed": failed,
+            "latency_s_median": float(np.median(lat)) if lat else None,
             "replies": replies}
 
 

@@ -283,11 +283,13 @@ def _lane_fact(name: str, m: Map, lane_id: str | None, ego: FloatArray, route: f
     return LaneFact(name, True, -lat_ego, on_route, blocker, free, nearest, lead)
 
 
-def _roadside(path: Path, s_ego: float, half_m: float, ego: FloatArray,
+def _roadside(m: Map, lane_id: str, path: Path, s_ego: float, ego: FloatArray,
               objects: Sequence[tuple[str, FloatArray, str]], cfg: CompactConfig
               ) -> ObjectFact | None:
     """The nearest pedestrian or cyclist ahead along ``path`` within ``cfg.roadside_m`` of the
-    lane's edge (``half_m`` from its centre); ``ahead_m`` is the gap from the ego's front."""
+    edge of lane ``lane_id`` (the ego's, at ``s_ego``); ``ahead_m`` is the gap from the ego's
+    front."""
+    half_m = float(_width_at(m, lane_id, s_ego)[0]) / 2.0
     best: ObjectFact | None = None
     for kind, st, token in objects:
         if kind not in ("pedestrian", "cyclist"):
@@ -413,11 +415,10 @@ def ego_lane_state(planner_input: PlannerInput, map_: Map, route_roadblock_ids: 
     fact = _lane_fact("ego lane", map_, ego_lane, ego, route, objects, cfg)
     s_ego = float(lane.baseline.project(ego[:2]))
     path, ids = _corridor(map_, ego_lane, route, cfg.lookahead_m, s_ego)
-    half = float(_width_at(map_, ego_lane, s_ego)[0]) / 2.0
     return EgoLaneState(fact, lane.speed_limit_mps,
                         _free_distance(planner_input, map_, ids, s_ego, fact,
                                        lane.speed_limit_mps, cfg),
-                        path, s_ego, _roadside(path, s_ego, half, ego, objects, cfg))
+                        path, s_ego, _roadside(map_, ego_lane, path, s_ego, ego, objects, cfg))
 
 
 def _free_distance(planner_input: PlannerInput, map_: Map, ids: Sequence[str], s_ego: float,
@@ -466,11 +467,10 @@ def describe_compact(planner_input: PlannerInput, map_: Map, route_roadblock_ids
                                                 st[AgentIndex.VELOCITY_Y])), token))
     agents.sort(key=lambda a: math.hypot(a.ahead_m, a.left_m))
     pdm, moved = (None, None) if outcome is None else _pdm_summary(outcome, free_m)
-    half = float(_width_at(map_, ego_lane, s_ego)[0]) / 2.0
     return CompactScene(speed, limit, lat_ego, facts, text, radius, bend_at, comfort,
                         _narrowing(map_, ids, s_ego, cfg), light,
                         tuple(agents[: cfg.max_agents]), pdm, moved, free_m,
-                        _roadside(path, s_ego, half, ego, objects, cfg))
+                        _roadside(map_, ego_lane, path, s_ego, ego, objects, cfg))
 
 
 # ------------------------------------------------------------------------------ text

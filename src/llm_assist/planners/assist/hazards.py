@@ -61,16 +61,21 @@ def plan_profile(trajectory: Trajectory) -> tuple[FloatArray, FloatArray]:
     return s, speed
 
 
+def _arrival_speeds(s: FloatArray, v: FloatArray, at_m: FloatArray, decel_mps2: float
+                    ) -> FloatArray:
+    """The plan's speed ``(M,)`` [m/s] when it has travelled each of ``at_m`` ``(M,)``; beyond
+    its horizon, its end speed braked at ``decel_mps2`` until there."""
+    k = np.minimum(np.searchsorted(s, at_m), len(v) - 1)
+    beyond = np.sqrt(np.maximum(v[-1] ** 2 - 2.0 * decel_mps2 * (at_m - s[-1]), 0.0))
+    out: FloatArray = np.where(at_m <= s[-1], v[k], beyond)
+    return out
+
+
 def arrival_excess(s: FloatArray, v: FloatArray, at_m: float, allowed_mps: float,
                    decel_mps2: float) -> float:
     """How much faster than ``allowed_mps`` the plan ``(s, v)`` is when it has travelled
     ``at_m``; beyond its horizon, its end speed braked at ``decel_mps2`` until there."""
-    if at_m <= s[-1]:
-        k = int(np.searchsorted(s, at_m))
-        return float(v[min(k, len(v) - 1)]) - allowed_mps
-    left = at_m - float(s[-1])
-    reach = math.sqrt(max(float(v[-1]) ** 2 - 2.0 * decel_mps2 * left, 0.0))
-    return reach - allowed_mps
+    return float(_arrival_speeds(s, v, np.array([at_m]), decel_mps2)[0]) - allowed_mps
 
 
 def bend_excess(path: Path, s_ego: float, s: FloatArray, v: FloatArray, *,
@@ -88,7 +93,6 @@ def bend_excess(path: Path, s_ego: float, s: FloatArray, v: FloatArray, *,
         return -math.inf, None
     dist = d[sharp]
     comfort = np.sqrt(lat_accel_mps2 / kappa[sharp])
-    excess = np.array([arrival_excess(s, v, float(d), float(c), decel_mps2)
-                       for d, c in zip(dist, comfort, strict=True)])
+    excess = _arrival_speeds(s, v, dist, decel_mps2) - comfort
     k = int(np.argmax(excess))
     return float(excess[k]), float(1.0 / kappa[sharp][k])
