@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.jit import njit
+from llm_assist.sim.agents.idm_kernel import count_sorted
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -30,26 +31,13 @@ def _clip(v: float, lo: float, hi: float) -> float:
 
 
 @njit
-def _count(key: FloatArray, base: float, off: int, n: int, p: float, strict: bool) -> int:
-    """``PathStore.count``: vertices of the row with ``s <= p`` (``strict``: ``s < p``)."""
-    q = p + base
-    a, b = off, off + n
-    while a < b:
-        mid = (a + b) // 2
-        if (key[mid] < q) if strict else (key[mid] <= q):
-            a = mid + 1
-        else:
-            b = mid
-    return a - off
-
-
-@njit
 def _bounds(key: FloatArray, base: FloatArray, x: FloatArray, y: FloatArray, h: FloatArray,
             off: IntArray, nv: IntArray, k: int, lo: float, hi: float, out: FloatArray) -> None:
     """``PathStore.bounds`` of one piece with headings: xmin, ymin, xmax, ymax, hmin, hmax."""
     n = nv[k]
-    first = max(_count(key, base[k], off[k], n, lo, True) - 1, 0)
-    last = min(_count(key, base[k], off[k], n, hi, False), n - 1)
+    # ``PathStore.count``: a row's keys are its arc lengths shifted by the row's base.
+    first = max(count_sorted(key, off[k], n, lo + base[k], True) - 1, 0)
+    last = min(count_sorted(key, off[k], n, hi + base[k], False), n - 1)
     a, b = off[k] + first, off[k] + max(last, first) + 1
     out[0], out[1], out[2], out[3] = x[a], y[a], x[a], y[a]
     out[4], out[5] = h[a], h[a]

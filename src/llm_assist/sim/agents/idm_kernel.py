@@ -27,7 +27,8 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["NEW_CURVED", "NEW_CURVED_BUILT", "NEW_NONE", "NEW_RECT", "corridor_rings", "update_pass"]
+__all__ = ["NEW_CURVED", "NEW_CURVED_BUILT", "NEW_NONE", "NEW_RECT", "corridor_rings",
+           "count_sorted", "update_pass"]
 
 NEW_NONE, NEW_RECT, NEW_CURVED, NEW_CURVED_BUILT = 0, 1, 2, 3
 """States of an agent's new footprint piece: not made yet, a rectangle, a bend waiting for its
@@ -45,7 +46,7 @@ def _principal(a: float) -> float:
 
 
 @njit
-def _count(s: FloatArray, lo: int, n: int, p: float, strict: bool) -> int:
+def count_sorted(s: FloatArray, lo: int, n: int, p: float, strict: bool) -> int:
     """Vertices of a path with ``s <= p`` (``strict``: ``s < p``) (bisect right / left)."""
     a, b = lo, lo + n
     while a < b:
@@ -64,7 +65,7 @@ def _state(path: FloatArray, lo: int, n: int, p: float) -> tuple[float, float, f
     if p >= s[lo + n - 1] or p <= s[lo]:
         i = lo + n - 1 if p >= s[lo + n - 1] else lo
         return x[i], y[i], _principal(h[i])
-    i = lo + _count(s, lo, n, p, False) - 1
+    i = lo + count_sorted(s, lo, n, p, False) - 1
     s0 = s[i]
     if p == s0:
         return x[i], y[i], _principal(h[i])
@@ -79,8 +80,8 @@ def _piece(path: FloatArray, run: IntArray, lo: int, n: int, start: float, end: 
     """``AgentPath.trim_piece``: write the closed rectangle ``(5, 2)`` of a straight piece into
     ``out`` and return True, or return False where the piece bends."""
     x, y = path[1], path[2]
-    front = _count(path[0], lo, n, start, False)
-    tail = _count(path[0], lo, n, end, True) - 1
+    front = count_sorted(path[0], lo, n, start, False)
+    tail = count_sorted(path[0], lo, n, end, True) - 1
     if front >= n:
         ax, ay, bx, by = x[lo + n - 2], y[lo + n - 2], x[lo + n - 1], y[lo + n - 1]
         first = last = n - 2
@@ -127,7 +128,7 @@ def corridor_rings(path: FloatArray, run: IntArray, path_off: IntArray, path_n: 
     for i in range(m):
         k = agents[i]
         lo, n = path_off[k], path_n[k]
-        front = _count(path[0], lo, n, bounded[i], False)
+        front = count_sorted(path[0], lo, n, bounded[i], False)
         if front >= n:
             ax, ay, first = x[lo + n - 2], y[lo + n - 2], n - 2
         else:
