@@ -110,3 +110,27 @@ def test_suite_cache_is_reused(tmp_path) -> None:
     assert builtin_suite_dir(per_type=1, seed=1, types=["low_magnitude_speed"],
                              cache_root=tmp_path) != folder
     save_scenario(generate_scenario("low_magnitude_speed", 0, 0), tmp_path / "x")
+
+
+def test_generate_and_show_an_earlier_suite_version(cli: typer.Typer, tmp_path) -> None:
+    from llm_assist.scenarios.builtin.suite import REPRODUCIBLE_VERSIONS
+
+    known = ", ".join(REPRODUCIBLE_VERSIONS["val14"])
+    runner = CliRunner()
+    res = runner.invoke(cli, ["scenarios", "generate", "--suite", "val14", "--suite-version",
+                              "val14-3", "--per-type", "1", "--types", "starting_left_turn",
+                              "--out", str(tmp_path / "old")])
+    assert res.exit_code == 0 and "val14-3" in res.output, res.output
+    (written,) = (tmp_path / "old").glob("*.scn.npz")
+    expected = save_scenario(generate_scenario("starting_left_turn", 0, 0, "val14",
+                                               version="val14-3"), tmp_path / "ref")
+    assert written.read_bytes() == expected.read_bytes()
+    assert builtin_suite_dir(per_type=1, types=["starting_left_turn"], suite="val14",
+                             version="val14-3", cache_root=tmp_path / "cache").name.startswith(
+        "val14-3-")
+    res = runner.invoke(cli, ["scenarios", "show", "val14-starting_left_turn-0-000",
+                              "--suite-version", "val14-9"])
+    assert res.exit_code == 2 and f"choose from {known}" in res.output
+    res = runner.invoke(cli, ["scenarios", "generate", "--suite", "val14", "--suite-version",
+                              "val14-9", "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2 and f"choose from {known}" in res.output

@@ -73,7 +73,8 @@ def _import_opt_in(allowed: bool) -> Iterator[None]:
 def _run(config: str, out: Path, *, backend: str | None, address: str | None,
          workers: int | None, llm: str | None, seeds: str | None, per_type: int | None,
          limit: int | None, timeout: float | None, retry_failed: bool, progress: bool,
-         llm_settings: dict[str, Any] | None = None) -> RunSummary:
+         llm_settings: dict[str, Any] | None = None, suite_version: str | None = None
+         ) -> RunSummary:
     """Resolve the config and its command-line overrides, then run it."""
     from llm_assist.experiments.config import ConfigError, LLMSpec
     from llm_assist.experiments.runner import run_experiment
@@ -105,6 +106,11 @@ def _run(config: str, out: Path, *, backend: str | None, address: str | None,
                     kw["limit"] = limit
                 sets.append(dataclasses.replace(s, **kw))
             changes["scenarios"] = tuple(sets)
+        if suite_version is not None:
+            from llm_assist.experiments.adapters import pin_suite_version
+
+            changes["scenarios"] = pin_suite_version(changes.get("scenarios", cfg.scenarios),
+                                                     suite_version)
         if timeout is not None:
             changes["timeout_s"] = timeout
         if changes:
@@ -142,6 +148,9 @@ def benchmark(
                                             "round-robin over the types.")
                      ] = None,
     timeout: Annotated[float | None, typer.Option(help="Per-scenario timeout [s].")] = None,
+    suite_version: Annotated[str | None, typer.Option(
+        "--suite-version", help="Generate the built-in sets of that version's suite at this "
+        "earlier version (e.g. val14-3), to reproduce or resume results made with it.")] = None,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed tasks "
                                                "again.")] = False,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress "
@@ -170,7 +179,7 @@ def benchmark(
     with _import_opt_in(allow_import):
         summary = _run(config, out, backend=backend, address=address, workers=workers, llm=llm,
                        seeds=seeds, per_type=per_type, limit=limit, timeout=timeout,
-                       retry_failed=retry_failed, progress=progress,
+                       retry_failed=retry_failed, progress=progress, suite_version=suite_version,
                        llm_settings={k: v for k, v in (("n_threads", llm_threads),
                                                        ("n_batch", llm_batch),
                                                        ("n_ctx", llm_ctx)) if v is not None})

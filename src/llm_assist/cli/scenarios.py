@@ -119,14 +119,23 @@ def generate_cmd(
     suite: Annotated[str, typer.Option(
         help="easy (the original generator), val14 (calibrated to nuPlan) or interplan.")
     ] = "easy",
+    suite_version: Annotated[str | None, typer.Option(
+        "--suite-version", help="An earlier, still reproducible version of the suite's "
+        "generator (e.g. val14-3; default: the current one).")] = None,
 ) -> None:
-    """Generate the built-in suite into a folder (deterministic per seed)."""
+    """Generate the built-in suite into a folder (deterministic per seed and version)."""
     from llm_assist.cli.console import item_progress
-    from llm_assist.scenarios.builtin.suite import GenerationError, suite_plan, write_suite
+    from llm_assist.scenarios.builtin.suite import (
+        GenerationError,
+        resolve_version,
+        suite_plan,
+        write_suite,
+    )
 
     wanted = _split_types(types)
     try:
         plan = suite_plan(per_type, wanted, hard, hard_per_type, suite)
+        version = resolve_version(suite, suite_version)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     if out.exists() and not out.is_dir():
@@ -136,16 +145,19 @@ def generate_cmd(
     try:
         with item_progress(len(plan), "generating") as done:
             paths = write_suite(out, per_type, seed, wanted, hard, hard_per_type, n_workers,
-                                suite, on_written=lambda p: done(p.name))
+                                suite, on_written=lambda p: done(p.name), version=version)
     except (GenerationError, OSError) as exc:
         raise _fail(str(exc), 1) from None
     dt = time.perf_counter() - t0
-    typer.echo(f"wrote {len(paths)} scenarios ({len({t for t, _ in plan})} types) to {out} "
+    typer.echo(f"wrote {len(paths)} scenarios ({len({t for t, _ in plan})} types, {version}) "
+               f"to {out} "
                f"in {dt:.1f} s ({dt / max(len(paths), 1):.3f} s per scenario, {n_workers} workers)")
 
 
-def _resolve(ident: str, scenarios: str, seed: int | None, suite: str = "easy") -> Scenario:
-    """A scenario from a file path, a token in a folder, or a built-in token / ``type[:index]``."""
+def _resolve(ident: str, scenarios: str, seed: int | None, suite: str = "easy",
+             version: str | None = None) -> Scenario:
+    """A scenario from a file path, a token in a folder, or a built-in token / ``type[:index]``
+    (built-in: generated at ``version`` of its suite, default the current one)."""
     from llm_assist.scenarios.builtin.suite import generate_scenario
 
     path = FsPath(ident)
@@ -190,7 +202,10 @@ def _resolve(ident: str, scenarios: str, seed: int | None, suite: str = "easy") 
         raise _fail(f"unknown scenario {ident!r}: give a file, a built-in token such as "
                     f"'following_lane_with_lead-0-003' or 'TYPE:INDEX' (suite {suite} types: "
                     f"{', '.join(known)})")
-    return generate_scenario(name, index, s_seed, suite)
+    try:
+        return generate_scenario(name, index, s_seed, suite, version)
+    except ValueError as exc:  # a version of another suite
+        raise _fail(str(exc)) from None
 
 
 def _int(text: str, ident: str) -> int:
@@ -241,9 +256,12 @@ def show_cmd(
     iteration: Annotated[int, typer.Option(help="Iteration to draw.")] = 0,
     seed: Annotated[int | None, typer.Option(help="Built-in seed for 'TYPE:INDEX'.", min=0)] = None,
     suite: Annotated[str, typer.Option(help="Built-in suite for 'TYPE:INDEX'.")] = "easy",
+    suite_version: Annotated[str | None, typer.Option(
+        "--suite-version", help="Built-in: an earlier version of the suite's generator "
+        "(e.g. val14-3).")] = None,
 ) -> None:
     """Print a scenario summary; with --out, draw it top-down."""
-    s = _resolve(ident, scenarios, seed, suite)
+    s = _resolve(ident, scenarios, seed, suite, suite_version)
     typer.echo(summary(s))
     if out is not None:
         if not -s.num_history <= iteration < s.num_iterations:

@@ -29,8 +29,10 @@ __all__ = [
     "build_planner",
     "builtin_scenario_files",
     "builtin_types",
+    "builtin_version",
     "evaluate",
     "load_history",
+    "pin_suite_version",
     "planner_factory",
     "run_closed_loop",
     "save_history",
@@ -67,23 +69,62 @@ def builtin_types(spec: ScenarioSetSpec) -> list[str]:
     return types
 
 
+def builtin_version(spec: ScenarioSetSpec) -> str:
+    """The generator version a built-in set generates: its ``suite_version``, else the suite's
+    current one.
+
+    Raises:
+        ConfigError: A version the suite cannot reproduce (the message lists those it can).
+    """
+    from llm_assist.scenarios.builtin import suite
+
+    try:
+        return suite.resolve_version(spec.suite, spec.suite_version)
+    except ValueError as exc:
+        raise ConfigError(f"scenario set {spec.name!r}: {exc}") from None
+
+
+def pin_suite_version(sets: Sequence[ScenarioSetSpec], version: str
+                      ) -> tuple[ScenarioSetSpec, ...]:
+    """The sets with ``version`` pinned on every built-in set whose suite can reproduce it
+    (versions name their suite, so ``val14-3`` pins the ``val14`` sets only).
+
+    Raises:
+        ConfigError: No built-in set's suite has that version.
+    """
+    import dataclasses
+
+    from llm_assist.scenarios.builtin import suite
+
+    builtin = [s for s in sets if s.kind == "builtin"]
+    hit = [s.kind == "builtin" and version in suite.REPRODUCIBLE_VERSIONS[s.suite] for s in sets]
+    if not any(hit):
+        known = sorted({v for s in builtin for v in suite.REPRODUCIBLE_VERSIONS[s.suite]})
+        raise ConfigError(f"suite version {version!r} belongs to no built-in scenario set of "
+                          f"this experiment; their versions: {', '.join(known) or 'none'}")
+    return tuple(dataclasses.replace(s, suite_version=version) if h else s
+                 for s, h in zip(sets, hit, strict=True))
+
+
 def builtin_scenario_files(spec: ScenarioSetSpec, cache_dir: str | Path | None = None
                            ) -> list[Path]:
     """The files of a built-in (sub)suite, generated into the suite cache on first use.
 
     Args:
-        spec: The set (``suite``, ``subset``, ``types``, ``per_type``, ``seed``).
+        spec: The set (``suite``, ``suite_version``, ``subset``, ``types``, ``per_type``,
+            ``seed``).
         cache_dir: Cache root (default: the suite's, ``$LLM_ASSIST_CACHE`` or
             ``~/.cache/llm-assist``).
 
     Raises:
-        ConfigError: Unknown scenario types.
+        ConfigError: Unknown scenario types or suite version.
     """
     from llm_assist.scenarios.builtin import suite
     from llm_assist.world.files import scenario_files
 
     kwargs: dict[str, Any] = {"types": builtin_types(spec), "seed": spec.seed,
-                              "workers": max(1, os.cpu_count() or 1)}
+                              "workers": max(1, os.cpu_count() or 1),
+                              "version": builtin_version(spec)}
     if spec.suite != "easy":
         kwargs["suite"] = spec.suite
     if spec.per_type is not None:

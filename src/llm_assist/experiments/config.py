@@ -149,6 +149,10 @@ class ScenarioSetSpec:
         limit: Keep at most this many scenarios in total (after the other filters).
         suite: Built-in: ``easy`` (the original generator), ``val14`` (calibrated to nuPlan's
             Val14) or ``interplan`` (the interPlan-style long tail; ``subset`` does not apply).
+        suite_version: Built-in: the suite's generator version to reproduce, one of
+            ``scenarios.builtin.suite.REPRODUCIBLE_VERSIONS[suite]`` (checked with the types,
+            by ``validate_experiment``); ``None``: the current version. A results folder
+            records the version of each built-in set and refuses to resume with another.
     """
 
     kind: Literal["builtin", "folder"] = "builtin"
@@ -160,6 +164,7 @@ class ScenarioSetSpec:
     seed: int = 0
     limit: int | None = None
     suite: str = "easy"
+    suite_version: str | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("builtin", "folder"):
@@ -186,6 +191,12 @@ class ScenarioSetSpec:
                               f"got {self.suite!r}")
         if self.suite != "easy" and self.kind != "builtin":
             raise ConfigError("scenarios[]: suite only applies to kind='builtin'")
+        if self.suite_version is not None:
+            if not isinstance(self.suite_version, str) or not self.suite_version:
+                raise ConfigError("scenarios[].suite_version must be a version name such as "
+                                  f"'val14-3', got {self.suite_version!r}")
+            if self.kind != "builtin":
+                raise ConfigError("scenarios[]: suite_version only applies to kind='builtin'")
         if not self.name:
             default = "builtin" if self.kind == "builtin" else Path(str(self.path)).name
             if self.kind == "builtin" and self.suite != "easy":
@@ -196,9 +207,13 @@ class ScenarioSetSpec:
 
     def identity(self) -> dict[str, Any]:
         """The fields that select scenarios (everything; the name labels results). The
-        ``easy`` suite is left out, so results stored before suites existed keep their ids."""
+        ``easy`` suite is left out, so results stored before suites existed keep their ids;
+        so is ``suite_version``: the results folder records the version a set resolves to and
+        checks it on resume (``ResultsStore``), so a folder made before the suite's upgrade
+        resumes by pinning the version it was made with, under the same fingerprint."""
         out = {k: (list(v) if isinstance(v, tuple) else v)
                for k, v in dataclasses.asdict(self).items()}
+        del out["suite_version"]
         if out["suite"] == "easy":
             del out["suite"]
         return out

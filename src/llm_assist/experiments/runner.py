@@ -33,6 +33,7 @@ from llm_assist.experiments.tasks import (
     Task,
     expand_tasks,
     resolve_scenario_set,
+    suite_versions,
     uses_llm,
 )
 from llm_assist.experiments.validate import validate_experiment
@@ -186,7 +187,8 @@ def run_experiment(config: ExperimentConfig, out: str | Path, *, backend: str | 
 
     Raises:
         ConfigError: Invalid scenario sets, planners or LLM settings.
-        StoreError: The folder is in use or belongs to another experiment.
+        StoreError: The folder is in use, belongs to another experiment, or holds results of
+            another version of a built-in suite.
     """
     t0 = time.monotonic()
     overrides: dict[str, Any] = {}
@@ -202,7 +204,7 @@ def run_experiment(config: ExperimentConfig, out: str | Path, *, backend: str | 
     # Everything checkable is checked before the results folder exists or a suite is built.
     validate_experiment(config, llm_configs(config, ResultsStore(out), config.num_workers),
                         planners=task_fn is run_scenario_task)
-    store = ResultsStore.create_or_open(out, config)
+    store = ResultsStore.create_or_open(out, config, suite_versions(config))
     with store.locked():
         store.compact()  # absorb the rows of an interrupted run
         tasks = plan_tasks(config, store, workers=config.num_workers, cache_dir=cache_dir)

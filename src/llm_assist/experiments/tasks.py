@@ -35,6 +35,8 @@ __all__ = [
     "file_digest",
     "read_scenario_header",
     "resolve_scenario_set",
+    "scenario_generator",
+    "suite_versions",
 ]
 
 @dataclass(frozen=True, slots=True)
@@ -131,20 +133,51 @@ def file_digest(path: str | Path) -> str:
     return file_sha256(path)[:16]
 
 
+def _header(path: str | Path) -> dict[str, Any]:
+    import json
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            header = json.loads(zf.read("scenario.json"))
+        if not isinstance(header, dict):
+            raise ValueError("scenario.json is not an object")
+        return header
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ConfigError(f"{path}: not a readable scenario file ({exc})") from None
+
+
 def read_scenario_header(path: str | Path) -> tuple[str, str]:
     """``(token, scenario_type)`` from a scenario file's header, without loading its arrays.
 
     Raises:
         ConfigError: The file is not a readable scenario file.
     """
-    import json
-
+    header = _header(path)
     try:
-        with zipfile.ZipFile(path) as zf:
-            header = json.loads(zf.read("scenario.json"))
         return str(header["token"]), str(header["scenario_type"])
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+    except KeyError as exc:
         raise ConfigError(f"{path}: not a readable scenario file ({exc})") from None
+
+
+def scenario_generator(path: str | Path) -> str | None:
+    """The generator version a built-in scenario file names (``metadata["generator"]``), or
+    ``None`` for a file that is missing, unreadable or names none."""
+    try:
+        generator = _header(path).get("metadata", {}).get("generator")
+    except (ConfigError, AttributeError):
+        return None
+    return generator if isinstance(generator, str) else None
+
+
+def suite_versions(config: ExperimentConfig) -> dict[str, str]:
+    """The generator version of each built-in scenario set, by set name (folder sets have none).
+
+    Raises:
+        ConfigError: A version the set's suite cannot reproduce.
+    """
+    from llm_assist.experiments import adapters
+
+    return {s.name: adapters.builtin_version(s) for s in config.scenarios if s.kind == "builtin"}
 
 
 T = TypeVar("T")

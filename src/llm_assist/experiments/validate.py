@@ -19,7 +19,7 @@ __all__ = ["validate_experiment"]
 
 def validate_experiment(config: ExperimentConfig, llm_configs: dict[str | None, Any], *,
                         planners: bool = True) -> None:
-    """Check planners (names, parameters) and scenario sets (types, folders).
+    """Check planners (names, parameters) and scenario sets (types, suite versions, folders).
 
     Args:
         config: The experiment.
@@ -45,6 +45,7 @@ def validate_experiment(config: ExperimentConfig, llm_configs: dict[str | None, 
         try:
             if s.kind == "builtin":
                 adapters.builtin_types(s)
+                adapters.builtin_version(s)
             elif s.path is None or not Path(s.path).exists():
                 raise ConfigError(f"scenario set {s.name!r}: {s.path} does not exist")
         except ConfigError as exc:

@@ -11,7 +11,8 @@ reproducible; ``val14`` is the same 14 types with the calibrated behaviours of
 ``builtin.calibrated`` (human-like experts, cut-ins, hard braking, jaywalkers, ...);
 ``interplan`` is the interPlan-style long tail of ``builtin.calibrated.interplan``.
 A suite's earlier generator versions that are still reproducible are listed in
-``REPRODUCIBLE_VERSIONS`` and selected with ``generate_scenario(..., version=)``.
+``REPRODUCIBLE_VERSIONS`` and selected with ``version=`` (``generate_scenario``,
+``generate_suite``, ``write_suite``, ``builtin_suite_dir``; ``resolve_version`` checks one).
 """
 
 from __future__ import annotations
@@ -93,8 +94,13 @@ def _check_suite(suite: str) -> None:
         raise ValueError(f"unknown built-in suite {suite!r}; choose from {', '.join(SUITES)}")
 
 
-def _check_version(suite: str, version: str | None) -> str:
-    """The version to generate (``None``: the current one); ValueError if not reproducible."""
+def resolve_version(suite: str, version: str | None = None) -> str:
+    """The version of ``suite`` to generate: ``version``, or the current one for ``None``.
+
+    Raises:
+        ValueError: Unknown suite, or a version it cannot reproduce (the message lists those
+            it can).
+    """
     _check_suite(suite)
     known = REPRODUCIBLE_VERSIONS[suite]
     if version is None:
@@ -108,7 +114,7 @@ def _check_version(suite: str, version: str | None) -> str:
 def suite_generators(suite: str, version: str | None = None) -> Mapping[str, _types.Generator]:
     """The generators of one built-in suite (``easy``, ``val14`` or ``interplan``) by type, at
     ``version`` (default: the current one; see ``REPRODUCIBLE_VERSIONS``)."""
-    version = _check_version(suite, version)
+    version = resolve_version(suite, version)
     if suite == "val14":
         return _val14.GENERATORS_BY_VERSION[version]
     if suite == "interplan":
@@ -156,7 +162,7 @@ def generate_scenario(scenario_type: str, index: int = 0, seed: int = 0,
         ValueError: Unknown suite, version or type, or negative index / seed.
         GenerationError: Every attempt was rejected.
     """
-    version = _check_version(suite, version)
+    version = resolve_version(suite, version)
     generators = suite_generators(suite, version)
     if scenario_type not in generators:
         raise ValueError(f"unknown built-in scenario type {scenario_type!r} in suite {suite!r}; "
@@ -212,13 +218,13 @@ def suite_plan(
             for i in range(n_hard if t in HARD_TYPES else per_type)]
 
 
-def _generate_one(job: tuple[str, int, int, str]) -> Scenario:
-    return generate_scenario(job[0], job[1], job[2], job[3])
+def _generate_one(job: tuple[str, int, int, str, str]) -> Scenario:
+    return generate_scenario(job[0], job[1], job[2], job[3], job[4])
 
 
-def _save_one(job: tuple[str, int, int, str, str]) -> str:
-    scenario = generate_scenario(job[0], job[1], job[2], job[3])
-    return str(save_scenario(scenario, FsPath(job[4]) / f"{scenario.token}{SUFFIX}"))
+def _save_one(job: tuple[str, int, int, str, str, str]) -> str:
+    scenario = generate_scenario(job[0], job[1], job[2], job[3], job[4])
+    return str(save_scenario(scenario, FsPath(job[5]) / f"{scenario.token}{SUFFIX}"))
 
 
 def generate_suite(
@@ -229,6 +235,7 @@ def generate_suite(
     hard_per_type: int | None = None,
     workers: int = 1,
     suite: str = DEFAULT_SUITE,
+    version: str | None = None,
 ) -> list[Scenario]:
     """Generate a suite in memory (ordered by type, then index).
 
@@ -241,8 +248,12 @@ def generate_suite(
         hard_per_type: Scenarios per hard type (default ``per_type``).
         workers: Worker processes (1: in this process).
         suite: One of ``SUITES``.
+        version: The suite's generator version (``None``: the current one; see
+            ``REPRODUCIBLE_VERSIONS``).
     """
-    jobs = [(t, i, seed, suite) for t, i in suite_plan(per_type, types, hard, hard_per_type, suite)]
+    version = resolve_version(suite, version)
+    jobs = [(t, i, seed, suite, version)
+            for t, i in suite_plan(per_type, types, hard, hard_per_type, suite)]
     if workers <= 1 or len(jobs) < 2:
         return [_generate_one(j) for j in jobs]
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -259,14 +270,17 @@ def write_suite(
     workers: int = 1,
     suite: str = DEFAULT_SUITE,
     on_written: Callable[[FsPath], None] | None = None,
+    version: str | None = None,
 ) -> list[FsPath]:
     """Generate a suite straight into ``out_dir`` as ``<token>.scn.npz`` files.
 
-    ``on_written`` is called with each file as it is written (in plan order), for progress.
+    ``on_written`` is called with each file as it is written (in plan order), for progress;
+    ``version`` as in ``generate_suite``.
     """
+    version = resolve_version(suite, version)
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(t, i, seed, suite, str(out))
+    jobs = [(t, i, seed, suite, version, str(out))
             for t, i in suite_plan(per_type, types, hard, hard_per_type, suite)]
     written: list[FsPath] = []
 
@@ -302,14 +316,16 @@ def builtin_suite_dir(
     workers: int = 1,
     cache_root: str | os.PathLike[str] | None = None,
     suite: str = DEFAULT_SUITE,
+    version: str | None = None,
 ) -> FsPath:
     """A folder holding the requested suite, generated on first use and reused afterwards.
 
-    The folder name encodes the generator version and the arguments; a complete folder is
-    marked by a ``COMPLETE`` file listing the tokens, so an interrupted generation is redone.
+    The folder name encodes the generator version (``version``, default the current one) and
+    the arguments; a complete folder is marked by a ``COMPLETE`` file listing the tokens, so an
+    interrupted generation is redone.
     """
     plan = suite_plan(per_type, types, hard, hard_per_type, suite)
-    version = SUITE_VERSIONS[suite]
+    version = resolve_version(suite, version)
     key = hashlib.sha1(repr((version, seed, plan)).encode()).hexdigest()[:12]
     root = FsPath(cache_root) if cache_root is not None else default_cache_root()
     folder = root / "builtin" / f"{version}-seed{seed}-n{len(plan)}-{key}"
@@ -319,6 +335,7 @@ def builtin_suite_dir(
         present = sorted(p.name for p in scenario_files(folder))
         if present == expected:
             return folder
-    write_suite(folder, per_type, seed, types, hard, hard_per_type, workers, suite)
+    write_suite(folder, per_type, seed, types, hard, hard_per_type, workers, suite,
+                version=version)
     marker.write_text("\n".join(expected) + "\n")
     return folder
