@@ -1,10 +1,11 @@
-"""PAR with LoRA adapters against PDM-Closed, non-reactive, one built-in scenario per type and
-seed: the quick check of a taught adapter on seeds its training never saw.
+"""PAR with LoRA adapters against PDM-Closed, one built-in scenario per type and seed (non-reactive
+unless ``--mode reactive``): the quick check of a taught adapter on seeds its training never saw.
 
     PYTHONPATH=src .venv/bin/python benchmarks/bench_taught.py --adapters taught,runs/x.gguf \
         --seeds 100,101,102 --types hard
 
-``taught`` is the shipped adapter; any other entry is a GGUF adapter file. Each row prints the
+``taught`` is the shipped adapter, ``base`` the raw model (no adapter); any other entry is a GGUF
+adapter file. Each row prints the
 score [0-100], LLM calls, calls whose candidate was chosen and wall seconds; the last lines are
 the means. The full comparison (fixed set, search-assist, oracle, both modes, CIs) is
 ``benchmarks/distilled_table.py``.
@@ -23,7 +24,7 @@ def main() -> int:
     from llm_assist.llm.config import LLMConfig
     from llm_assist.metrics.evaluate import evaluate_history
     from llm_assist.planners.assist.factory import make_par
-    from llm_assist.planners.pdm import PDMClosedPlanner
+    from llm_assist.planners.pdm.factory import make_pdm_closed
     from llm_assist.scenarios.builtin.suite import HARD_TYPES, SCENARIO_TYPES, generate_scenario
     from llm_assist.sim.simulator import run_simulation
 
@@ -32,6 +33,9 @@ def main() -> int:
     ap.add_argument("--seeds", default="100,101,102")
     ap.add_argument("--types", default="hard", help="hard | val14 | comma-separated types")
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--mode", default="nonreactive", choices=("nonreactive", "reactive"))
+    ap.add_argument("--pdm-preset", default="faithful",
+                    help="PDM-Closed preset under PAR and the baseline (e.g. wide_offsets)")
     args = ap.parse_args()
     if any(int(s) < 100 for s in args.seeds.split(",")):
         ap.error("report on seeds >= 100 (the training uses seeds < 100)")
@@ -43,14 +47,15 @@ def main() -> int:
     for seed in (int(s) for s in args.seeds.split(",")):
         for stype in types:
             sc = generate_scenario(stype, 0, seed)
-            run = run_simulation(sc, PDMClosedPlanner(), mode="nonreactive")
+            run = run_simulation(sc, make_pdm_closed(args.pdm_preset), mode=args.mode)
             scores["pdm_closed"].append(100 * evaluate_history(run.history, sc).score)
             line = [f"{seed} {stype:<40} pdm_closed {scores['pdm_closed'][-1]:5.1f}"]
             for a in adapters:
-                planner = make_par(llm=LLMConfig(adapter=a, n_threads=args.threads),
-                                   config={"timeout_s": 600.0})
+                planner = make_par(llm=LLMConfig(adapter=None if a == "base" else a,
+                                                 n_threads=args.threads),
+                                   config={"timeout_s": 600.0}, pdm_preset=args.pdm_preset)
                 t0 = time.perf_counter()
-                run = run_simulation(sc, planner, mode="nonreactive")
+                run = run_simulation(sc, planner, mode=args.mode)
                 s = planner.summary()
                 scores[a].append(100 * evaluate_history(run.history, sc).score)
                 line.append(f"{os.path.basename(a)} {scores[a][-1]:5.1f} (calls {s['calls']}, "
