@@ -93,7 +93,8 @@ def queries(threads: int, quantize: str | None = None, taught: bool = False,
     """First and cached latency of every real prompt (one client, as in a simulation).
 
     ``quantize`` converts the weights (``q4_0`` / ``q8_0``); ``taught`` loads the shipped LoRA
-    adapter (``embedded-taught``), whose replies are shorter than the raw model's.
+    adapter (the ``embedded`` preset; ``embedded-base`` is the raw model), whose replies are
+    shorter than the raw model's.
     """
     from llm_assist.llm.adapters import TAUGHT, resolve_adapter
 

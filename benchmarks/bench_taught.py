@@ -34,6 +34,8 @@ def main() -> int:
     ap.add_argument("--types", default="hard", help="hard | val14 | comma-separated types")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--mode", default="nonreactive", choices=("nonreactive", "reactive"))
+    ap.add_argument("--suite", default="easy",
+                    help="built-in suite: easy (holds the hard types) or val14 (calibrated)")
     ap.add_argument("--pdm-preset", default="faithful",
                     help="PDM-Closed preset under PAR and the baseline (e.g. wide_offsets)")
     args = ap.parse_args()
@@ -46,7 +48,7 @@ def main() -> int:
     c0 = time.process_time()
     for seed in (int(s) for s in args.seeds.split(",")):
         for stype in types:
-            sc = generate_scenario(stype, 0, seed)
+            sc = generate_scenario(stype, 0, seed, suite=args.suite)
             run = run_simulation(sc, make_pdm_closed(args.pdm_preset), mode=args.mode)
             scores["pdm_closed"].append(100 * evaluate_history(run.history, sc).score)
             line = [f"{seed} {stype:<40} pdm_closed {scores['pdm_closed'][-1]:5.1f}"]

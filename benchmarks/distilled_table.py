@@ -34,6 +34,7 @@ def main() -> int:
     ap.add_argument("--select-seeds", default="0-4")
     ap.add_argument("--modes", default="nonreactive,reactive")
     ap.add_argument("--methods", default="pdm_closed,fixed,search_assist,par_base,par_taught,"
+                                         "par_taught_fixed,"
                                          "oracle")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--stage", default="all", choices=("select", "eval", "all"))

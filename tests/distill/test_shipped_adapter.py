@@ -38,7 +38,7 @@ def test_taught_par_passes_the_cones_pdm_fails_on_an_unseen_seed() -> None:
     assert evaluate_history(pdm.history, scenario).score < 0.5
     # What the model decides is under test, not how fast a loaded CI machine runs it (the
     # preset's 30 s per query is exceeded when the other test workers share the two cores).
-    planner = make_par("embedded-taught", preset="embedded", config={"timeout_s": 600.0})
+    planner = make_par("embedded", preset="embedded", config={"timeout_s": 600.0})
     run = run_simulation(scenario, planner, mode="nonreactive")
     # Held steps are "llm_called" too; the steps that asked carry the call record.
     calls = [r["llm_call"] for r in run.history.planner_reports

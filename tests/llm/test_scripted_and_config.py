@@ -68,11 +68,11 @@ def test_scripted_finish_reason_goes_through_truncation_policy() -> None:
 
 
 def test_presets_are_valid_and_complete() -> None:
-    assert set(PRESETS) == {"embedded", "embedded-taught", "openai", "vllm", "ollama",
+    assert set(PRESETS) == {"embedded", "embedded-base", "openai", "vllm", "ollama",
                             "llamacpp-server", "lmstudio", "scripted"}
-    assert LLMConfig() == PRESETS["embedded"] and LLMConfig().backend == "llamacpp"
-    assert PRESETS["embedded-taught"] == LLMConfig(adapter="taught")
-    assert PRESETS["embedded-taught"].model_id.endswith("+taught")
+    assert LLMConfig() == PRESETS["embedded-base"] and LLMConfig().backend == "llamacpp"
+    assert PRESETS["embedded"] == LLMConfig(adapter="taught")
+    assert PRESETS["embedded"].model_id.endswith("+taught")
     assert "+" not in LLMConfig().model_id
     assert PRESETS["openai"].require_key and PRESETS["openai"].api_key_env == "OPENAI_API_KEY"
     for cfg in PRESETS.values():

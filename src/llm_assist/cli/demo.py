@@ -26,12 +26,12 @@ where it should not call the LLM much; one scenario each by default."""
 
 
 def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # type: ignore[no-untyped-def]
-                threads: int | None = None, timeout_s: float = 30.0, seed: int = 0):
+                threads: int | None = None, timeout_s: float = 30.0, seed: int = 100):
     """The demo experiment: non-reactive PDM-Closed, PAR and the search-assist control.
 
     ``llm="solver"`` uses the scripted solver (:mod:`llm_assist.planners.assist.solver`);
-    ``seed`` is the built-in generator's (the taught adapter saw seeds < 100 only, so
-    ``llm="embedded-taught", seed=100`` shows it on scenarios it never saw).
+    ``seed`` is the built-in generator's: 100 by default because the taught adapter of the
+    ``embedded`` preset saw seeds < 100 only (the demo shows it on scenarios it never saw).
     """
     from llm_assist.experiments.config import (
         ExperimentConfig,
@@ -70,10 +70,10 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Results folder (re-run to resume).")
                    ] = Path("runs/demo"),
     per_type: Annotated[int, typer.Option("--per-type", min=1, help="Scenarios per type.")] = 1,
-    llm: Annotated[str, typer.Option(help="LLM preset (embedded, embedded-taught, scripted, "
+    llm: Annotated[str, typer.Option(help="LLM preset (embedded, embedded-base, scripted, "
                                           "solver, openai, ...).")] = "embedded",
     seed: Annotated[int, typer.Option(min=0, help="Built-in generator seed (the taught "
-                                                  "adapter was trained on seeds < 100).")] = 0,
+                                                  "adapter was trained on seeds < 100).")] = 100,
     queries: Annotated[int, typer.Option(min=1, max=8, help="LLM queries per triggered step.")
                        ] = 1,
     threads: Annotated[int | None, typer.Option(min=1, help="llama.cpp threads (embedded).")

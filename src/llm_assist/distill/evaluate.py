@@ -49,11 +49,11 @@ def _search() -> Any:
     return make_search("embedded")
 
 
-def _par(llm: str) -> Callable[[], Any]:
+def _par(llm: str, pdm_preset: str = "faithful") -> Callable[[], Any]:
     def make() -> Any:
         from llm_assist.planners.assist.factory import make_par
 
-        return make_par(llm, preset="embedded")
+        return make_par(llm, preset="embedded", pdm_preset=pdm_preset)
 
     return make
 
@@ -61,8 +61,11 @@ def _par(llm: str) -> Callable[[], Any]:
 METHODS: Mapping[str, Callable[[], Any]] = MappingProxyType({
     "pdm_closed": _pdm,
     "search_assist": _search,
-    "par_base": _par("embedded"),
-    "par_taught": _par("embedded-taught"),
+    "par_base": _par("embedded-base"),
+    "par_taught": _par("embedded"),
+    # PAR with the taught model over the best fixed set (the wide offsets pass the blocked lanes,
+    # the model is asked where they do not help: bends, people at the roadside).
+    "par_taught_fixed": _par("embedded", pdm_preset="wide_offsets"),
 })
 """Planner factories by method name (``fixed:NAME`` adds a :data:`FIXED_SETS` entry)."""
 

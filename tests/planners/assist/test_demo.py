@@ -32,9 +32,11 @@ def test_demo_prints_a_line_per_run_and_the_table(tmp_path: Path,
 
 def test_demo_seed_and_threads_reach_the_experiment() -> None:
     """``--seed`` picks unseen scenarios for the taught model; ``--threads`` reaches it too."""
-    cfg = demo_cli.demo_config(llm="embedded-taught", threads=1, seed=100)
+    cfg = demo_cli.demo_config(llm="embedded-base", threads=1, seed=101)
     (scenarios,) = cfg.scenarios
-    assert scenarios.seed == 100 and scenarios.types == demo_cli.DEMO_TYPES
-    assert cfg.llm.preset == "embedded-taught" and dict(cfg.llm.overrides) == {"n_threads": 1}
-    assert demo_cli.demo_config().scenarios[0].seed == 0  # the default run is unchanged
+    assert scenarios.seed == 101 and scenarios.types == demo_cli.DEMO_TYPES
+    assert cfg.llm.preset == "embedded-base" and dict(cfg.llm.overrides) == {"n_threads": 1}
+    # The default: the taught model on seeds its training never saw.
+    default = demo_cli.demo_config()
+    assert default.scenarios[0].seed == 100 and default.llm.preset == "embedded"
     assert not dict(demo_cli.demo_config(llm="openai", threads=2).llm.overrides)

@@ -2,7 +2,7 @@
 
 PDM-Closed; the best fixed parameter set (one PDM-Closed configuration for every scenario,
 chosen on training seeds: a config change, no LLM); search-assist with the same query budget;
-PAR with the raw SmolLM2 (``embedded``) and with the taught adapter (``embedded-taught``). The
+PAR with the raw SmolLM2 (``embedded-base``) and with the taught adapter (``embedded``). The
 hard types and the Val14 types, both challenges, seeds from 100. The menu oracle (the best
 label per scenario, the upper bound) needs every candidate simulated per scenario and is added
 by ``benchmarks/distilled_table.py``, which also prints per-type paired differences.
@@ -38,9 +38,11 @@ def _distilled() -> Preset:
                 PlannerSpec("search_assist", label="Search-assist",
                             params={"preset": "embedded"}),
                 PlannerSpec("llm_assist_par", label="PAR, base model", params=par,
-                            llm="embedded"),
+                            llm="embedded-base"),
                 PlannerSpec("llm_assist_par", label="PAR, taught model", params=par,
-                            llm="embedded-taught"),
+                            llm="embedded"),
+                PlannerSpec("llm_assist_par", label="PAR, taught model, best fixed set",
+                            params={**par, "pdm_preset": BEST_FIXED_SET}, llm="embedded"),
             ),
             modes=("nonreactive", "reactive"),
             scenarios=(
