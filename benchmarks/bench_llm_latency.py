@@ -89,7 +89,7 @@ def _timed(client: LlamaCppClient, messages: Sequence[ChatMessage], constraint, 
 
 
 def queries(threads: int, quantize: str | None = None, taught: bool = False,
-            planner: str = "par") -> list[dict[str, object]]:
+            planner: str = "par", batch: int = 512) -> list[dict[str, object]]:
     """First and cached latency of every real prompt (one client, as in a simulation).
 
     ``quantize`` converts the weights (``q4_0`` / ``q8_0``); ``taught`` loads the shipped LoRA
@@ -100,7 +100,7 @@ def queries(threads: int, quantize: str | None = None, taught: bool = False,
 
     kind = LLMAssistUNC if planner == "unc" else LLMAssistPAR  # their own reply grammars
     constraint = kind(None, AssistConfig.preset("embedded"), pdm=PDMClosedBackend()).constraint()
-    client = LlamaCppClient(n_threads=threads, n_ctx=2048, on_truncated="flag",
+    client = LlamaCppClient(n_threads=threads, n_batch=batch, n_ctx=2048, on_truncated="flag",
                             quantize=quantize,  # type: ignore[arg-type]
                             adapter_path=resolve_adapter(TAUGHT) if taught else None)
     rows = []
@@ -160,6 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sweep", action="store_true", help="also measure prefill knobs")
+    ap.add_argument("--batch", type=int, default=512, help="llama.cpp n_batch of the queries")
     ap.add_argument("--planner", choices=("par", "unc"), default="par",
                     help="whose prompts and reply grammar to time (UNC target: 3 s)")
     ap.add_argument("--models", default="base",
@@ -180,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("|---|---|---|---|---|---|---|")
     summary = []
     for name, quant, taught in variants:
-        rows = queries(args.threads, quant, taught, args.planner)
+        rows = queries(args.threads, quant, taught, args.planner, args.batch)
         for r in rows:
             print(f"{bar}{name} | {r['scene']} | {r['kind']} | {r['tokens']} | {r['reply']} | "
                   f"{r['wall_s']:.2f} | {r['cpu_s']:.2f}" + (" |" if args.markdown else ""))
