@@ -24,14 +24,17 @@ DEMO_TYPES: tuple[str, ...] = (
 """Four long-tail types where PDM-Closed fails and the triggers fire, and two Val14 types
 where it should not call the LLM much; one scenario each by default."""
 
+DEMO_SEED = 100
+"""The built-in generator seed of the default run: the taught adapter of the ``embedded`` preset
+saw seeds < 100 only, so the demo shows it on scenarios it never saw."""
+
 
 def demo_config(per_type: int = 1, llm: str = "embedded", queries: int = 1,  # type: ignore[no-untyped-def]
-                threads: int | None = None, timeout_s: float = 30.0, seed: int = 100):
+                threads: int | None = None, timeout_s: float = 30.0, seed: int = DEMO_SEED):
     """The demo experiment: non-reactive PDM-Closed, PAR and the search-assist control.
 
     ``llm="solver"`` uses the scripted solver (:mod:`llm_assist.planners.assist.solver`);
-    ``seed`` is the built-in generator's: 100 by default because the taught adapter of the
-    ``embedded`` preset saw seeds < 100 only (the demo shows it on scenarios it never saw).
+    ``seed`` is the built-in generator's (default :data:`DEMO_SEED`).
     """
     from llm_assist.experiments.config import (
         ExperimentConfig,
@@ -73,7 +76,8 @@ def demo(
     llm: Annotated[str, typer.Option(help="LLM preset (embedded, embedded-base, scripted, "
                                           "solver, openai, ...).")] = "embedded",
     seed: Annotated[int, typer.Option(min=0, help="Built-in generator seed (the taught "
-                                                  "adapter was trained on seeds < 100).")] = 100,
+                                                  "adapter was trained on seeds < 100).")
+                                 ] = DEMO_SEED,
     queries: Annotated[int, typer.Option(min=1, max=8, help="LLM queries per triggered step.")
                        ] = 1,
     threads: Annotated[int | None, typer.Option(min=1, help="llama.cpp threads (embedded).")

@@ -65,7 +65,7 @@ METHODS: Mapping[str, Callable[[], Any]] = MappingProxyType({
     "par_taught": _par("embedded"),
     # PAR with the taught model over the best fixed set (the wide offsets pass the blocked lanes,
     # the model is asked where they do not help: bends, people at the roadside).
-    "par_taught_fixed": _par("embedded", pdm_preset="wide_offsets"),
+    "par_taught_fixed": _par("embedded", pdm_preset=WIDE_OFFSETS.name),
 })
 """Planner factories by method name (``fixed:NAME`` adds a :data:`FIXED_SETS` entry)."""
 
