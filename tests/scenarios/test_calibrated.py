@@ -4,6 +4,8 @@ real, extra metrics that can fail."""
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -38,6 +40,22 @@ def val14() -> list:
 def interplan() -> list:
     """One scenario of every interPlan family."""
     return [generate_scenario(t, 0, SEED, "interplan") for t in INTERPLAN_TYPES]
+
+
+def _changed(scenario_type: str, behaviour: Callable[[Any, np.random.Generator], Any],
+             seeds: int) -> list[tuple[Any, Any]]:
+    """``(spec, after)`` for each of ``seeds`` easy specs of the type that ``behaviour``
+    changed (``after is spec`` where it does not apply)."""
+    from llm_assist.scenarios.builtin import types as easy
+
+    pairs: list[tuple[Any, Any]] = []
+    for k in range(seeds):
+        rng = np.random.default_rng(k)
+        spec = easy.GENERATORS[scenario_type](rng)
+        after = behaviour(spec, rng)
+        if after is not spec:
+            pairs.append((spec, after))
+    return pairs
 
 
 def test_suites_and_tokens() -> None:
@@ -110,15 +128,8 @@ def test_interplan_experts_are_safe_and_pass_their_metric(interplan: list) -> No
 
 
 def test_cut_in_ends_in_front_of_the_expert() -> None:
-    from llm_assist.scenarios.builtin import types as easy
-
-    done = 0
-    for k in range(6):
-        rng = np.random.default_rng(k)
-        spec = easy.GENERATORS["high_magnitude_speed"](rng)
-        after = bh.cut_in(spec, rng)
-        if after is spec:
-            continue
+    pairs = _changed("high_magnitude_speed", bh.cut_in, 6)
+    for spec, after in pairs:
         veh = after.vehicles[-1]
         assert veh.token.startswith("cutin_") and veh.essential
         ego_lanes = set(spec.ego.lanes)
@@ -127,8 +138,7 @@ def test_cut_in_ends_in_front_of_the_expert() -> None:
         end = veh.path.xy[-1]
         s_on = spec.ego.path.project(end)
         assert np.hypot(*(spec.ego.path.interpolate(s_on)[:2] - end)) < 0.5
-        done += 1
-    assert done >= 3
+    assert len(pairs) >= 3
 
 
 def test_parallel_lanes_needs_a_neighbour() -> None:
@@ -264,15 +274,8 @@ def test_val14_3_stays_reproducible() -> None:
 def test_tight_queue_closes_up_a_standing_queue() -> None:
     """Standing vehicles ahead of the expert end under nuPlan's 1 m IDM jam gap from the one
     in front (the front one stays), and keep that gap as their own jam distance."""
-    from llm_assist.scenarios.builtin import types as easy
-
-    done = 0
-    for k in range(8):
-        rng = np.random.default_rng(k)
-        spec = easy.GENERATORS["stationary_in_traffic"](rng)
-        after = bh.tight_queue(spec, rng)
-        if after is spec:
-            continue
+    pairs = _changed("stationary_in_traffic", bh.tight_queue, 8)
+    for spec, after in pairs:
         chain = [k for k, _ in bh._ahead_on_path(after)
                  if after.vehicles[k].v_mps < bh.QUEUE_STANDING_MPS]
         front = after.vehicles[chain[0]]
@@ -284,8 +287,7 @@ def test_tight_queue_closes_up_a_standing_queue() -> None:
             gap = ca - va.length_m / 2 - (cb + vb.length_m / 2)
             assert bh.QUEUE_GAP.lo - 0.05 <= gap <= bh.QUEUE_GAP.hi + 0.05, gap
             assert vb.driver.min_gap_m <= bh.QUEUE_GAP.hi
-        done += 1
-    assert done >= 3
+    assert len(pairs) >= 3
 
 
 def test_obstruction_reaches_into_the_lane_and_the_expert_clears_it() -> None:
@@ -325,15 +327,9 @@ def test_no_turn_on_red_holds_the_whole_lane() -> None:
     """While the expert's connector is red, so is every other connector out of its lane (a
     reactive agent stopped there finds no green route to turn off on); nothing else changes."""
     from llm_assist.core.indices import TrafficLightStatus as TL
-    from llm_assist.scenarios.builtin import types as easy
 
-    done = 0
-    for k in range(12):
-        rng = np.random.default_rng(k)
-        spec = easy.GENERATORS["stopping_with_lead"](rng)
-        after = bh.no_turn_on_red(spec, rng)
-        if after is spec:
-            continue
+    pairs = _changed("stopping_with_lead", bh.no_turn_on_red, 12)
+    for spec, after in pairs:
         ids = list(spec.light_ids)
         mine = next(c for c in spec.ego.lanes if c in ids)
         into = next(i for i in spec.ego.lanes if mine in spec.map.lanes[i].outgoing)
@@ -343,5 +339,4 @@ def test_no_turn_on_red_holds_the_whole_lane() -> None:
         assert np.array_equal(after.light_status[~red], spec.light_status[~red])
         rest = [j for j in range(len(ids)) if j not in cols]
         assert np.array_equal(after.light_status[:, rest], spec.light_status[:, rest])
-        done += 1
-    assert done >= 2
+    assert len(pairs) >= 2
