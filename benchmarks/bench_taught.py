@@ -25,7 +25,12 @@ def main() -> int:
     from llm_assist.metrics.evaluate import evaluate_history
     from llm_assist.planners.assist.factory import make_par
     from llm_assist.planners.pdm.factory import make_pdm_closed
-    from llm_assist.scenarios.builtin.suite import HARD_TYPES, SCENARIO_TYPES, generate_scenario
+    from llm_assist.scenarios.builtin.suite import (
+        HARD_TYPES,
+        SCENARIO_TYPES,
+        generate_scenario,
+        suite_types,
+    )
     from llm_assist.sim.simulator import run_simulation
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -43,6 +48,13 @@ def main() -> int:
         ap.error("report on seeds >= 100 (the training uses seeds < 100)")
     types = {"hard": HARD_TYPES, "val14": SCENARIO_TYPES}.get(args.types) or tuple(
         t for t in args.types.split(",") if t)
+    try:
+        missing = sorted(set(types) - set(suite_types(args.suite)))
+    except ValueError as exc:  # an unknown suite
+        ap.error(str(exc))
+    if missing:
+        ap.error(f"suite {args.suite!r} has no type {', '.join(missing)} (the hard types are in "
+                 "'easy')")
     adapters = [a for a in args.adapters.split(",") if a]
     scores: dict[str, list[float]] = {"pdm_closed": [], **{a: [] for a in adapters}}
     c0 = time.process_time()
