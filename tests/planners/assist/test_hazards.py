@@ -4,12 +4,14 @@ the triggers built on them, closed loop with the scripted solver on the hard typ
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from llm_assist.core.path import Path
 from llm_assist.metrics.evaluate import evaluate_history
+from llm_assist.planners.assist.config import PRESETS
 from llm_assist.planners.assist.factory import make_par
 from llm_assist.planners.assist.hazards import (
     arrival_excess,
@@ -17,11 +19,13 @@ from llm_assist.planners.assist.hazards import (
     curvature_ahead,
     plan_profile,
 )
-from llm_assist.planners.assist.trigger import HAZARDS, TriggerConfig
+from llm_assist.planners.assist.pdm_backend import PDMClosedBackend
+from llm_assist.planners.assist.trigger import HAZARDS, Trigger, TriggerConfig
 from llm_assist.planners.pdm import PDMClosedPlanner
 from llm_assist.scenarios.builtin.suite import generate_scenario
-from llm_assist.sim.planner import Trajectory
+from llm_assist.sim.planner import Planner, PlannerInitialization, PlannerInput, Trajectory
 from llm_assist.sim.simulator import run_simulation
+from llm_assist.world.scenario import Scenario
 
 
 def _straight_then_arc(radius: float, straight_m: float = 60.0) -> Path:
@@ -102,3 +106,46 @@ def test_par_with_the_solver_beats_pdm_on_hazards_it_cannot_see(stype: str, haza
     first = next(names for names in fired if names)
     assert hazard in first and set(first) <= HAZARDS | {"low_progress"}, first
     assert par.summary()["chosen_llm"] >= 1
+
+
+class _BendProbe(Planner):
+    """PDM-Closed driving, counting the steps its plan fires the bend trigger of each config."""
+
+    def __init__(self, configs: dict[str, TriggerConfig]) -> None:
+        super().__init__()
+        self.pdm = PDMClosedBackend()
+        self.triggers = {name: Trigger(cfg) for name, cfg in configs.items()}
+        self.fired = dict.fromkeys(configs, 0)
+
+    def initialize(self, initialization: PlannerInitialization,
+                   scenario: Scenario | None = None) -> None:
+        self.pdm.initialize(initialization, scenario)
+        for trig in self.triggers.values():
+            trig.initialize(initialization)
+
+    def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
+        outcome = self.pdm.plan(planner_input)
+        for name, trig in self.triggers.items():
+            self.fired[name] += any(r.name == "bend" for r in
+                                    trig.hazard_reasons(planner_input, outcome))
+        return outcome.trajectory
+
+
+def test_the_bend_trigger_reads_the_tuned_lateral_acceleration_not_the_prompts() -> None:
+    """On a training-seed left turn the plan rounds the corner faster than the prompt's
+    comfortable speed (2 m/s^2) on many steps, as PDM-Closed scores 1.0 there; the embedded
+    preset's bend trigger (6 m/s^2, tuned on training seeds) stays quiet, and a sharp bend at
+    15 m/s still fires it."""
+    stall = PRESETS["embedded"].trigger
+    assert stall.bend_lat_accel_mps2 == 6.0
+    comfortable = replace(stall, bend_lat_accel_mps2=None)
+    sc = generate_scenario("starting_left_turn", 0, seed=0, suite="val14")
+    probe = _BendProbe({"tuned": stall, "comfortable": comfortable})
+    assert run_simulation(sc, probe, mode="nonreactive").ok
+    assert probe.fired["tuned"] == 0 and probe.fired["comfortable"] >= 5, probe.fired
+    sharp = generate_scenario("hard_sharp_turn_too_fast", 0, seed=0)
+    probe = _BendProbe({"tuned": stall})
+    assert run_simulation(sharp, probe, mode="nonreactive").ok
+    assert probe.fired["tuned"] >= 5, probe.fired
+    with pytest.raises(ValueError, match="bend_lat_accel_mps2"):
+        TriggerConfig(bend_lat_accel_mps2=0.0)

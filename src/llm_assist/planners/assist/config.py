@@ -246,7 +246,7 @@ _PAPER = AssistConfig()
 
 _STALLS = {"stuck_speed_mps": 0.3, "stuck_time_s": 3.0, "on_emergency_brake": True,
            "blocked_within_m": 40.0, "progress_ratio_below": 0.3,
-           "bend_margin_mps": 1.0, "roadside_pass_mps": 5.0}
+           "bend_margin_mps": 1.0, "bend_lat_accel_mps2": 6.0, "roadside_pass_mps": 5.0}
 
 PRESETS: Mapping[str, AssistConfig] = MappingProxyType({
     "paper": _PAPER,

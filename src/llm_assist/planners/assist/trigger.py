@@ -94,6 +94,9 @@ class TriggerConfig:
         min_free_m: ... and only when the free route allows at least this much [m].
         bend_margin_mps: Fire when PDM's plan reaches a sharp bend ahead this much faster
             than its comfortable speed (None: off) [m/s].
+        bend_lat_accel_mps2: The lateral acceleration that speed is computed for
+            (``sqrt(a x radius)``; None: the compact scene's comfortable one, so the trigger and
+            the prompt agree) [m/s^2].
         roadside_pass_mps: Fire when PDM's plan passes a pedestrian or cyclist beside the
             ego lane faster than this (None: off) [m/s].
         hazard_decel_mps2: Beyond the plan's horizon, its end speed is braked at this rate
@@ -119,6 +122,7 @@ class TriggerConfig:
     progress_ratio_below: float | None = None
     min_free_m: float = 20.0
     bend_margin_mps: float | None = None
+    bend_lat_accel_mps2: float | None = None
     roadside_pass_mps: float | None = None
     hazard_decel_mps2: float = 2.0
     always: bool = False
@@ -132,7 +136,8 @@ class TriggerConfig:
             math.isfinite(self.stuck_speed_mps) and self.stuck_speed_mps > 0
         ):
             raise ValueError("stuck_speed_mps must be > 0 or None")
-        for name in ("blocked_within_m", "progress_ratio_below", "roadside_pass_mps"):
+        for name in ("blocked_within_m", "progress_ratio_below", "roadside_pass_mps",
+                     "bend_lat_accel_mps2"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"TriggerConfig.{name} must be > 0 or None, got {v}")
@@ -342,7 +347,9 @@ class Trigger:
         out: list[TriggerReason] = []
         if cfg.bend_margin_mps is not None:
             excess, _ = bend_excess(state.path, state.s_ego, s, v,
-                                    lat_accel_mps2=cc.comfort_lat_accel,
+                                    lat_accel_mps2=(cc.comfort_lat_accel
+                                                    if cfg.bend_lat_accel_mps2 is None
+                                                    else cfg.bend_lat_accel_mps2),
                                     sharp_radius_m=cc.sharp_radius_m,
                                     lookahead_m=cc.lookahead_m, decel_mps2=cfg.hazard_decel_mps2)
             if excess > cfg.bend_margin_mps:
