@@ -9,6 +9,7 @@ them into per-group tables with paired differences to PDM-Closed and bootstrap i
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -37,28 +38,30 @@ best fixed set", chosen on training seeds: the PDM preset ``wide_offsets`` and t
 two-sided and longitudinal items (a one-sided offset set cannot be right everywhere)."""
 
 
-def _pdm(params: Mapping[str, Any] | None = None) -> Any:
+def _pdm(params: Mapping[str, Any] | None = None, n_threads: int | None = None) -> Any:
     from llm_assist.planners.pdm.factory import make_pdm_closed
 
     return make_pdm_closed(params=dict(params) if params else None)
 
 
-def _search() -> Any:
+def _search(n_threads: int | None = None) -> Any:
     from llm_assist.planners.assist.factory import make_search
 
     return make_search("embedded")
 
 
-def _par(llm: str, pdm_preset: str = "faithful") -> Callable[[], Any]:
-    def make() -> Any:
+def _par(llm: str, pdm_preset: str = "faithful") -> Callable[..., Any]:
+    def make(n_threads: int | None = None) -> Any:
+        from llm_assist.llm.config import PRESETS
         from llm_assist.planners.assist.factory import make_par
 
-        return make_par(llm, preset="embedded", pdm_preset=pdm_preset)
+        cfg = PRESETS[llm] if n_threads is None else PRESETS[llm].replace(n_threads=n_threads)
+        return make_par(cfg, preset="embedded", pdm_preset=pdm_preset)
 
     return make
 
 
-METHODS: Mapping[str, Callable[[], Any]] = MappingProxyType({
+METHODS: Mapping[str, Callable[..., Any]] = MappingProxyType({
     "pdm_closed": _pdm,
     "search_assist": _search,
     "par_base": _par("embedded-base"),
@@ -67,13 +70,14 @@ METHODS: Mapping[str, Callable[[], Any]] = MappingProxyType({
     # the model is asked where they do not help: bends, people at the roadside).
     "par_taught_fixed": _par("embedded", pdm_preset=WIDE_OFFSETS.name),
 })
-"""Planner factories by method name (``fixed:NAME`` adds a :data:`FIXED_SETS` entry)."""
+"""Planner factories by method name (``fixed:NAME`` adds a :data:`FIXED_SETS` entry); each takes
+``n_threads``, the in-process model's CPU threads (None: its preset's)."""
 
 
-def _make(method: str) -> Any:
+def _make(method: str, n_threads: int | None = None) -> Any:
     if method.startswith("fixed:"):
         return _pdm(FIXED_SETS[method.removeprefix("fixed:")])
-    return METHODS[method]()
+    return METHODS[method](n_threads=n_threads)
 
 
 def _llm_stats(reports: Sequence[Any]) -> dict[str, Any]:
@@ -98,8 +102,9 @@ def _llm_stats(reports: Sequence[Any]) -> dict[str, Any]:
             "non_empty": non_empty, "held_steps": held, "latency_s": latency}
 
 
-def evaluate_method(method: str, job: LabelJob) -> dict[str, Any]:
-    """One method on one scenario: score, metrics, LLM statistics, CPU time."""
+def evaluate_method(method: str, job: LabelJob, n_threads: int | None = None) -> dict[str, Any]:
+    """One method on one scenario: score, metrics, LLM statistics, CPU time (``n_threads``: the
+    in-process model's CPU threads, None: its preset's)."""
     from llm_assist.metrics.evaluate import evaluate_history
     from llm_assist.scenarios.builtin.suite import generate_scenario
     from llm_assist.sim.simulator import run_simulation
@@ -114,7 +119,7 @@ def evaluate_method(method: str, job: LabelJob) -> dict[str, Any]:
                 "wall_s": time.perf_counter() - w0}
     scenario = generate_scenario(job.scenario_type, index=job.index, seed=job.seed,
                                  suite=job.suite)
-    result = run_simulation(scenario, _make(method), mode=job.mode)
+    result = run_simulation(scenario, _make(method, n_threads), mode=job.mode)
     ev = evaluate_history(result.history, scenario)
     return {"method": method, "key": job.key, "type": job.scenario_type, "suite": job.suite,
             "seed": job.seed, "mode": job.mode, "score": float(ev.score),
@@ -122,8 +127,14 @@ def evaluate_method(method: str, job: LabelJob) -> dict[str, Any]:
             "cpu_s": time.process_time() - t0, "wall_s": time.perf_counter() - w0}
 
 
-def _evaluate_pair(pair: tuple[str, LabelJob]) -> dict[str, Any]:
+def _evaluate_pair(pair: tuple[str, LabelJob, int | None]) -> dict[str, Any]:
     return evaluate_method(*pair)
+
+
+def worker_threads(workers: int) -> int | None:
+    """The in-process model's CPU threads in each of ``workers`` processes (None: one process,
+    the preset's own)."""
+    return max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
 
 
 def run_benchmark(out: str | Path, methods: Sequence[str], jobs: Sequence[LabelJob],
@@ -131,13 +142,17 @@ def run_benchmark(out: str | Path, methods: Sequence[str], jobs: Sequence[LabelJ
                   workers: int = 1) -> list[dict[str, Any]]:
     """Run every method on every job (skipping records already in ``out``); all records.
 
-    With ``workers > 1`` the pairs run in that many processes (each loads its own LLM).
+    With ``workers > 1`` the pairs run in that many processes, each loading its own LLM with
+    the cores shared out between them (llama.cpp's threads spin while they wait: two processes
+    with two threads each on two cores took over 30 s for a scenario's first query, past the
+    embedded preset's timeout, and 3-6 s for cached ones instead of ~2 s).
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     records = read_jsonl(out)
     done = {(r["method"], r["key"]) for r in records}
-    todo = [(m, j) for j in jobs for m in methods if (m, j.key) not in done]
+    threads = worker_threads(workers)
+    todo = [(m, j, threads) for j in jobs for m in methods if (m, j.key) not in done]
     pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 1 else None
     try:
         results = pool.map(_evaluate_pair, todo) if pool else map(_evaluate_pair, todo)
