@@ -4,6 +4,7 @@ scenario of a seed the training never saw (real llama.cpp inference, closed loop
 from __future__ import annotations
 
 import hashlib
+import re
 
 from llm_assist.llm.adapters import TAUGHT, resolve_adapter, taught_manifest
 from tests.llm.conftest import needs_llama
@@ -47,4 +48,7 @@ def test_taught_par_passes_the_cones_pdm_fails_on_an_unseen_seed() -> None:
     first = calls[0]["queries"][0]
     assert first["parse"] is not None, first["backend_error"]
     assert first["parse"]["ok"] and first["parse"]["values"].get("lateral_offsets")
+    # The grammar leaves the rationale's leading space to the model: with it forced as a lone
+    # token the taught model wrote digits ("Reasoning: 9.") instead of its sentence.
+    assert re.search(r"Reasoning: [a-z]+ [a-z]+", first["reply"]), first["reply"]
     assert evaluate_history(run.history, scenario).score > 0.9

@@ -126,6 +126,8 @@ def test_grammar_examples_parse() -> None:
     assert "emergency_brake" not in g_nb.spec
     u = unc_paper_grammar()
     assert u.spec.count(" wp") == 4 and u.max_output_bytes is not None
+    for grammar in (g, g_nb, u):  # the forced prefix stops before the rationale's space
+        assert 'Reasoning:" reason' in grammar.spec, grammar.spec
 
 
 @pytest.mark.skipif(importlib.util.find_spec("llama_cpp") is None, reason="llama_cpp missing")

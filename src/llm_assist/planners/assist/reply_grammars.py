@@ -25,6 +25,9 @@ from llm_assist.planners.assist.params import PAR_KEYS, PAR_SPECS, ParamKind
 __all__ = ["par_paper_grammar", "unc_paper_grammar"]
 
 # Printable ASCII without the backtick, and without the period (which ends the sentence).
+# The rationale's leading space is one of these, not part of the forced "Reasoning:": forced
+# text is fed as its own tokens, and a lone space token (where the model's own tokens carry the
+# space, " The") put the taught model off its reasons ("Reasoning: 9.").
 _SENTENCE = r"[ -\-/-_a-~]"
 
 
@@ -85,10 +88,10 @@ def par_paper_grammar(max_reason_chars: int = 200, max_list_len: int = 5,
         rules.append(f"p{i} ::= {gbnf_literal(head)} {body} \"\\n\"")
     stmt = " | ".join(f"p{i}" for i in range(len(keys)))
     lines = [
-        f'root ::= "```python\\n" stmt{{0,{len(keys)}}} "```\\nReasoning: " reason',
+        f'root ::= "```python\\n" stmt{{0,{len(keys)}}} "```\\nReasoning:" reason',
         f"stmt ::= {stmt}",
         *rules,
-        f'reason ::= {_SENTENCE}{{1,{max(1, max_reason_chars)}}} "."',
+        f'reason ::= {_SENTENCE}{{2,{max(1, max_reason_chars) + 1}}} "."',
         # Fractions in (0, 1]: 0.0 would make IDM's target speed zero.
         'frac ::= "0." ([1-9] [0-9]? | "0" [1-9]) | "1.0"',
     ]
@@ -103,10 +106,10 @@ def unc_paper_grammar(num_waypoints: int = 4, max_reason_chars: int = 200) -> Ou
         raise ValueError("need 1 <= num_waypoints <= 16 and 0 <= max_reason_chars <= 2000")
     pts = " \", \" ".join(["wp"] * num_waypoints)
     lines = [
-        f'root ::= "Trajectory: [" {pts} "]\\nReasoning: " reason',
+        f'root ::= "Trajectory: [" {pts} "]\\nReasoning:" reason',
         'wp ::= "(" num ", " num ")"',
         'num ::= "-"? [0-9] [0-9]? [0-9]? "." [0-9] [0-9]?',
-        f'reason ::= {_SENTENCE}{{1,{max(1, max_reason_chars)}}} "."',
+        f'reason ::= {_SENTENCE}{{2,{max(1, max_reason_chars) + 1}}} "."',
     ]
     max_bytes = 14 + num_waypoints * 20 + 14 + max(1, max_reason_chars)
     return OutputConstraint.gbnf("\n".join(lines) + "\n", name="unc_paper",
