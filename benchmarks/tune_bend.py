@@ -3,26 +3,30 @@ PDM-Closed's own closed loop (hard bends vs the Val14 types), then PAR with the 
 on the hard bends under each rule.
 
     PYTHONPATH=src .venv/bin/python benchmarks/tune_bend.py [--seeds 0-19] \
-        [--rules 2:1,5:2,6:1,6:2,7:1] [--solver-rules 2:1,6:1,7:1] [--workers 2]
+        [--rules 2:1,5:2,6:1,6:2,7:1] [--solver-rules 2:1,6:1,7:1] [--workers 2] \
+        [--write-doc docs/llm.md]
 
 A rule ``A:M`` fires when PDM's plan reaches a bend sharper than 40 m radius more than ``M`` m/s
 faster than ``sqrt(A x radius)`` (``TriggerConfig.bend_lat_accel_mps2`` / ``bend_margin_mps``).
 Stage 1 runs PDM-Closed once per scenario (hard_sharp_turn_too_fast of the ``easy`` suite and
 the 14 types of the calibrated ``val14`` suite, non-reactive) and records the sharp points ahead
 of every plan, so every rule is read from one run; stage 2 runs PAR with the solver per rule.
-Seeds must be < 100 (reported results use seeds >= 100).
+Seeds must be < 100 (reported results use seeds >= 100). ``--write-doc`` replaces the block
+between ``<!-- tune_bend:begin -->`` and ``<!-- tune_bend:end -->``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import resource
 import statistics
 import sys
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 BEND_TYPE = "hard_sharp_turn_too_fast"
 SHARP_RADIUS_M = 40.0
@@ -113,6 +117,7 @@ def main() -> int:
     ap.add_argument("--rules", default="2:1,5:1,5:2,6:0,6:1,6:2,7:1")
     ap.add_argument("--solver-rules", default="2:1,5:2,6:1,6:2,7:1")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--write-doc", type=Path, default=None)
     args = ap.parse_args()
     try:
         seeds, rules, solver_rules = (seed_range(args.seeds), _rules(args.rules),
@@ -132,10 +137,10 @@ def main() -> int:
     hard = [p for p in probes if p[0] == BEND_TYPE]
     val = [p for p in probes if p[0] != BEND_TYPE]
     pdm_mean = 100 * statistics.fmean(p[2] for p in hard)
-    print(f"{len(seeds)} training seeds; PDM-Closed on {BEND_TYPE}: {pdm_mean:.1f}\n")
-    print("| rule `a:margin` | hard bends fired | median first step | Val14 steps fired "
-          "| Val14 scenarios fired (by type) | PAR + solver, hard bends |")
-    print("|---|---:|---:|---:|---|---:|")
+    out = [f"{len(seeds)} training seeds; PDM-Closed on {BEND_TYPE}: {pdm_mean:.1f}", "",
+           "| rule `a:margin` | hard bends fired | median first step | Val14 steps fired "
+           "| Val14 scenarios fired (by type) | PAR + solver, hard bends |",
+           "|---|---:|---:|---:|---|---:|"]
     for rule in rules:
         firsts = []
         for _, _, _, steps in hard:
@@ -147,16 +152,24 @@ def main() -> int:
         by_type: Counter[str] = Counter(t for t, _, _, st in val
                                         if any(fires(p, rule) for p in st))
         solver = [sc for r, _, sc in solved if r == rule]
-        print(f"| `{rule[0]:g}:{rule[1]:g}` | {len(firsts)}/{len(hard)} "
+        out.append(f"| `{rule[0]:g}:{rule[1]:g}` | {len(firsts)}/{len(hard)} "
               f"| {statistics.median(firsts) if firsts else '-'} "
               f"| {100 * n_fired / max(1, n_steps):.2f} % "
               f"| {sum(by_type.values())}/{len(val)} "
               f"({', '.join(f'{t} {n}' for t, n in by_type.most_common()) or 'none'}) "
               f"| {f'{100 * statistics.fmean(solver):.1f}' if solver else '-'} |")
     workers = resource.getrusage(resource.RUSAGE_CHILDREN)
-    print(f"\n{time.perf_counter() - t0:.0f} s wall, "
-          f"{time.process_time() - c0 + workers.ru_utime + workers.ru_stime:.0f} s CPU "
-          f"({args.workers} workers)")
+    out += ["", f"{time.perf_counter() - t0:.0f} s wall, "
+                f"{time.process_time() - c0 + workers.ru_utime + workers.ru_stime:.0f} s CPU "
+                f"({args.workers} workers)"]
+    text = "\n".join(out)
+    print(text)
+    if args.write_doc:
+        doc = args.write_doc.read_text(encoding="utf-8")
+        block = f"<!-- tune_bend:begin -->\n{text}\n<!-- tune_bend:end -->"
+        new, n = re.subn(r"<!-- tune_bend:begin -->.*?<!-- tune_bend:end -->", block, doc,
+                         flags=re.S)
+        args.write_doc.write_text(new if n else doc + "\n" + block + "\n", encoding="utf-8")
     return 0
 
 
