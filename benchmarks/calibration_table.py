@@ -15,10 +15,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import re
 import sys
 import time
 from pathlib import Path
+
+from docblock import write_block
 
 
 def main() -> int:
@@ -74,14 +75,11 @@ def main() -> int:
     print(f"wall {time.perf_counter() - t0:.0f} s, this process CPU "
           f"{time.process_time() - c0:.0f} s, load {os.getloadavg()[0]:.2f}", file=sys.stderr)
     if args.write_doc is not None:
-        doc = args.write_doc.read_text()
-        begin, end = f"<!-- calibration:{args.preset}:begin -->", f"<!-- calibration:{args.preset}:end -->"
-        block = f"{begin}\n{table}{end}"
-        pattern = re.compile(re.escape(begin) + ".*?" + re.escape(end), re.S)
-        if not pattern.search(doc):
-            print(f"error: {args.write_doc} has no {begin} ... {end} block", file=sys.stderr)
+        name = f"calibration:{args.preset}"
+        if not write_block(args.write_doc, name, table):
+            print(f"error: {args.write_doc} has no <!-- {name}:begin --> ... <!-- {name}:end --> "
+                  "block", file=sys.stderr)
             return 2
-        args.write_doc.write_text(pattern.sub(lambda _: block, doc))
     return 0
 
 

@@ -15,10 +15,11 @@ block between ``<!-- distilled:begin -->`` and ``<!-- distilled:end -->``.
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path
+
+from docblock import write_block
 
 
 def main() -> int:
@@ -90,11 +91,7 @@ def main() -> int:
     text = head + "\n\n" + table
     print(text)
     if args.write_doc:
-        doc = args.write_doc.read_text(encoding="utf-8")
-        block = f"<!-- distilled:begin -->\n{text}\n<!-- distilled:end -->"
-        new, n = re.subn(r"<!-- distilled:begin -->.*?<!-- distilled:end -->", block, doc,
-                         flags=re.S)
-        args.write_doc.write_text(new if n else doc + "\n" + block + "\n", encoding="utf-8")
+        write_block(args.write_doc, "distilled", text + "\n", append_missing=True)
     return 0
 
 

@@ -11,10 +11,11 @@ replaces the block between ``<!-- sample:smoke:begin -->`` and ``<!-- sample:smo
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import tempfile
 from pathlib import Path
+
+from docblock import write_block
 
 SMOKE_ARGS = ["benchmark", "--config", "smoke", "--limit", "1", "--seeds", "0", "--workers",
               "1", "--no-progress"]
@@ -42,14 +43,10 @@ def main() -> int:
     lines = table_lines(res.output)
     text = "\n".join(lines[:1] + [""] + lines[1:]) + "\n"
     print(text)
-    if args.write_doc is not None:
-        doc = args.write_doc.read_text()
-        pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
-        if not pattern.search(doc):
-            print(f"error: {args.write_doc} has no {BEGIN} ... {END} block", file=sys.stderr)
-            return 2
-        block = f"{BEGIN}\n```\n{text}```\n{END}"
-        args.write_doc.write_text(pattern.sub(lambda _: block, doc))
+    if args.write_doc is not None and not write_block(args.write_doc, "sample:smoke",
+                                                      f"```\n{text}```\n"):
+        print(f"error: {args.write_doc} has no {BEGIN} ... {END} block", file=sys.stderr)
+        return 2
     return 0
 
 

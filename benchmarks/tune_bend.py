@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import resource
 import statistics
 import sys
@@ -27,6 +26,8 @@ import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+from docblock import write_block
 
 BEND_TYPE = "hard_sharp_turn_too_fast"
 SHARP_RADIUS_M = 40.0
@@ -165,11 +166,7 @@ def main() -> int:
     text = "\n".join(out)
     print(text)
     if args.write_doc:
-        doc = args.write_doc.read_text(encoding="utf-8")
-        block = f"<!-- tune_bend:begin -->\n{text}\n<!-- tune_bend:end -->"
-        new, n = re.subn(r"<!-- tune_bend:begin -->.*?<!-- tune_bend:end -->", block, doc,
-                         flags=re.S)
-        args.write_doc.write_text(new if n else doc + "\n" + block + "\n", encoding="utf-8")
+        write_block(args.write_doc, "tune_bend", text + "\n", append_missing=True)
     return 0
 
 
