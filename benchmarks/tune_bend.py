@@ -18,7 +18,6 @@ between ``<!-- tune_bend:begin -->`` and ``<!-- tune_bend:end -->``.
 from __future__ import annotations
 
 import argparse
-import math
 import resource
 import statistics
 import sys
@@ -27,6 +26,7 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
 from docblock import write_block
 
 BEND_TYPE = "hard_sharp_turn_too_fast"
@@ -35,14 +35,14 @@ LOOKAHEAD_M = 80.0
 DECEL_MPS2 = 2.0
 
 Rule = tuple[float, float]
-# Per step: (curvature [1/m], plan arrival speed [m/s]) at each sharp point ahead.
-Steps = list[list[tuple[float, float]]]
+# Per step: curvature (M,) [1/m] and the plan's arrival speed (M,) [m/s] at the sharp points ahead.
+Steps = list[tuple[np.ndarray, np.ndarray]]
 
 
 def _probe(job: tuple[str, str, int]) -> tuple[str, int, float, Steps]:
     """PDM-Closed closed loop on one scenario: its score and the sharp points of each plan."""
     from llm_assist.metrics.evaluate import evaluate_history
-    from llm_assist.planners.assist.hazards import _arrival_speeds, curvature_ahead, plan_profile
+    from llm_assist.planners.assist.hazards import plan_profile, sharp_bends_ahead
     from llm_assist.planners.assist.pdm_backend import PDMClosedBackend
     from llm_assist.planners.assist.trigger import Trigger
     from llm_assist.scenarios.builtin.suite import generate_scenario
@@ -63,13 +63,12 @@ def _probe(job: tuple[str, str, int]) -> tuple[str, int, float, Steps]:
         def compute_planner_trajectory(self, planner_input: PlannerInput) -> Trajectory:
             outcome = self.pdm.plan(planner_input)
             state = self.trig.lane_state(planner_input)
-            points: list[tuple[float, float]] = []
+            points = (np.zeros(0), np.zeros(0))
             if state is not None:
                 s, v = plan_profile(outcome.trajectory)
-                d, kappa = curvature_ahead(state.path, state.s_ego, LOOKAHEAD_M)
-                sharp = kappa > 1.0 / SHARP_RADIUS_M
-                u = _arrival_speeds(s, v, d[sharp], DECEL_MPS2)
-                points = list(zip(kappa[sharp].tolist(), u.tolist(), strict=True))
+                points = sharp_bends_ahead(state.path, state.s_ego, s, v,
+                                           sharp_radius_m=SHARP_RADIUS_M,
+                                           lookahead_m=LOOKAHEAD_M, decel_mps2=DECEL_MPS2)
             self.steps.append(points)
             return outcome.trajectory
 
@@ -95,10 +94,12 @@ def _solver(job: tuple[Rule, int]) -> tuple[Rule, int, float]:
     return (a, m), seed, evaluate_history(run.history, sc).score
 
 
-def fires(points: list[tuple[float, float]], rule: Rule) -> bool:
-    """Whether a plan's sharp points fire rule ``(a, margin)``."""
+def fires(points: tuple[np.ndarray, np.ndarray], rule: Rule) -> bool:
+    """Whether a plan's sharp points fire rule ``(a, margin)`` (the trigger's own check)."""
+    from llm_assist.planners.assist.hazards import comfort_excess
+
     a, m = rule
-    return any(u - math.sqrt(a / k) > m for k, u in points)
+    return comfort_excess(*points, a)[0] > m
 
 
 def _rules(text: str) -> list[Rule]:

@@ -23,7 +23,8 @@ import numpy.typing as npt
 from llm_assist.core.path import Path
 from llm_assist.sim.planner import Trajectory
 
-__all__ = ["BEND_WINDOW_M", "arrival_excess", "bend_excess", "curvature_ahead", "plan_profile"]
+__all__ = ["BEND_WINDOW_M", "arrival_excess", "bend_excess", "comfort_excess", "curvature_ahead",
+           "plan_profile", "sharp_bends_ahead"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -78,6 +79,32 @@ def arrival_excess(s: FloatArray, v: FloatArray, at_m: float, allowed_mps: float
     return float(_arrival_speeds(s, v, np.array([at_m]), decel_mps2)[0]) - allowed_mps
 
 
+def sharp_bends_ahead(path: Path, s_ego: float, s: FloatArray, v: FloatArray, *,
+                      sharp_radius_m: float, lookahead_m: float, decel_mps2: float
+                      ) -> tuple[FloatArray, FloatArray]:
+    """The stretches of ``path`` ahead sharper than ``sharp_radius_m`` within ``lookahead_m``:
+    their curvature ``(M,)`` [1/m] and the plan's ``(s, v)`` speed on arrival there ``(M,)``
+    [m/s] (beyond its horizon, its end speed braked at ``decel_mps2``). ``s_ego`` is the ego's
+    arc length on ``path``; ``M = 0`` when no sharp bend is ahead."""
+    d, kappa = curvature_ahead(path, s_ego, lookahead_m)
+    sharp = kappa > 1.0 / sharp_radius_m
+    if not sharp.any():
+        return np.zeros(0), np.zeros(0)
+    return kappa[sharp], _arrival_speeds(s, v, d[sharp], decel_mps2)
+
+
+def comfort_excess(kappa: FloatArray, arrival_mps: FloatArray, lat_accel_mps2: float
+                   ) -> tuple[float, float | None]:
+    """The largest excess of the arrival speeds over the comfortable bend speed
+    ``sqrt(lat_accel / curvature)`` at sharp points (:func:`sharp_bends_ahead`), and the radius
+    where it occurs; ``(-inf, None)`` without sharp points."""
+    if not len(kappa):
+        return -math.inf, None
+    excess = arrival_mps - np.sqrt(lat_accel_mps2 / kappa)
+    k = int(np.argmax(excess))
+    return float(excess[k]), float(1.0 / kappa[k])
+
+
 def bend_excess(path: Path, s_ego: float, s: FloatArray, v: FloatArray, *,
                 lat_accel_mps2: float, sharp_radius_m: float, lookahead_m: float,
                 decel_mps2: float) -> tuple[float, float | None]:
@@ -87,12 +114,6 @@ def bend_excess(path: Path, s_ego: float, s: FloatArray, v: FloatArray, *,
     Only stretches sharper than ``sharp_radius_m`` within ``lookahead_m`` count; ``s_ego`` is
     the ego's arc length on ``path``. Returns ``(-inf, None)`` when no sharp bend is ahead.
     """
-    d, kappa = curvature_ahead(path, s_ego, lookahead_m)
-    sharp = kappa > 1.0 / sharp_radius_m
-    if not sharp.any():
-        return -math.inf, None
-    dist = d[sharp]
-    comfort = np.sqrt(lat_accel_mps2 / kappa[sharp])
-    excess = _arrival_speeds(s, v, dist, decel_mps2) - comfort
-    k = int(np.argmax(excess))
-    return float(excess[k]), float(1.0 / kappa[sharp][k])
+    kappa, arrival = sharp_bends_ahead(path, s_ego, s, v, sharp_radius_m=sharp_radius_m,
+                                       lookahead_m=lookahead_m, decel_mps2=decel_mps2)
+    return comfort_excess(kappa, arrival, lat_accel_mps2)
