@@ -67,6 +67,11 @@ def poses_to_local(poses: npt.ArrayLike, origin: npt.ArrayLike) -> FloatArray:
     return np.concatenate([xy, h[..., None]], -1)
 
 
+_CORNER_LON = np.array([1.0, -1.0, -1.0, 1.0])[:, None]
+_CORNER_LAT = np.array([1.0, 1.0, -1.0, -1.0])[:, None]
+"""Signs of the half-length and half-width vectors at the corners FL, RL, RR, FR ``(4, 1)``."""
+
+
 def box_corners(
     poses: npt.ArrayLike, length_m: npt.ArrayLike, width_m: npt.ArrayLike
 ) -> FloatArray:
@@ -82,13 +87,17 @@ def box_corners(
     half_w = np.asarray(width_m, dtype=np.float64) / 2.0
     h = p[..., SE2Index.HEADING]
     c, s = np.cos(h), np.sin(h)
-    # Unit vectors along the heading (lon) and to its left (lat).
-    lon = np.stack([c, s], -1) * half_l[..., None]
-    lat = np.stack([-s, c], -1) * half_w[..., None]
-    center = p[..., :2]
-    return np.stack(
-        [center + lon + lat, center - lon + lat, center - lon - lat, center + lon - lat], -2
-    )
+    # Half-extent vectors along the heading (lon) and to its left (lat), each (..., 1, 2).
+    shape = np.broadcast_shapes(h.shape, half_l.shape, half_w.shape)
+    lon = np.empty((*shape, 1, 2))
+    lat = np.empty((*shape, 1, 2))
+    np.multiply(c, half_l, out=lon[..., 0, 0])
+    np.multiply(s, half_l, out=lon[..., 0, 1])
+    np.multiply(-s, half_w, out=lat[..., 0, 0])
+    np.multiply(c, half_w, out=lat[..., 0, 1])
+    # (centre +- lon) +- lat per corner; multiplying by +-1 is exact, so these are the floats
+    # of the four explicit sums.
+    return (p[..., None, :2] + _CORNER_LON * lon) + _CORNER_LAT * lat
 
 
 def corners_to_polygons(corners: npt.ArrayLike) -> npt.NDArray[np.object_]:

@@ -104,12 +104,15 @@ class Forecast:
         return self.centers + dt[..., None, None] * self.dxy
 
 
+_AGENT_TYPES = (int(ObjectType.VEHICLE), int(ObjectType.PEDESTRIAN), int(ObjectType.BICYCLE))
+
+
 def _type_groups(types: npt.NDArray[np.int8], cfg: ObservationConfig) -> list[tuple[
         npt.NDArray[np.bool_], int]]:
-    agents = [(ObjectType.VEHICLE, cfg.max_vehicles), (ObjectType.PEDESTRIAN, cfg.max_pedestrians),
-              (ObjectType.BICYCLE, cfg.max_bicycles)]
-    static = ~np.isin(types, [int(t) for t, _ in agents])
-    return [(static, cfg.max_static_objects)] + [(types == int(t), cap) for t, cap in agents]
+    vehicle, pedestrian, bicycle = (types == t for t in _AGENT_TYPES)
+    static = ~(vehicle | pedestrian | bicycle)
+    return [(static, cfg.max_static_objects), (vehicle, cfg.max_vehicles),
+            (pedestrian, cfg.max_pedestrians), (bicycle, cfg.max_bicycles)]
 
 
 def build_forecast(
@@ -136,8 +139,10 @@ def build_forecast(
     """
     states = np.asarray(observation.states, np.float64).reshape(-1, len(AgentIndex))
     types = np.asarray(observation.types, np.int8).reshape(-1)
-    centers = states[:, [AgentIndex.X, AgentIndex.Y]]
-    dist = np.sqrt(np.sum((centers - np.asarray(ego_center)[None, :2]) ** 2, -1))
+    ego_xy = np.asarray(ego_center, np.float64)
+    dx = states[:, AgentIndex.X] - ego_xy[0]
+    dy = states[:, AgentIndex.Y] - ego_xy[1]
+    dist = np.sqrt(dx * dx + dy * dy)  # the same floats as sqrt(sum(d ** 2, -1)) over (x, y)
     keep = np.ones(len(states), bool)
     if obs_cfg.map_radius_m:
         keep &= dist <= obs_cfg.map_radius_m
@@ -154,8 +159,7 @@ def build_forecast(
     heading = st[:, AgentIndex.HEADING]
     length, width = st[:, AgentIndex.LENGTH], st[:, AgentIndex.WIDTH]
     corners = box_corners(st[:, :3], length, width)
-    is_agent = np.isin(tps, [int(ObjectType.VEHICLE), int(ObjectType.PEDESTRIAN),
-                             int(ObjectType.BICYCLE)])
+    is_agent = (tps == _AGENT_TYPES[0]) | (tps == _AGENT_TYPES[1]) | (tps == _AGENT_TYPES[2])
     vx, vy = st[:, AgentIndex.VELOCITY_X], st[:, AgentIndex.VELOCITY_Y]
     speed = np.hypot(vx, vy)
     forward = np.abs(wrap_angle(heading - np.arctan2(vy, vx))) < np.pi / 2
@@ -175,7 +179,7 @@ def build_forecast(
     rl_arr = np.empty(len(rl_polys), dtype=object)
     rl_arr[:] = rl_polys
     return Forecast(
-        tokens=tuple(observation.tokens[i] for i in sel),
+        tokens=tuple([observation.tokens[i] for i in sel.tolist()]),
         types=tps,
         is_agent=is_agent,
         corners=corners,

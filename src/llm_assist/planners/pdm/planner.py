@@ -189,8 +189,9 @@ class PDMStepResult:
             "time_to_at_fault_collision_s": [json_number(v) for v in floats(s.collision_time_s)],
             "time_to_ttc_infraction_s": [json_number(v) for v in floats(s.ttc_time_s)],
         }
-        return [{"index": i, **{name: col[i] for name, col in columns.items()}}
-                for i in range(len(p))]
+        names = ("index", *columns)
+        return [dict(zip(names, row, strict=True))
+                for row in zip(range(len(p)), *columns.values(), strict=True)]
 
     def to_dict(self, *, include_proposals: bool = True) -> dict[str, Any]:
         """JSON-safe summary (the planner report)."""
