@@ -109,6 +109,7 @@ def simulate(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
+    from llm_assist.core.heap import freeze_long_lived
     from llm_assist.experiments import adapters
     from llm_assist.experiments.config import ConfigError, PlannerSpec
     from llm_assist.sim.observers import HistoryWriter, ProgressObserver
@@ -165,6 +166,7 @@ def simulate(
                 entry.update(ok=False, error=f"{type(exc).__name__}: {exc}", samples=0)
             rows.append(entry)
             progress.advance(overall)
+            freeze_long_lived()  # after the first scenario: cheap collections from then on
     summary = {
         "format": _FILE_FORMAT, "version": 1, "planner": planner, "params": params,
         "mode": sim_mode.value, "controller": ctl.value, "scenarios": scenarios,

@@ -14,6 +14,7 @@ import time
 import traceback
 from typing import Any
 
+from llm_assist.core.heap import freeze_long_lived
 from llm_assist.core.jsonio import to_json_data, write_jsonl
 from llm_assist.experiments import accounting, adapters
 from llm_assist.experiments.config import ConfigError
@@ -42,7 +43,18 @@ def error_row(task: Task, status: Status, error: str, *, started_unix: float | N
 
 
 def run_scenario_task(task: Task) -> ScenarioRow:
-    """Run one task to a result row (an ``error`` row if anything below fails)."""
+    """Run one task to a result row (an ``error`` row if anything below fails).
+
+    After a process's first task its long-lived objects are frozen out of the garbage
+    collector's scans (:func:`~llm_assist.core.heap.freeze_long_lived`).
+    """
+    try:
+        return _run_scenario_task(task)
+    finally:
+        freeze_long_lived()
+
+
+def _run_scenario_task(task: Task) -> ScenarioRow:
     started = time.time()
     t0 = time.perf_counter()
     host, pid = socket.gethostname(), os.getpid()
