@@ -1,9 +1,9 @@
 """The reactive IDM agents' update, compiled: one sequential pass over the agents in creation
 order (what nuPlan does), so no waves are needed.
 
-Per agent: the lead search over its broad-phase candidates in occupancy order (the first of
-equally near entries wins; candidates whose box-distance bound exceeds the best distance so far
-are skipped), the IDM step, the new pose and the new footprint. Every polygon is a closed ring
+Per agent: the lead search over its broad-phase candidates, smallest box-distance bound first
+(as the numpy path's rounds; the search stops at the first bound above the best distance, and the
+first of equally near entries in occupancy order wins), the IDM step, the new pose and the new footprint. Every polygon is a closed ring
 and every predicate is :mod:`llm_assist.core.polygon_kernels` (GEOS's arithmetic); straight
 footprint pieces and boxes are built here with the numpy path's formulas. A footprint whose path
 piece bends needs a GEOS buffer: the pass marks it and, when a later agent needs it, returns that
@@ -216,6 +216,9 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
     stop_i = 0
     while stop_i < stop_row.shape[0] and stop_row[stop_i] < first_row:
         stop_i += 1
+    n_stops = stop_row.shape[0]
+    cand = np.empty(n_cols + n_stops, dtype=np.int64)  # this agent's candidates, by bound
+    cand_gap = np.empty(n_cols + n_stops)
     for r in range(first_row, n):
         k = act[r]
         best_d = math.inf
@@ -224,7 +227,7 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
         lead_v = 0.0
         lead_h = 0.0
         stops_end = stop_i
-        while stops_end < stop_row.shape[0] and stop_row[stops_end] == r:
+        while stops_end < n_stops and stop_row[stops_end] == r:
             stops_end += 1
         if corridor[r] >= 0:
             corr = rings[ring_off[corridor[r]]:ring_off[corridor[r]] + ring_cnt[corridor[r]]]
@@ -232,14 +235,31 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
             o0 = rings[ring_off[i0]:ring_off[i0] + ring_cnt[i0]]
             o1 = rings[ring_off[i1]:ring_off[i1] + ring_cnt[i1]] if i1 >= 0 else empty
             ob = own_bbox[k]
+            # The candidates in order of their box-distance bound (occupancy order among equal
+            # bounds, insertion sort: a handful each), as the numpy path's rounds.
+            m = 0
             for col in range(n_cols + stops_end - stop_i):
                 if col < n_cols and not near[r, col]:
                     continue
                 if col < n:
+                    g = _gap(ob, cover[col] if col < r else own_bbox[act[col]])
+                elif col < n_cols:
+                    g = _gap(ob, fixed_bbox[col - n])
+                else:
+                    g = _gap(ob, stop_bbox[stop_i + col - n_cols])
+                i = m
+                while i > 0 and cand_gap[i - 1] > g:
+                    cand[i], cand_gap[i] = cand[i - 1], cand_gap[i - 1]
+                    i -= 1
+                cand[i], cand_gap[i] = col, g
+                m += 1
+            for c in range(m):
+                if cand_gap[c] > best_d:  # neither this one nor the rest can win or tie
+                    break
+                col = cand[c]
+                if col < n:
                     j = act[col]
                     if col < r:  # updated earlier in this pass: its new footprint
-                        if _gap(ob, cover[col]) > best_d:
-                            continue
                         if new_kind[col] == NEW_CURVED:
                             return r
                         if new_kind[col] == NEW_RECT:
@@ -249,8 +269,6 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
                         p1 = new_quads[col, 1]
                         c_v, c_h = velocity[j], pose[j, 2]
                     else:
-                        if _gap(ob, own_bbox[j]) > best_d:
-                            continue
                         q0, q1 = old_ring[col, 0], old_ring[col, 1]
                         p0 = rings[ring_off[q0]:ring_off[q0] + ring_cnt[q0]]
                         p1 = rings[ring_off[q1]:ring_off[q1] + ring_cnt[q1]] if q1 >= 0 else empty
@@ -258,23 +276,18 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
                     c_m = True
                 elif col < n_cols:
                     f = col - n
-                    if _gap(ob, fixed_bbox[f]) > best_d:
-                        continue
                     q0 = fixed_ring[f]
                     p0, p1 = rings[ring_off[q0]:ring_off[q0] + ring_cnt[q0]], empty
                     c_v, c_h, c_m = fixed_speed[f], fixed_heading[f], fixed_moving[f]
                 else:
-                    q = stop_i + col - n_cols
-                    if _gap(ob, stop_bbox[q]) > best_d:
-                        continue
-                    q0 = stop_ring[q]
+                    q0 = stop_ring[stop_i + col - n_cols]
                     p0, p1 = rings[ring_off[q0]:ring_off[q0] + ring_cnt[q0]], empty
                     c_v, c_h, c_m = 0.0, 0.0, False
                 if not (polygon_intersects(p0, corr)
                         or (p1.shape[0] > 0 and polygon_intersects(p1, corr))):
                     continue
                 d = _parts_distance(o0, o1, p0, p1)
-                if d < best_d:
+                if d < best_d or (d == best_d and col < best_key):
                     best_d, best_key, lead_v, lead_h, moving = d, col, c_v, c_h, c_m
         stop_i = stops_end
         # IDM step from position 0 (nuPlan's solve_forward_euler_idm_policy).
