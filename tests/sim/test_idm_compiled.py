@@ -5,16 +5,20 @@ predicates equal shapely's on buffered paths."""
 
 from __future__ import annotations
 
+import inspect
+import sys
+
 import numpy as np
 import pytest
 import shapely
 
-from llm_assist.core.indices import TrafficLightStatus
+from llm_assist.core.indices import AgentIndex, TrafficLightStatus
 from llm_assist.core.jit import numpy_reference
 from llm_assist.core.polygon_kernels import polygon_distance, polygon_intersects
 from llm_assist.scenarios.builtin.suite import generate_scenario
+from llm_assist.sim.agents import idm_compiled
 from llm_assist.sim.agents.idm import IDMAgents
-from llm_assist.sim.agents.idm_compiled import CompiledAgents, fixed_boxes
+from llm_assist.sim.agents.idm_compiled import fixed_boxes
 from llm_assist.sim.agents.idm_kernel import NEW_CURVED, NEW_CURVED_BUILT, NEW_RECT
 from llm_assist.sim.agents.idm_table_kernel import entry_table, pass_table
 from llm_assist.world.scenario import Scenario
@@ -52,6 +56,35 @@ def test_compiled_agents_equal_the_numpy_reference(name: str, steps: int) -> Non
     assert len(leads - {None}) > 0  # the scenes have leads
     if name == "red_stop_line":
         assert "stop_line_sl0" in leads
+
+
+def test_a_pass_stopped_by_a_buffer_with_holes_rolls_back(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """Where a bent footprint's buffer has holes, the pass's state writes are undone and the
+    numpy path runs: the same observations as the reference."""
+    real = idm_compiled._exterior
+    stopped = []
+
+    def holes_in_footprints(polys):  # type: ignore[no-untyped-def]
+        if sys._getframe(1).f_code.co_name == "step":  # the footprints' buffers
+            stopped.append(1)
+            return None
+        return real(polys)
+
+    monkeypatch.setattr(idm_compiled, "_exterior", holes_in_footprints)
+    scenario = generate_scenario("high_magnitude_speed", 0, seed=100)
+    fast, ref = IDMAgents(record_updates=True), IDMAgents(record_updates=True)
+    fast.reset(scenario)
+    ref.reset(scenario)
+    for k in range(1, 16):
+        ego = scenario.ego_states[scenario.index(k - 1)]
+        fast.update(k - 1, k, ego)
+        with numpy_reference():
+            ref.update(k - 1, k, ego)
+        np.testing.assert_array_equal(fast.observation().states, ref.observation().states,
+                                      err_msg=f"iteration {k}")
+        assert fast.last_updates == ref.last_updates, f"iteration {k}"
+    assert stopped
 
 
 def test_polygon_predicates_equal_shapely_on_buffered_paths() -> None:
@@ -95,23 +128,34 @@ def test_polygon_predicates_equal_shapely_on_small_rings() -> None:
 @pytest.mark.parametrize("name", ["near_multiple_vehicles", "high_magnitude_speed"])
 def test_compiled_box_bounds_equal_the_numpy_ones(name: str, monkeypatch: pytest.MonkeyPatch
                                                   ) -> None:
-    """The compiled broad phase and footprint boxes equal ``AgentShapes``' bit for bit."""
-    compiled = CompiledAgents.near_entries
+    """The compiled broad phase, fixed boxes and footprint boxes equal ``AgentShapes``' bit for
+    bit."""
+    real = idm_compiled.prepare
+    names = list(inspect.signature(real.py_func).parameters)
     seen = []
 
-    def both(self: CompiledAgents, act, progress, velocity, start, end, old_bbox, bounded,  # type: ignore[no-untyped-def]
-             fixed, tspan):
-        near, cover = compiled(self, act, progress, velocity, start, end, old_bbox, bounded,
-                               fixed, tspan)
-        ref_near, ref_cover = self.shapes.near_entries(
-            act, progress, velocity, start, end, old_bbox, bounded, fixed, tspan,
-            self.config.accel_max_mps2, self.config.headway_time_s)
+    def both(*args):  # type: ignore[no-untyped-def]
+        a = dict(zip(names, args, strict=True))
+        inputs = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in a.items()}
+        out = real(*args)
+        near, cover, fixed_corners, fixed_bbox = out[:4]
+        i = inputs
+        ref_near, ref_cover = agents._shapes.near_entries(
+            i["act"], i["progress"], i["velocity"], i["start"], i["end"], i["old_bbox"],
+            i["bounded"], fixed_bbox, i["tspan"], i["accel_max"], i["headway"])
         np.testing.assert_array_equal(near, ref_near)
         np.testing.assert_array_equal(cover, ref_cover)
+        pose = np.vstack([i["ego"][None, :], i["objects"][:, :3]])
+        length = np.concatenate([[i["ego_length"]], i["objects"][:, AgentIndex.LENGTH]])
+        width = np.concatenate([[i["ego_width"]], i["objects"][:, AgentIndex.WIDTH]])
+        with numpy_reference():
+            ref_corners, ref_bbox = fixed_boxes(pose, length, width)
+        np.testing.assert_array_equal(fixed_corners, ref_corners)
+        np.testing.assert_array_equal(fixed_bbox, ref_bbox)
         seen.append(int(near.sum()))
-        return near, cover
+        return out
 
-    monkeypatch.setattr(CompiledAgents, "near_entries", both)
+    monkeypatch.setattr(idm_compiled, "prepare", both)
     scenario = generate_scenario(name, 0, seed=100)
     agents = IDMAgents()
     agents.reset(scenario)

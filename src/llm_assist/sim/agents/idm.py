@@ -49,6 +49,7 @@ from llm_assist.sim.agents.idm_compiled import CompiledAgents, PassResult, fixed
 from llm_assist.sim.agents.idm_geometry import AgentShapes, LeadSearch
 from llm_assist.sim.agents.idm_lanes import LaneCache, nearest_pose, starting_segment
 from llm_assist.sim.agents.idm_path import AgentPath, path_from_states
+from llm_assist.sim.agents.idm_records import AgentUpdate, recorded_tracks
 from llm_assist.sim.agents.idm_store import (
     EMPTY,
     SMALL_BATCH,
@@ -56,7 +57,6 @@ from llm_assist.sim.agents.idm_store import (
     PathStore,
     box_gap,
     clip,
-    cols,
 )
 from llm_assist.sim.config import IDMAgentsConfig
 from llm_assist.world.scenario import Observation, Scenario, Tracks
@@ -65,35 +65,6 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 ObjArray = npt.NDArray[np.object_]
-
-
-@dataclass(frozen=True, slots=True)
-class AgentUpdate:
-    """What one agent was given and became in one update (for tests and debugging).
-
-    Attributes:
-        token: The agent's track token.
-        lead_id: Occupancy entry taken as the lead (``"ego"``, a track token, ``stop_line_<id>``),
-            or None on a free road.
-        lead_distance_m: Distance handed to the IDM (free road: path left to go).
-        lead_velocity_mps: Lead speed along the agent's heading.
-        lead_length_rear_m: Lead rear length handed to the IDM (free road: half the agent length).
-        progress_m: Path progress after the update.
-        velocity_mps: Path speed after the update.
-        target_velocity_mps: Desired speed used by the update.
-        route: Lane / connector ids of the route after the update.
-    """
-
-    token: str
-    lead_id: str | None
-    lead_distance_m: float
-    lead_velocity_mps: float
-    lead_length_rear_m: float
-    progress_m: float
-    velocity_mps: float
-    target_velocity_mps: float
-    route: tuple[str, ...]
-
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -209,6 +180,12 @@ class IDMAgents(AgentsModel):
         self._target = np.array(targets, dtype=np.float64)
         self._routes = routes
         self._active = np.ones(n, dtype=bool)
+        self._set_active(np.arange(n))
+        self._vehicle_types = np.full(n, ObjectType.VEHICLE, np.int8)
+        self._ol_key: bytes | None = None
+        self._ol_at: tuple[int, IntArray] = (-1, np.zeros(0, np.int64))  # the last update's
+        self._ol_tokens: tuple[str, ...] = ()
+        self._ol_types = np.zeros(0, np.int8)
         self._paths: list[AgentPath] = list(paths)
         self._store = PathStore(paths)
         self._start = np.array([p.start for p in paths], dtype=np.float64)
@@ -254,43 +231,40 @@ class IDMAgents(AgentsModel):
         if self._observation is not None:
             return self._observation
         s = self._require()
-        act = np.flatnonzero(self._active)
+        act, na = self._act, len(self._act)
+        idx = s.index(self._iteration)
+        ol = (self._ol_at[1] if self._ol_at[0] == idx
+              else np.flatnonzero(s.tracks.valid[idx] & self._open_loop_mask))
+        key = ol.tobytes()
+        if key != self._ol_key:  # the logged objects' tokens and types hold while they do
+            self._ol_key = key
+            self._ol_tokens = tuple([s.tracks.tokens[k] for k in ol.tolist()])
+            self._ol_types = s.tracks.types[ol]
+        states = np.empty((na + len(ol), len(AgentIndex)))
         pose = self._pose[act]
         v = self._velocity[act]
-        agents = cols(
-            pose[:, 0], pose[:, 1], pose[:, 2], self._length[act], self._width[act],
-            v * np.cos(pose[:, 2]), v * np.sin(pose[:, 2]),
-        ) if len(act) else np.zeros((0, len(AgentIndex)))
-        idx = s.index(self._iteration)
-        ol = np.flatnonzero(s.tracks.valid[idx] & self._open_loop_mask)
-        tokens = tuple(self._tokens[k] for k in act) + tuple(s.tracks.tokens[k] for k in ol)
-        types = np.concatenate([np.full(len(act), ObjectType.VEHICLE, np.int8), s.tracks.types[ol]])
-        states = np.concatenate([agents, s.tracks.states[idx, ol]], axis=0)
+        states[:na, :3] = pose
+        states[:na, AgentIndex.LENGTH] = self._length[act]
+        states[:na, AgentIndex.WIDTH] = self._width[act]
+        states[:na, AgentIndex.VELOCITY_X] = v * np.cos(pose[:, 2])
+        states[:na, AgentIndex.VELOCITY_Y] = v * np.sin(pose[:, 2])
+        states[na:] = s.tracks.states[idx, ol]
+        tokens = self._act_tokens + self._ol_tokens
+        types = np.concatenate([self._vehicle_types[:na], self._ol_types])
         obs = Observation(tokens, types, states)
         self._observation = obs
         if len(self._records) == self._iteration:
             self._records.append((tokens, types, states))
         return obs
 
+    def _set_active(self, act: IntArray) -> None:
+        """The agents still simulated (creation order) and their tokens."""
+        self._act = act
+        self._act_tokens = tuple([self._tokens[k] for k in act.tolist()])
+
     def tracks(self, num_samples: int) -> Tracks:
         """Observed objects of iterations ``0 .. num_samples - 1`` (union of tokens)."""
-        recs = self._records[:num_samples]
-        order: dict[str, int] = {}
-        types: list[int] = []
-        for tokens, tps, _ in recs:
-            for tok, tp in zip(tokens, tps.tolist(), strict=True):
-                if tok not in order:
-                    order[tok] = len(order)
-                    types.append(tp)
-        t, n = len(recs), len(order)
-        states = np.zeros((t, n, len(AgentIndex)))
-        valid = np.zeros((t, n), dtype=bool)
-        for k, (tokens, _, st) in enumerate(recs):
-            cols = np.array([order[tok] for tok in tokens], dtype=np.int64)
-            if len(cols):
-                states[k, cols] = st
-                valid[k, cols] = True
-        return Tracks(tuple(order), np.array(types, dtype=np.int8), states, valid)
+        return recorded_tracks(self._records[:num_samples])
 
     # ------------------------------------------------------------------------------- updating
     def update(self, iteration: int, next_iteration: int, ego_state: FloatArray) -> None:
@@ -311,11 +285,14 @@ class IDMAgents(AgentsModel):
 
         ego_c = self._ego_center(ego_state)
         # Agents out of range are removed for good.
-        act = np.flatnonzero(self._active)
+        act = self._act
         if len(act):
             d = np.hypot(self._pose[act, 0] - ego_c[0], self._pose[act, 1] - ego_c[1])
-            self._active[act[d > cfg.radius_m]] = False
-            act = act[d <= cfg.radius_m]
+            keep = d <= cfg.radius_m
+            if not keep.all():
+                self._active[act[d > cfg.radius_m]] = False
+                self._set_active(np.flatnonzero(self._active))
+                act = act[keep]
         if not len(act):
             return
 
@@ -324,14 +301,35 @@ class IDMAgents(AgentsModel):
                    < cfg.minimum_path_length_m + self._target[act] * cfg.headway_time_s]
         for k in need[~self._stuck[need]].tolist():
             self._plan_route(k, green, red)
+        # Fixed entries: the ego box of this iteration, the open-loop objects of the next one.
+        ol = np.flatnonzero(s.tracks.valid[nxt] & self._open_loop_mask)
+        self._ol_at = (nxt, ol)
+        ol_states = s.tracks.states[nxt, ol]
+        bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
+        stop_lines: dict[int, list[tuple[str, Any]]] = {}
+        if red:
+            for r, k in enumerate(act.tolist()):
+                if self._signalised[k] & red:
+                    lines = self._red_stop_lines(k, red)
+                    if lines:
+                        stop_lines[r] = lines
+        ego_speed = math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
+                               float(ego_state[EgoIndex.VELOCITY_Y]))
+        ego_heading = float(ego_state[EgoIndex.HEADING])
+        if compiled_enabled():  # the target speeds are set by the kernel
+            done = self._compiled.step(
+                act=act, occ=self._occ, bounded=bounded, ego=ego_c, ego_speed=ego_speed,
+                ego_heading=ego_heading, ego_length=self._ego_length, ego_width=self._ego_width,
+                objects=ol_states, stop_lines=stop_lines, tspan=tspan, progress=self._progress,
+                velocity=self._velocity, pose=self._pose, target=self._target,
+                end_limit=self._end_limit, start=self._start, end=self._end)
+            if done is not None:
+                if self.record_updates:
+                    self._record_pass(act, done, self._fixed_ids(ol), stop_lines)
+                return
         # Target speed: the last route segment's limit, where it has one.
         limit = self._end_limit[act]
         self._target[act] = np.where(limit > 0.0, limit, self._target[act])
-
-        # Fixed entries: the ego box of this iteration, the open-loop objects of the next one.
-        ol = np.flatnonzero(s.tracks.valid[nxt] & self._open_loop_mask)
-        ol_states = s.tracks.states[nxt, ol]
-        bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
         fixed_pose = np.vstack([ego_c[None, :], ol_states[:, :3]])
         fixed_len = np.concatenate([[self._ego_length], ol_states[:, AgentIndex.LENGTH]])
         fixed_wid = np.concatenate([[self._ego_width], ol_states[:, AgentIndex.WIDTH]])
@@ -342,33 +340,11 @@ class IDMAgents(AgentsModel):
             act, self._progress, self._velocity, self._start, self._end, self._occ.bbox, bounded,
             fixed_bbox, tspan, self.config.accel_max_mps2, self.config.headway_time_s))
         interacting: BoolArray = np.asarray(near.any(axis=1), dtype=bool)
-        stop_lines: dict[int, list[tuple[str, Any]]] = {}
-        if red:
-            for r, k in enumerate(act.tolist()):
-                if self._signalised[k] & red:
-                    lines = self._red_stop_lines(k, red)
-                    if lines:
-                        stop_lines[r] = lines
-                        interacting[r] = True
-
-        fixed_ids = ["ego", *(s.tracks.tokens[k] for k in ol)]
+        interacting[list(stop_lines)] = True
+        fixed_ids = self._fixed_ids(ol)
         fixed_moving = np.concatenate([[True], np.zeros(len(ol), dtype=bool)])
-        fixed_speed = np.concatenate([[math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
-                                                  float(ego_state[EgoIndex.VELOCITY_Y]))],
-                                      np.zeros(len(ol))])
-        fixed_heading = np.concatenate([[float(ego_state[EgoIndex.HEADING])], np.zeros(len(ol))])
-        if compiled_enabled():
-            done = self._compiled.run(
-                act=act, near=near, cover=cover, interacting=interacting, occ=self._occ,
-                bounded=bounded, fixed_corners=fixed_corners, fixed_bbox=fixed_bbox,
-                fixed_moving=fixed_moving, fixed_speed=fixed_speed, fixed_heading=fixed_heading,
-                stop_lines=stop_lines, tspan=tspan, progress=self._progress,
-                velocity=self._velocity, pose=self._pose, length=self._length, width=self._width,
-                target=self._target)
-            if done is not None:  # (the footprints' boxes are set by the pass)
-                if self.record_updates:
-                    self._record_pass(act, done, fixed_ids, stop_lines)
-                return
+        fixed_speed = np.concatenate([[ego_speed], np.zeros(len(ol))])
+        fixed_heading = np.concatenate([[ego_heading], np.zeros(len(ol))])
         self._compiled.forget(act)
 
         step = None
@@ -404,6 +380,10 @@ class IDMAgents(AgentsModel):
         if self.record_updates:
             order = {tok: i for i, tok in enumerate(self._tokens)}
             self.last_updates.sort(key=lambda u: order[u.token])
+
+    def _fixed_ids(self, ol: IntArray) -> list[str]:
+        """Ids of the fixed entries: the ego, then the open-loop objects ``ol``."""
+        return ["ego", *(self._require().tracks.tokens[k] for k in ol)]
 
     def _record_pass(self, act: IntArray, done: PassResult, fixed_ids: list[str],
                      stop_lines: dict[int, list[tuple[str, Any]]]) -> None:

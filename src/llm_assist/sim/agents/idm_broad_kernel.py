@@ -58,10 +58,11 @@ def broad_phase(act: IntArray, progress: FloatArray, velocity: FloatArray, start
                 end: FloatArray, bounded: FloatArray, length: FloatArray, width: FloatArray,
                 old_bbox: FloatArray, fixed: FloatArray, key: FloatArray, base: FloatArray,
                 x: FloatArray, y: FloatArray, h: FloatArray, off: IntArray, nv: IntArray,
-                tspan: float, accel_max: float, headway: float, slack: float
+                suffix: FloatArray, tspan: float, accel_max: float, headway: float, slack: float
                 ) -> tuple[BoolArray, FloatArray]:
     """``AgentShapes.near_entries``: ``near (n, n + f)`` (may the entry, agents of ``act`` then
-    the fixed boxes ``(f, 4)``, touch the agent's corridor) and ``cover (n, 4)``."""
+    the fixed boxes ``(f, 4)``, touch the agent's corridor) and ``cover (n, 4)``. ``suffix``:
+    ``PathStore.suffix``, the corridors' boxes (a piece to the path's end) without a scan."""
     n, f = act.shape[0], fixed.shape[0]
     corridor = np.empty((n, 4))
     cover = np.empty((n, 4))
@@ -72,10 +73,11 @@ def broad_phase(act: IntArray, progress: FloatArray, velocity: FloatArray, start
         half_w = wk / 2.0 * slack + 1e-6
         s_lo, s_hi = start[k], end[k]
         v_max = vk + accel_max * tspan
-        # The corridor: from the bounded progress to the end.
-        _bounds(key, base, x, y, h, off, nv, k, bounded[k], math.inf, piece)
-        corridor[r, 0], corridor[r, 1] = piece[0] - half_w, piece[1] - half_w
-        corridor[r, 2], corridor[r, 3] = piece[2] + half_w, piece[3] + half_w
+        # The corridor: from the bounded progress to the end (``_bounds`` of ``[bounded, inf]``:
+        # its first vertex, then the suffix extremes).
+        a = off[k] + max(count_sorted(key, off[k], nv[k], bounded[k] + base[k], True) - 1, 0)
+        corridor[r, 0], corridor[r, 1] = suffix[0, a] - half_w, suffix[1, a] - half_w
+        corridor[r, 2], corridor[r, 3] = suffix[2, a] + half_w, suffix[3, a] + half_w
         # The longest footprint after this update.
         _bounds(key, base, x, y, h, off, nv, k, _clip(p - lk / 2.0, s_lo, s_hi),
                 _clip(p + vk * tspan + lk / 2.0 + headway * v_max, s_lo, s_hi), piece)

@@ -1,8 +1,9 @@
-"""Driver of the compiled IDM update (:mod:`idm_kernel`): keeps every agent's entry rings in one
-table across updates (rewritten from the pass's output), adds the corridors (rectangles from
-the kernel, GEOS buffers only where the path ahead bends), the fixed entries and stop lines, runs
-the pass (buffering bent footprint pieces with GEOS when a later agent needs them) and keeps the
-new footprint rings for the next update.
+"""Driver of the compiled IDM update (:mod:`idm_step_kernel`'s two calls): keeps every agent's
+entry rings in one table across updates (rewritten by the kernel's commit) and the kernels'
+workspace, and does the rare work the kernels leave to Python: GEOS buffers where a corridor's
+path bends, rings of entries made outside the pass, red stop lines, and the buffers of bent
+footprint pieces when the pass stops for them (it resumes at that agent). Where a buffer has
+holes the pass's state writes are rolled back and the numpy path runs.
 
 The numpy path (``IDMAgents._exact``, the waves) stays the reference; both give the same
 trajectories (``tests/sim/test_idm_compiled.py``).
@@ -19,16 +20,11 @@ import shapely
 
 from llm_assist.core.geometry import box_corners
 from llm_assist.core.jit import compiled_enabled
-from llm_assist.sim.agents.idm_broad_kernel import broad_phase, footprint_boxes, oriented_boxes
+from llm_assist.sim.agents.idm_broad_kernel import broad_phase, oriented_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes
-from llm_assist.sim.agents.idm_kernel import (
-    NEW_CURVED,
-    NEW_CURVED_BUILT,
-    corridor_rings,
-    update_pass,
-)
+from llm_assist.sim.agents.idm_kernel import NEW_CURVED, NEW_CURVED_BUILT
+from llm_assist.sim.agents.idm_step_kernel import SAVED_COLUMNS, advance, prepare
 from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, box_bounds, lines
-from llm_assist.sim.agents.idm_table_kernel import entry_table, pass_table
 from llm_assist.sim.config import IDMAgentsConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -85,6 +81,22 @@ class CompiledAgents:
         self.cnt = np.zeros((n, 2), dtype=np.int64)
         self.shapes = shapes
         self.config = config
+        # The kernels' workspace, reused across updates.
+        self.saved = np.zeros((len(SAVED_COLUMNS), n))
+        self.new_kind = np.zeros(n, dtype=np.int64)
+        self.new_quads = np.zeros((n, 2, 5, 2))
+        self.lead_key = np.full(n, -1, dtype=np.int64)
+        self.lead = np.zeros((n, 3))
+        self.changed = np.zeros(n, dtype=bool)
+        self.params = np.array([config.min_gap_to_lead_agent_m, config.accel_max_mps2,
+                                config.decel_max_mps2, config.headway_time_s,
+                                config.acceleration_exponent, 0.0])  # tspan last
+        self.last_broad_phase: tuple[BoolArray, FloatArray, FloatArray] | None = None
+        self._no_xy = np.zeros((0, 2))
+        self._no_curve = np.zeros(n, dtype=np.int64)
+        self._no_stop = np.zeros(n, dtype=bool)
+        self._no_stops = (np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                          np.zeros((0, 4)))
 
     def forget(self, agents: IntArray) -> None:
         """The entries of ``agents`` changed outside the compiled pass."""
@@ -97,7 +109,7 @@ class CompiledAgents:
         """``AgentShapes.near_entries``, compiled (the same boxes)."""
         s = self.shapes
         return broad_phase(act, progress, velocity, start, end, bounded, s.length, s.width,
-                           old_bbox, fixed, *s.store.bound_arrays(), tspan,
+                           old_bbox, fixed, *s.store.bound_arrays(), s.store.suffix_bounds(), tspan,
                            self.config.accel_max_mps2, self.config.headway_time_s, BUFFER_SLACK)
 
     def _entry_rings(self, occ: Occupancy, act: IntArray) -> bool:
@@ -125,19 +137,17 @@ class CompiledAgents:
         self.xy = np.concatenate([self.xy, *part0, *part1])
         return True
 
-    def _corridors(self, agents: IntArray, bounded: FloatArray) -> tuple[FloatArray, IntArray,
-                                                                         IntArray] | None:
+    def _corridors(self, agents: IntArray, bounded: FloatArray, rect: FloatArray,
+                   straight: BoolArray) -> tuple[FloatArray, IntArray, IntArray] | None:
         """Closed corridor rings of ``agents`` as a table (rows, first row and vertex count of
-        each): rectangles from the kernel, GEOS buffers where the path ahead bends."""
+        each): the kernel's rectangles ``rect (m, 5, 2)``, GEOS buffers where the path ahead
+        bends (``~straight``); None where a buffer has holes."""
         m = len(agents)
-        rect = np.empty((m, 5, 2))
-        radius = self.shapes.width[agents] / 2.0
-        path, run, path_off, path_n = self.shapes.store.kernel_arrays()
-        straight = corridor_rings(path, run, path_off, path_n, agents, bounded, radius, rect)
         cnt = np.full(m, 5, dtype=np.int64)
         off = 5 * np.arange(m, dtype=np.int64)
         if straight.all():
             return rect.reshape(-1, 2), off, cnt
+        radius = self.shapes.width[agents] / 2.0
         bent = np.flatnonzero(~straight)
         pieces = [self.shapes.paths[int(agents[i])].to_go_piece(float(bounded[i]),
                                                                 float(radius[i]))[1]
@@ -149,85 +159,96 @@ class CompiledAgents:
         off[bent] = 5 * m + np.cumsum(cnt[bent]) - cnt[bent]
         return np.concatenate([rect.reshape(-1, 2), *built]), off, cnt
 
-    def run(self, *, act: IntArray, near: BoolArray, cover: FloatArray, interacting: BoolArray,
-            occ: Occupancy, bounded: FloatArray, fixed_corners: FloatArray, fixed_bbox: FloatArray,
-            fixed_moving: BoolArray, fixed_speed: FloatArray, fixed_heading: FloatArray,
-            stop_lines: dict[int, list[tuple[str, Any]]], tspan: float, progress: FloatArray,
-            velocity: FloatArray, pose: FloatArray, length: FloatArray, width: FloatArray,
-            target: FloatArray) -> PassResult | None:
-        """Update every agent of ``act`` (state arrays in place, footprint parameters in
-        ``occ``), or return None, changing nothing, where a polygon has holes (the numpy path
-        then runs)."""
-        n = len(act)
-        rows = np.flatnonzero(interacting)
-        corr = self._corridors(act[rows], bounded[act[rows]])
-        stop_items = [(r, sid, poly) for r in sorted(stop_lines) for sid, poly in stop_lines[r]]
-        stops = _exterior([e[2] for e in stop_items])
-        if not self._entry_rings(occ, act) or corr is None or stops is None:
+    def _stops(self, n: int, stop_lines: dict[int, list[tuple[str, Any]]]
+               ) -> tuple[BoolArray, tuple[FloatArray, IntArray, IntArray, FloatArray]] | None:
+        """Rows with red stop lines and the stop lines' ring table (rings, vertex counts, rows,
+        boxes); None where one has holes."""
+        if not stop_lines:
+            return self._no_stop[:n], self._no_stops
+        items = [(r, sid, poly) for r in sorted(stop_lines) for sid, poly in stop_lines[r]]
+        rings = _exterior([e[2] for e in items])
+        if rings is None:
             return None
-        # The ring table: every agent's entry (ids 2k, 2k + 1), the corridors, the fixed
-        # entries' boxes, the stop lines.
-        corr_xy, corr_off, corr_cnt = corr
-        stop_cnt = np.array([len(r) for r in stops], dtype=np.int64)
-        ring_xy, off, cnt, old_ring, corridor, fixed_ring, stop_ring = pass_table(
-            self.xy, self.off, self.cnt, act, rows, corr_xy, corr_off, corr_cnt, fixed_corners,
-            np.concatenate(stops) if stops else np.zeros((0, 2)), stop_cnt)
-        stop_row = np.array([e[0] for e in stop_items], dtype=np.int64)
-        stop_bbox = (np.asarray(shapely.bounds(np.array([e[2] for e in stop_items], dtype=object)))
-                     if stop_items else np.zeros((0, 4)))
+        has_stop = np.zeros(n, dtype=bool)
+        has_stop[list(stop_lines)] = True
+        polys = np.array([e[2] for e in items], dtype=object)
+        return has_stop, (np.concatenate(rings), np.array([len(r) for r in rings], np.int64),
+                          np.array([e[0] for e in items], np.int64),
+                          np.asarray(shapely.bounds(polys)))
 
-        cfg = self.config
-        params = np.array([cfg.min_gap_to_lead_agent_m, cfg.accel_max_mps2, cfg.decel_max_mps2,
-                           cfg.headway_time_s, cfg.acceleration_exponent, tspan])
-        path, run, path_off, path_n = self.shapes.store.kernel_arrays()
-        new_progress, new_velocity, new_pose = progress.copy(), velocity.copy(), pose.copy()
-        fp_start, fp_end = occ.start.copy(), occ.end.copy()
-        new_kind = np.zeros(n, dtype=np.int64)
-        new_quads = np.zeros((n, 2, 5, 2))
-        curved_parts: list[FloatArray] = [np.zeros((0, 2))] * n
-        curved, curved_off, curved_cnt = np.zeros((0, 2)), np.zeros(n, np.int64), np.zeros(n, np.int64)
-        lead_key = np.full(n, -1, dtype=np.int64)
-        lead = np.zeros((n, 3))
+    def step(self, *, act: IntArray, occ: Occupancy, bounded: FloatArray, ego: FloatArray,
+             ego_speed: float, ego_heading: float, ego_length: float, ego_width: float,
+             objects: FloatArray, stop_lines: dict[int, list[tuple[str, Any]]], tspan: float,
+             progress: FloatArray, velocity: FloatArray, pose: FloatArray, target: FloatArray,
+             end_limit: FloatArray, start: FloatArray, end: FloatArray) -> PassResult | None:
+        """Update every agent of ``act``: target speeds, state arrays, footprint parameters and
+        boxes in ``occ``, in place; the fixed entries are the ego (centre pose ``ego``) and the
+        open-loop objects (states ``objects``). Returns None where a polygon has holes, with
+        everything but the target speeds as it was (the numpy path then runs)."""
+        n = len(act)
+        s, store, cfg = self.shapes, self.shapes.store, self.config
+        stops = self._stops(n, stop_lines)
+        if stops is None:
+            return None
+        has_stop, (stop_xy, stop_cnt, stop_row, stop_bbox) = stops
+        key, base, x, y, h, off, nv = store.bound_arrays()
+        path, run, _, _ = store.kernel_arrays()
+        near, cover, fixed_corners, fixed_bbox, rows, rect, straight, missing = prepare(
+            act, progress, velocity, start, end, bounded, s.length, s.width, target, end_limit,
+            occ.bbox, self.cnt, ego, ego_length, ego_width, objects, has_stop, key, base, x, y,
+            h, off, nv, store.suffix_bounds(), path, run, tspan, cfg.accel_max_mps2,
+            cfg.headway_time_s, BUFFER_SLACK)
+        self.last_broad_phase = (near, cover, fixed_bbox)  # (for tests)
+        agents = act[rows]
+        corr = self._corridors(agents, bounded[agents], rect, straight)
+        if corr is None or (missing and not self._entry_rings(occ, act)):
+            return None
+        self.params[5] = tspan
+        curved, curved_off, curved_cnt = self._no_xy, self._no_curve, self._no_curve
+        curved_parts: list[FloatArray] = []
         row = 0
         while True:
-            row = update_pass(row, act, near, cover, occ.bbox, old_ring, ring_xy, off, cnt,
-                              corridor, fixed_ring, fixed_bbox, fixed_moving, fixed_speed,
-                              fixed_heading, stop_row, stop_ring, stop_bbox, path, run, path_off,
-                              path_n, length, width, target, velocity, pose[:, 2].copy(), params,
-                              new_progress, new_velocity, new_pose, fp_start, fp_end, new_kind,
-                              new_quads, curved, curved_off, curved_cnt, lead_key, lead)
+            row, stale, xy, e_off, e_cnt = advance(
+                row, act, near, cover, self.xy, self.off, self.cnt, rows, *corr, fixed_corners,
+                fixed_bbox, ego_speed, ego_heading, stop_xy, stop_cnt, stop_row, stop_bbox, path,
+                run, key, base, x, y, h, off, nv, s.length, s.width, target, self.params,
+                BUFFER_SLACK, progress,
+                velocity, pose, self.saved, occ.start, occ.end, occ.bbox, occ.is_footprint,
+                occ.pose, occ.version, store.version, self.new_kind, self.new_quads, curved,
+                curved_off, curved_cnt, self.lead_key, self.lead, self.changed)
             if row >= n:
                 break
-            bent = np.flatnonzero(new_kind == NEW_CURVED)
-            pieces = [self.shapes.paths[int(act[i])].trim_piece(
-                float(fp_start[act[i]]), float(fp_end[act[i]]), float(width[act[i]]) / 2.0)[1]
+            # Buffer the bends marked so far (the rows before ``row`` are this update's).
+            bent = np.flatnonzero(self.new_kind[:row] == NEW_CURVED)
+            pieces = [s.paths[int(act[i])].trim_piece(
+                float(occ.start[act[i]]), float(occ.end[act[i]]), float(s.width[act[i]]) / 2.0)[1]
                 for i in bent.tolist()]
-            built = _exterior(shapely.buffer(lines(pieces), width[act[bent]] / 2.0,
+            built = _exterior(shapely.buffer(lines(pieces), s.width[act[bent]] / 2.0,
                                              cap_style="flat"))
             if built is None:
+                self._roll_back(act, progress, velocity, pose, occ)
                 return None
+            if not curved_parts:
+                curved_parts = [self._no_xy] * n
             for i, ring in zip(bent.tolist(), built, strict=True):
                 curved_parts[i] = ring
-            new_kind[bent] = NEW_CURVED_BUILT
+            self.new_kind[bent] = NEW_CURVED_BUILT
             curved_cnt = np.array([len(c) for c in curved_parts], dtype=np.int64)
             curved_off = np.concatenate([[0], np.cumsum(curved_cnt)[:-1]]).astype(np.int64)
             curved = np.concatenate(curved_parts)
-
-        # Commit: state, footprint parameters, and the rings for the next update (the new
-        # rectangles and boxes, then the buffered bends; bends not buffered yet are built from
-        # the occupancy when needed).
-        progress[:], velocity[:], pose[:] = new_progress, new_velocity, new_pose
-        occ.start[act], occ.end[act] = fp_start[act], fp_end[act]
-        occ.is_footprint[act] = True
-        occ.pose[act] = pose[act]
-        occ.version[act] = self.shapes.store.version[act]
+        # Committed in the kernel but for the occupancy's lazy polygons and paths.
+        self.xy, self.off, self.cnt = xy, e_off, e_cnt
         occ.part0[act] = None
         occ.part1[act] = None
-        paths = self.shapes.paths
-        for k in act.tolist():
-            occ.paths[k] = paths[k]
-        self.xy, self.off, self.cnt = entry_table(len(self.cnt), act, new_kind, new_quads, curved,
-                                                  curved_off, curved_cnt)
-        footprint_boxes(act, occ.start, occ.end, pose, self.shapes.length, self.shapes.width,
-                        *self.shapes.store.bound_arrays(), BUFFER_SLACK, occ.bbox)
-        return PassResult(lead_key, lead)
+        if stale:
+            for k in act[self.changed[:n]].tolist():
+                occ.paths[k] = s.paths[k]
+        return PassResult(self.lead_key[:n].copy(), self.lead[:n].copy())
+
+    def _roll_back(self, act: IntArray, progress: FloatArray, velocity: FloatArray,
+                   pose: FloatArray, occ: Occupancy) -> None:
+        """The state of ``act`` as saved before the pass."""
+        saved = self.saved[:, act]
+        progress[act], velocity[act] = saved[0], saved[1]
+        pose[act] = saved[2:5].T
+        occ.start[act], occ.end[act] = saved[5], saved[6]

@@ -119,6 +119,15 @@ class PathStore:
         self.h = cat([p.heading_unwrapped for p in paths], 0.0)
         self.run = cat([np.append(p.runs, -1) for p in paths], -1).astype(np.int64)
         self.table = np.vstack([self.s, self.x, self.y, self.h])
+        # Per vertex, the extremes of its row from there to the row's end (min x, min y, max x,
+        # max y): the boxes of pieces that run to the end.
+        def tail(values: FloatArray, acc: Any) -> FloatArray:
+            return acc.accumulate(values[::-1])[::-1]
+        self.suffix = np.vstack([
+            cat([tail(p.x, np.minimum) for p in paths], 0.0),
+            cat([tail(p.y, np.minimum) for p in paths], 0.0),
+            cat([tail(p.x, np.maximum) for p in paths], 0.0),
+            cat([tail(p.y, np.maximum) for p in paths], 0.0)])
         self._dirty = False
 
     def _fresh(self) -> None:
@@ -137,6 +146,12 @@ class PathStore:
         and vertex count (the compiled box bounds' path arrays)."""
         self._fresh()
         return self.key, self.base, self.x, self.y, self.h, self.offset, self.n_vertices
+
+    def suffix_bounds(self) -> FloatArray:
+        """``(4, total)``: per vertex, min x, min y, max x, max y of its row's vertices from
+        there to the row's end."""
+        self._fresh()
+        return self.suffix
 
     def count(self, rows: IntArray, p: FloatArray, *, strict: bool = False) -> IntArray:
         """Vertices of each row with ``s <= p`` (``strict``: ``s < p``): bisect right / left."""
