@@ -286,20 +286,30 @@ class IDMAgents(AgentsModel):
         ego_c = self._ego_center(ego_state)
         # Agents out of range are removed for good.
         act = self._act
-        if len(act):
+        if not len(act):
+            return
+        need: IntArray | None = None
+        if compiled_enabled():  # these checks and the route checks' in one kernel call
+            keep, n_keep, gone, n_gone, need = self._compiled.screen(
+                act, self._pose, ego_c, self._end, self._progress, self._target, self._stuck)
+        else:
             d = np.hypot(self._pose[act, 0] - ego_c[0], self._pose[act, 1] - ego_c[1])
-            keep = d <= cfg.radius_m
-            if not keep.all():
-                self._active[act[d > cfg.radius_m]] = False
-                self._set_active(np.flatnonzero(self._active))
-                act = act[keep]
+            keep, gone = d <= cfg.radius_m, d > cfg.radius_m
+            n_keep, n_gone = int(keep.sum()), int(gone.sum())
+        if n_gone:
+            self._active[act[gone]] = False
+            self._set_active(np.flatnonzero(self._active))
+        if n_keep < len(act):
+            act = act[keep]
         if not len(act):
             return
 
         # Route planning depends only on each agent's own state and the lights.
-        need = act[self._end[act] - self._progress[act]
-                   < cfg.minimum_path_length_m + self._target[act] * cfg.headway_time_s]
-        for k in need[~self._stuck[need]].tolist():
+        if need is None:
+            need = act[self._end[act] - self._progress[act]
+                       < cfg.minimum_path_length_m + self._target[act] * cfg.headway_time_s]
+            need = need[~self._stuck[need]]
+        for k in need.tolist():
             self._plan_route(k, green, red)
         # Fixed entries: the ego box of this iteration, the open-loop objects of the next one.
         ol = np.flatnonzero(s.tracks.valid[nxt] & self._open_loop_mask)

@@ -101,11 +101,13 @@ def broad_phase(act: IntArray, progress: FloatArray, velocity: FloatArray, start
         cover[r, 3] = max(ob[3], ny1, piece[3] + ey)
     near = np.zeros((n, n + f), dtype=np.bool_)
     for r in range(n):
-        c = corridor[r]
-        for col in range(n + f):
-            e = cover[col] if col < n else fixed[col - n]
-            near[r, col] = (col != r and e[2] >= c[0] and e[0] <= c[2] and e[3] >= c[1]
-                            and e[1] <= c[3])
+        c0, c1, c2, c3 = corridor[r, 0], corridor[r, 1], corridor[r, 2], corridor[r, 3]
+        for col in range(n):
+            near[r, col] = (col != r and cover[col, 2] >= c0 and cover[col, 0] <= c2
+                            and cover[col, 3] >= c1 and cover[col, 1] <= c3)
+        for i in range(f):
+            near[r, n + i] = (fixed[i, 2] >= c0 and fixed[i, 0] <= c2 and fixed[i, 3] >= c1
+                              and fixed[i, 1] <= c3)
     return near, cover
 
 

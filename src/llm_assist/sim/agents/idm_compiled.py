@@ -23,7 +23,7 @@ from llm_assist.core.jit import compiled_enabled
 from llm_assist.sim.agents.idm_broad_kernel import broad_phase, oriented_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes
 from llm_assist.sim.agents.idm_kernel import NEW_CURVED, NEW_CURVED_BUILT
-from llm_assist.sim.agents.idm_step_kernel import SAVED_COLUMNS, advance, prepare
+from llm_assist.sim.agents.idm_step_kernel import SAVED_COLUMNS, advance, prepare, screen
 from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, box_bounds, lines
 from llm_assist.sim.config import IDMAgentsConfig
 
@@ -34,7 +34,8 @@ BoolArray = npt.NDArray[np.bool_]
 
 @dataclass(frozen=True, slots=True)
 class PassResult:
-    """What the compiled pass handed to the IDM, per active agent (``act`` order).
+    """What the compiled pass handed to the IDM, per active agent (``act`` order); views of the
+    workspace, valid until the next update.
 
     Attributes:
         lead_key: ``(n,)`` the lead's occupancy key: an agent row (< n), a fixed entry
@@ -95,6 +96,8 @@ class CompiledAgents:
         self._no_xy = np.zeros((0, 2))
         self._no_curve = np.zeros(n, dtype=np.int64)
         self._no_stop = np.zeros(n, dtype=bool)
+        self._rect_off = 5 * np.arange(n, dtype=np.int64)  # the straight corridors' table
+        self._rect_cnt = np.full(n, 5, dtype=np.int64)
         self._no_stops = (np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0, np.int64),
                           np.zeros((0, 4)))
 
@@ -145,8 +148,6 @@ class CompiledAgents:
         m = len(agents)
         cnt = np.full(m, 5, dtype=np.int64)
         off = 5 * np.arange(m, dtype=np.int64)
-        if straight.all():
-            return rect.reshape(-1, 2), off, cnt
         radius = self.shapes.width[agents] / 2.0
         bent = np.flatnonzero(~straight)
         pieces = [self.shapes.paths[int(agents[i])].to_go_piece(float(bounded[i]),
@@ -176,6 +177,14 @@ class CompiledAgents:
                           np.array([e[0] for e in items], np.int64),
                           np.asarray(shapely.bounds(polys)))
 
+    def screen(self, act: IntArray, pose: FloatArray, ego: FloatArray, end: FloatArray,
+               progress: FloatArray, target: FloatArray, stuck: BoolArray
+               ) -> tuple[BoolArray, int, BoolArray, int, IntArray]:
+        """``screen`` with the configuration's radius and route length."""
+        cfg = self.config
+        return screen(act, pose, float(ego[0]), float(ego[1]), cfg.radius_m, end, progress,
+                      target, cfg.minimum_path_length_m, cfg.headway_time_s, stuck)
+
     def step(self, *, act: IntArray, occ: Occupancy, bounded: FloatArray, ego: FloatArray,
              ego_speed: float, ego_heading: float, ego_length: float, ego_width: float,
              objects: FloatArray, stop_lines: dict[int, list[tuple[str, Any]]], tspan: float,
@@ -193,14 +202,15 @@ class CompiledAgents:
         has_stop, (stop_xy, stop_cnt, stop_row, stop_bbox) = stops
         key, base, x, y, h, off, nv = store.bound_arrays()
         path, run, _, _ = store.kernel_arrays()
-        near, cover, fixed_corners, fixed_bbox, rows, rect, straight, missing = prepare(
+        near, cover, fixed_corners, fixed_bbox, rows, rect, straight, bent, missing = prepare(
             act, progress, velocity, start, end, bounded, s.length, s.width, target, end_limit,
             occ.bbox, self.cnt, ego, ego_length, ego_width, objects, has_stop, key, base, x, y,
             h, off, nv, store.suffix_bounds(), path, run, tspan, cfg.accel_max_mps2,
             cfg.headway_time_s, BUFFER_SLACK)
         self.last_broad_phase = (near, cover, fixed_bbox)  # (for tests)
-        agents = act[rows]
-        corr = self._corridors(agents, bounded[agents], rect, straight)
+        m = len(rows)
+        corr = ((rect.reshape(-1, 2), self._rect_off[:m], self._rect_cnt[:m]) if not bent
+                else self._corridors(act[rows], bounded[act[rows]], rect, straight))
         if corr is None or (missing and not self._entry_rings(occ, act)):
             return None
         self.params[5] = tspan
@@ -243,7 +253,7 @@ class CompiledAgents:
         if stale:
             for k in act[self.changed[:n]].tolist():
                 occ.paths[k] = s.paths[k]
-        return PassResult(self.lead_key[:n].copy(), self.lead[:n].copy())
+        return PassResult(self.lead_key[:n], self.lead[:n])
 
     def _roll_back(self, act: IntArray, progress: FloatArray, velocity: FloatArray,
                    pose: FloatArray, occ: Occupancy) -> None:

@@ -159,16 +159,43 @@ def _gap(a: FloatArray, b: FloatArray) -> float:
     return math.hypot(gx, gy)
 
 
+_PAIR_MARGIN_M = 1e-9
+"""Part pairs are skipped only when their boxes lie this much farther apart than the distance
+to beat: far above rounding, so skipping never changes a result."""
+
+
 @njit
-def _parts_distance(o0: FloatArray, o1: FloatArray, p0: FloatArray, p1: FloatArray) -> float:
-    """Smallest distance between the non-empty parts of two entries (``np.nanmin`` of GEOS's)."""
-    d = polygon_distance(o0, p0)
+def _ring_box(ring: FloatArray, out: FloatArray) -> None:
+    """Bounding box (xmin, ymin, xmax, ymax) of a ring's vertices into ``out``."""
+    out[0], out[1], out[2], out[3] = ring[0, 0], ring[0, 1], ring[0, 0], ring[0, 1]
+    for i in range(1, ring.shape[0]):
+        out[0], out[1] = min(out[0], ring[i, 0]), min(out[1], ring[i, 1])
+        out[2], out[3] = max(out[2], ring[i, 0]), max(out[3], ring[i, 1])
+
+
+@njit
+def _pair(a: FloatArray, b: FloatArray, box_a: FloatArray, box_b: FloatArray, d: float,
+          bound: float) -> float:
+    """``min(d, polygon_distance(a, b))``, without the distance where the rings' boxes lie
+    farther than ``min(d, bound)`` (then it could lower neither ``d`` nor reach ``bound``)."""
+    if _gap(box_a, box_b) > min(d, bound) + _PAIR_MARGIN_M:
+        return d
+    return min(d, polygon_distance(a, b))
+
+
+@njit
+def _parts_distance(o0: FloatArray, o1: FloatArray, p0: FloatArray, p1: FloatArray,
+                    boxes: FloatArray, bound: float) -> float:
+    """Smallest distance between the non-empty parts of two entries (``np.nanmin`` of GEOS's)
+    where it is at most ``bound``; else a value above ``bound`` (inf where every pair of parts
+    lies too far). ``boxes (4, 4)``: the boxes of ``o0``, ``o1``, ``p0``, ``p1``."""
+    d = _pair(o0, p0, boxes[0], boxes[2], math.inf, bound)
     if p1.shape[0]:
-        d = min(d, polygon_distance(o0, p1))
+        d = _pair(o0, p1, boxes[0], boxes[3], d, bound)
     if o1.shape[0]:
-        d = min(d, polygon_distance(o1, p0))
+        d = _pair(o1, p0, boxes[1], boxes[2], d, bound)
         if p1.shape[0]:
-            d = min(d, polygon_distance(o1, p1))
+            d = _pair(o1, p1, boxes[1], boxes[3], d, bound)
     return d
 
 
@@ -219,6 +246,7 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
     n_stops = stop_row.shape[0]
     cand = np.empty(n_cols + n_stops, dtype=np.int64)  # this agent's candidates, by bound
     cand_gap = np.empty(n_cols + n_stops)
+    boxes = np.empty((4, 4))  # of the own entry's parts, then the candidate's
     for r in range(first_row, n):
         k = act[r]
         best_d = math.inf
@@ -235,6 +263,9 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
             o0 = rings[ring_off[i0]:ring_off[i0] + ring_cnt[i0]]
             o1 = rings[ring_off[i1]:ring_off[i1] + ring_cnt[i1]] if i1 >= 0 else empty
             ob = own_bbox[k]
+            _ring_box(o0, boxes[0])
+            if o1.shape[0]:
+                _ring_box(o1, boxes[1])
             # The candidates in order of their box-distance bound (occupancy order among equal
             # bounds, insertion sort: a handful each), as the numpy path's rounds.
             m = 0
@@ -286,7 +317,10 @@ def update_pass(first_row: int, act: IntArray, near: BoolArray, cover: FloatArra
                 if not (polygon_intersects(p0, corr)
                         or (p1.shape[0] > 0 and polygon_intersects(p1, corr))):
                     continue
-                d = _parts_distance(o0, o1, p0, p1)
+                _ring_box(p0, boxes[2])
+                if p1.shape[0]:
+                    _ring_box(p1, boxes[3])
+                d = _parts_distance(o0, o1, p0, p1, boxes, best_d)
                 if d < best_d or (d == best_d and col < best_key):
                     best_d, best_key, lead_v, lead_h, moving = d, col, c_v, c_h, c_m
         stop_i = stops_end

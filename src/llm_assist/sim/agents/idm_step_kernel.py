@@ -11,6 +11,8 @@ The arithmetic is the kernels' it calls (``idm_broad_kernel``, ``idm_kernel``,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -23,11 +25,35 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["SAVED_COLUMNS", "advance", "prepare"]
+__all__ = ["SAVED_COLUMNS", "advance", "prepare", "screen"]
 
 SAVED_COLUMNS = ("progress", "velocity", "x", "y", "heading", "fp_start", "fp_end")
 """Rows of the ``(7, agents)`` copy of the state before an update (the pass reads the old
 velocity and heading of agents not yet updated; the driver rolls back from it)."""
+
+
+@njit
+def screen(act: IntArray, pose: FloatArray, ego_x: float, ego_y: float, radius: float,
+           end: FloatArray, progress: FloatArray, target: FloatArray, min_length: float,
+           headway: float, stuck: BoolArray) -> tuple[BoolArray, int, BoolArray, int, IntArray]:
+    """``IDMAgents.update``'s first checks: the rows of ``act`` within ``radius`` of the ego
+    centre and those beyond it (masks and counts), and the agents within whose route needs
+    extending (less than ``min_length`` + headway at the target speed left, not stuck)."""
+    n = act.shape[0]
+    keep = np.empty(n, dtype=np.bool_)
+    gone = np.empty(n, dtype=np.bool_)
+    need = np.empty(n, dtype=np.int64)
+    n_keep = n_gone = m = 0
+    for r in range(n):
+        k = act[r]
+        d = math.hypot(pose[k, 0] - ego_x, pose[k, 1] - ego_y)
+        keep[r], gone[r] = d <= radius, d > radius
+        n_keep += keep[r]
+        n_gone += gone[r]
+        if keep[r] and end[k] - progress[k] < min_length + target[k] * headway and not stuck[k]:
+            need[m] = k
+            m += 1
+    return keep, n_keep, gone, n_gone, need[:m]
 
 
 @njit
@@ -39,7 +65,7 @@ def prepare(act: IntArray, progress: FloatArray, velocity: FloatArray, start: Fl
             y: FloatArray, h: FloatArray, off: IntArray, nv: IntArray, suffix: FloatArray,
             path: FloatArray, run: IntArray, tspan: float, accel_max: float, headway: float,
             slack: float) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, IntArray,
-                                   FloatArray, BoolArray, int]:
+                                   FloatArray, BoolArray, int, int]:
     """Target speeds of ``act`` (the last route segment's limit where it has one, in place),
     the fixed entries' boxes (the ego's centre pose ``(3,)``, then the open-loop objects' states
     ``(f - 1, 7)``), the broad phase, the interacting rows (candidates or a stop line) and their
@@ -47,8 +73,8 @@ def prepare(act: IntArray, progress: FloatArray, velocity: FloatArray, start: Fl
 
     Returns ``near``, ``cover`` (``broad_phase``), the fixed entries' corners ``(f, 4, 2)`` and
     boxes ``(f, 4)``, ``rows`` (interacting rows of ``act``), their closed corridor rectangles
-    ``(m, 5, 2)`` and straight mask (``corridor_rings``; the others need GEOS buffers), and the
-    number of agents of ``act`` whose entry has no rings in the entry table.
+    ``(m, 5, 2)``, straight mask and number of bent ones (``corridor_rings``; those need GEOS
+    buffers), and the number of agents of ``act`` whose entry has no rings in the entry table.
     """
     n = act.shape[0]
     for r in range(n):
@@ -84,10 +110,11 @@ def prepare(act: IntArray, progress: FloatArray, velocity: FloatArray, start: Fl
     rect = np.empty((m, 5, 2))
     straight = corridor_rings(path, run, off, nv, agents, bounded[agents], width[agents] / 2.0,
                               rect)
+    bent = m - straight.sum()
     missing = 0
     for r in range(n):
         missing += entry_cnt[act[r], 0] == 0
-    return near, cover, fixed_corners, fixed_bbox, rows, rect, straight, missing
+    return near, cover, fixed_corners, fixed_bbox, rows, rect, straight, bent, missing
 
 
 @njit
