@@ -138,7 +138,9 @@ def test_compiled_box_bounds_equal_the_numpy_ones(name: str, monkeypatch: pytest
         a = dict(zip(names, args, strict=True))
         inputs = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in a.items()}
         out = real(*args)
-        near, cover, fixed_corners, fixed_bbox = out[:4]
+        if out[1] or out[2]:  # stopped at the range and route checks
+            return out
+        near, cover, fixed_corners, fixed_bbox = out[3:7]
         i = inputs
         ref_near, ref_cover = agents._shapes.near_entries(
             i["act"], i["progress"], i["velocity"], i["start"], i["end"], i["old_bbox"],

@@ -45,7 +45,7 @@ from llm_assist.core.idm import idm_acceleration
 from llm_assist.core.indices import AgentIndex, EgoIndex, ObjectType, TrafficLightStatus
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.sim.agents.base import AgentsModel
-from llm_assist.sim.agents.idm_compiled import CompiledAgents, PassResult, fixed_boxes
+from llm_assist.sim.agents.idm_compiled import CompiledAgents, PassResult, Screened, fixed_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes, LeadSearch
 from llm_assist.sim.agents.idm_lanes import LaneCache, nearest_pose, starting_segment
 from llm_assist.sim.agents.idm_path import AgentPath, path_from_states
@@ -284,59 +284,52 @@ class IDMAgents(AgentsModel):
         self.last_updates = []
 
         ego_c = self._ego_center(ego_state)
-        # Agents out of range are removed for good.
         act = self._act
         if not len(act):
             return
-        need: IntArray | None = None
-        if compiled_enabled():  # these checks and the route checks' in one kernel call
-            keep, n_keep, gone, n_gone, need = self._compiled.screen(
-                act, self._pose, ego_c, self._end, self._progress, self._target, self._stuck)
-        else:
-            d = np.hypot(self._pose[act, 0] - ego_c[0], self._pose[act, 1] - ego_c[1])
-            keep, gone = d <= cfg.radius_m, d > cfg.radius_m
-            n_keep, n_gone = int(keep.sum()), int(gone.sum())
-        if n_gone:
-            self._active[act[gone]] = False
-            self._set_active(np.flatnonzero(self._active))
-        if n_keep < len(act):
-            act = act[keep]
-        if not len(act):
-            return
-
-        # Route planning depends only on each agent's own state and the lights.
-        if need is None:
-            need = act[self._end[act] - self._progress[act]
-                       < cfg.minimum_path_length_m + self._target[act] * cfg.headway_time_s]
-            need = need[~self._stuck[need]]
-        for k in need.tolist():
-            self._plan_route(k, green, red)
         # Fixed entries: the ego box of this iteration, the open-loop objects of the next one.
         ol = np.flatnonzero(s.tracks.valid[nxt] & self._open_loop_mask)
         self._ol_at = (nxt, ol)
         ol_states = s.tracks.states[nxt, ol]
-        bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
-        stop_lines: dict[int, list[tuple[str, Any]]] = {}
-        if red:
-            for r, k in enumerate(act.tolist()):
-                if self._signalised[k] & red:
-                    lines = self._red_stop_lines(k, red)
-                    if lines:
-                        stop_lines[r] = lines
         ego_speed = math.hypot(float(ego_state[EgoIndex.VELOCITY_X]),
                                float(ego_state[EgoIndex.VELOCITY_Y]))
         ego_heading = float(ego_state[EgoIndex.HEADING])
-        if compiled_enabled():  # the target speeds are set by the kernel
-            done = self._compiled.step(
-                act=act, occ=self._occ, bounded=bounded, ego=ego_c, ego_speed=ego_speed,
-                ego_heading=ego_heading, ego_length=self._ego_length, ego_width=self._ego_width,
-                objects=ol_states, stop_lines=stop_lines, tspan=tspan, progress=self._progress,
-                velocity=self._velocity, pose=self._pose, target=self._target,
-                end_limit=self._end_limit, start=self._start, end=self._end)
-            if done is not None:
+        if compiled_enabled():
+            while True:  # the kernel stops at the first checks where one has work for Python
+                stop_lines = self._stop_lines(act, red)
+                bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
+                done = self._compiled.step(
+                    act=act, occ=self._occ, bounded=bounded, ego=ego_c, ego_speed=ego_speed,
+                    ego_heading=ego_heading, ego_length=self._ego_length,
+                    ego_width=self._ego_width, objects=ol_states, stop_lines=stop_lines,
+                    tspan=tspan, progress=self._progress, velocity=self._velocity,
+                    pose=self._pose, target=self._target, end_limit=self._end_limit,
+                    start=self._start, end=self._end, stuck=self._stuck)
+                if not isinstance(done, Screened):
+                    break
+                act = self._retire(act, done.keep, done.n_keep, done.gone, done.n_gone)
+                if not len(act):
+                    return
+                for k in done.need.tolist():
+                    self._plan_route(k, green, red)
+            if done is not None:  # the target speeds are set by the kernel
                 if self.record_updates:
                     self._record_pass(act, done, self._fixed_ids(ol), stop_lines)
                 return
+        else:
+            # Agents out of range are removed for good.
+            d = np.hypot(self._pose[act, 0] - ego_c[0], self._pose[act, 1] - ego_c[1])
+            keep, gone = d <= cfg.radius_m, d > cfg.radius_m
+            act = self._retire(act, keep, int(keep.sum()), gone, int(gone.sum()))
+            if not len(act):
+                return
+            # Route planning depends only on each agent's own state and the lights.
+            need = act[self._end[act] - self._progress[act]
+                       < cfg.minimum_path_length_m + self._target[act] * cfg.headway_time_s]
+            for k in need[~self._stuck[need]].tolist():
+                self._plan_route(k, green, red)
+            stop_lines = self._stop_lines(act, red)
+            bounded = np.minimum(np.maximum(self._progress, self._start), self._end)
         # Target speed: the last route segment's limit, where it has one.
         limit = self._end_limit[act]
         self._target[act] = np.where(limit > 0.0, limit, self._target[act])
@@ -390,6 +383,25 @@ class IDMAgents(AgentsModel):
         if self.record_updates:
             order = {tok: i for i, tok in enumerate(self._tokens)}
             self.last_updates.sort(key=lambda u: order[u.token])
+
+    def _retire(self, act: IntArray, keep: BoolArray, n_keep: int, gone: BoolArray,
+                n_gone: int) -> IntArray:
+        """Deactivate the rows ``gone`` of ``act`` for good; the rows ``keep`` go on."""
+        if n_gone:
+            self._active[act[gone]] = False
+            self._set_active(np.flatnonzero(self._active))
+        return act[keep] if n_keep < len(act) else act
+
+    def _stop_lines(self, act: IntArray, red: set[str]) -> dict[int, list[tuple[str, Any]]]:
+        """The red stop lines on each agent's route, by row of ``act``."""
+        stop_lines: dict[int, list[tuple[str, Any]]] = {}
+        if red:
+            for r, k in enumerate(act.tolist()):
+                if self._signalised[k] & red:
+                    lines = self._red_stop_lines(k, red)
+                    if lines:
+                        stop_lines[r] = lines
+        return stop_lines
 
     def _fixed_ids(self, ol: IntArray) -> list[str]:
         """Ids of the fixed entries: the ego, then the open-loop objects ``ol``."""

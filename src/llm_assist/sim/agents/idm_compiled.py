@@ -23,7 +23,7 @@ from llm_assist.core.jit import compiled_enabled
 from llm_assist.sim.agents.idm_broad_kernel import broad_phase, oriented_boxes
 from llm_assist.sim.agents.idm_geometry import AgentShapes
 from llm_assist.sim.agents.idm_kernel import NEW_CURVED, NEW_CURVED_BUILT
-from llm_assist.sim.agents.idm_step_kernel import SAVED_COLUMNS, advance, prepare, screen
+from llm_assist.sim.agents.idm_step_kernel import SAVED_COLUMNS, advance, prepare
 from llm_assist.sim.agents.idm_store import BUFFER_SLACK, Occupancy, box_bounds, lines
 from llm_assist.sim.config import IDMAgentsConfig
 
@@ -70,6 +70,19 @@ def fixed_boxes(pose: FloatArray, length: FloatArray, width: FloatArray
     return box_corners(pose, length, width), box_bounds(pose, length, width)
 
 
+@dataclass(frozen=True, slots=True)
+class Screened:
+    """Where the compiled update stopped at its first checks (rows of ``act``): ``keep`` /
+    ``gone`` the rows within range of the ego and beyond it (with their counts), ``need`` the
+    agents whose route needs extending. Views of the workspace."""
+
+    keep: BoolArray
+    n_keep: int
+    gone: BoolArray
+    n_gone: int
+    need: IntArray
+
+
 class CompiledAgents:
     """The compiled update of :class:`~llm_assist.sim.agents.idm.IDMAgents` and the rings of
     every agent's current entry, kept from one update to the next as one table (``xy``, with
@@ -89,6 +102,9 @@ class CompiledAgents:
         self.lead_key = np.full(n, -1, dtype=np.int64)
         self.lead = np.zeros((n, 3))
         self.changed = np.zeros(n, dtype=bool)
+        self.keep = np.zeros(n, dtype=bool)
+        self.gone = np.zeros(n, dtype=bool)
+        self.need = np.zeros(n, dtype=np.int64)
         self.params = np.array([config.min_gap_to_lead_agent_m, config.accel_max_mps2,
                                 config.decel_max_mps2, config.headway_time_s,
                                 config.acceleration_exponent, 0.0])  # tspan last
@@ -177,23 +193,18 @@ class CompiledAgents:
                           np.array([e[0] for e in items], np.int64),
                           np.asarray(shapely.bounds(polys)))
 
-    def screen(self, act: IntArray, pose: FloatArray, ego: FloatArray, end: FloatArray,
-               progress: FloatArray, target: FloatArray, stuck: BoolArray
-               ) -> tuple[BoolArray, int, BoolArray, int, IntArray]:
-        """``screen`` with the configuration's radius and route length."""
-        cfg = self.config
-        return screen(act, pose, float(ego[0]), float(ego[1]), cfg.radius_m, end, progress,
-                      target, cfg.minimum_path_length_m, cfg.headway_time_s, stuck)
-
     def step(self, *, act: IntArray, occ: Occupancy, bounded: FloatArray, ego: FloatArray,
              ego_speed: float, ego_heading: float, ego_length: float, ego_width: float,
              objects: FloatArray, stop_lines: dict[int, list[tuple[str, Any]]], tspan: float,
              progress: FloatArray, velocity: FloatArray, pose: FloatArray, target: FloatArray,
-             end_limit: FloatArray, start: FloatArray, end: FloatArray) -> PassResult | None:
+             end_limit: FloatArray, start: FloatArray, end: FloatArray, stuck: BoolArray
+             ) -> PassResult | Screened | None:
         """Update every agent of ``act``: target speeds, state arrays, footprint parameters and
         boxes in ``occ``, in place; the fixed entries are the ego (centre pose ``ego``) and the
-        open-loop objects (states ``objects``). Returns None where a polygon has holes, with
-        everything but the target speeds as it was (the numpy path then runs)."""
+        open-loop objects (states ``objects``). Returns :class:`Screened`, changing nothing,
+        where an agent is out of range or needs a route extension (``IDMAgents.update``'s first
+        checks), and None where a polygon has holes, with everything but the target speeds as
+        it was (the numpy path then runs)."""
         n = len(act)
         s, store, cfg = self.shapes, self.shapes.store, self.config
         stops = self._stops(n, stop_lines)
@@ -202,14 +213,18 @@ class CompiledAgents:
         has_stop, (stop_xy, stop_cnt, stop_row, stop_bbox) = stops
         key, base, x, y, h, off, nv = store.bound_arrays()
         path, run, _, _ = store.kernel_arrays()
-        near, cover, fixed_corners, fixed_bbox, rows, rect, straight, bent, missing = prepare(
-            act, progress, velocity, start, end, bounded, s.length, s.width, target, end_limit,
-            occ.bbox, self.cnt, ego, ego_length, ego_width, objects, has_stop, key, base, x, y,
-            h, off, nv, store.suffix_bounds(), path, run, tspan, cfg.accel_max_mps2,
+        (n_keep, n_gone, n_need, near, cover, fixed_corners, fixed_bbox, rows, rect, straight,
+         n_bent, missing) = prepare(
+            act, pose, ego, cfg.radius_m, cfg.minimum_path_length_m, stuck, self.keep, self.gone,
+            self.need, progress, velocity, start, end, bounded, s.length, s.width, target,
+            end_limit, occ.bbox, self.cnt, ego_length, ego_width, objects, has_stop, key, base,
+            x, y, h, off, nv, store.suffix_bounds(), path, run, tspan, cfg.accel_max_mps2,
             cfg.headway_time_s, BUFFER_SLACK)
+        if n_gone or n_need:
+            return Screened(self.keep[:n], n_keep, self.gone[:n], n_gone, self.need[:n_need])
         self.last_broad_phase = (near, cover, fixed_bbox)  # (for tests)
         m = len(rows)
-        corr = ((rect.reshape(-1, 2), self._rect_off[:m], self._rect_cnt[:m]) if not bent
+        corr = ((rect.reshape(-1, 2), self._rect_off[:m], self._rect_cnt[:m]) if not n_bent
                 else self._corridors(act[rows], bounded[act[rows]], rect, straight))
         if corr is None or (missing and not self._entry_rings(occ, act)):
             return None
@@ -222,10 +237,10 @@ class CompiledAgents:
                 row, act, near, cover, self.xy, self.off, self.cnt, rows, *corr, fixed_corners,
                 fixed_bbox, ego_speed, ego_heading, stop_xy, stop_cnt, stop_row, stop_bbox, path,
                 run, key, base, x, y, h, off, nv, s.length, s.width, target, self.params,
-                BUFFER_SLACK, progress,
-                velocity, pose, self.saved, occ.start, occ.end, occ.bbox, occ.is_footprint,
-                occ.pose, occ.version, store.version, self.new_kind, self.new_quads, curved,
-                curved_off, curved_cnt, self.lead_key, self.lead, self.changed)
+                BUFFER_SLACK, progress, velocity, pose, self.saved, occ.start, occ.end, occ.bbox,
+                occ.is_footprint, occ.pose, occ.version, store.version, self.new_kind,
+                self.new_quads, curved, curved_off, curved_cnt, self.lead_key, self.lead,
+                self.changed)
             if row >= n:
                 break
             # Buffer the bends marked so far (the rows before ``row`` are this update's).

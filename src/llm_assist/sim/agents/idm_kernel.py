@@ -3,11 +3,12 @@ order (what nuPlan does), so no waves are needed.
 
 Per agent: the lead search over its broad-phase candidates, smallest box-distance bound first
 (as the numpy path's rounds; the search stops at the first bound above the best distance, and the
-first of equally near entries in occupancy order wins), the IDM step, the new pose and the new footprint. Every polygon is a closed ring
-and every predicate is :mod:`llm_assist.core.polygon_kernels` (GEOS's arithmetic); straight
-footprint pieces and boxes are built here with the numpy path's formulas. A footprint whose path
-piece bends needs a GEOS buffer: the pass marks it and, when a later agent needs it, returns that
-agent's row so that the caller buffers the marked pieces and resumes there.
+first of equally near entries in occupancy order wins), the IDM step, the new pose and the new
+footprint. Every polygon is a closed ring and every predicate is
+:mod:`llm_assist.core.polygon_kernels` (GEOS's arithmetic); straight footprint pieces and boxes
+are built here with the numpy path's formulas. A footprint whose path piece bends needs a GEOS
+buffer: the pass marks it and, when a later agent needs it, returns that agent's row so that the
+caller buffers the marked pieces and resumes there.
 
 Ring tables: ``xy (m, 2)`` holds rings back to back, ``off``/``cnt`` give each ring's first row
 and its number of vertices (``cnt == 0``: an empty part).

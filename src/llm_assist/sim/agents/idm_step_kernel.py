@@ -25,7 +25,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["SAVED_COLUMNS", "advance", "prepare", "screen"]
+__all__ = ["SAVED_COLUMNS", "advance", "prepare"]
 
 SAVED_COLUMNS = ("progress", "velocity", "x", "y", "heading", "fp_start", "fp_end")
 """Rows of the ``(7, agents)`` copy of the state before an update (the pass reads the old
@@ -33,50 +33,49 @@ velocity and heading of agents not yet updated; the driver rolls back from it)."
 
 
 @njit
-def screen(act: IntArray, pose: FloatArray, ego_x: float, ego_y: float, radius: float,
-           end: FloatArray, progress: FloatArray, target: FloatArray, min_length: float,
-           headway: float, stuck: BoolArray) -> tuple[BoolArray, int, BoolArray, int, IntArray]:
-    """``IDMAgents.update``'s first checks: the rows of ``act`` within ``radius`` of the ego
-    centre and those beyond it (masks and counts), and the agents within whose route needs
-    extending (less than ``min_length`` + headway at the target speed left, not stuck)."""
-    n = act.shape[0]
-    keep = np.empty(n, dtype=np.bool_)
-    gone = np.empty(n, dtype=np.bool_)
-    need = np.empty(n, dtype=np.int64)
-    n_keep = n_gone = m = 0
-    for r in range(n):
-        k = act[r]
-        d = math.hypot(pose[k, 0] - ego_x, pose[k, 1] - ego_y)
-        keep[r], gone[r] = d <= radius, d > radius
-        n_keep += keep[r]
-        n_gone += gone[r]
-        if keep[r] and end[k] - progress[k] < min_length + target[k] * headway and not stuck[k]:
-            need[m] = k
-            m += 1
-    return keep, n_keep, gone, n_gone, need[:m]
+def prepare(act: IntArray, pose: FloatArray, ego: FloatArray, radius: float, min_length: float,
+            stuck: BoolArray, keep: BoolArray, gone: BoolArray, need: IntArray,
+            progress: FloatArray, velocity: FloatArray, start: FloatArray, end: FloatArray,
+            bounded: FloatArray, length: FloatArray, width: FloatArray, target: FloatArray,
+            end_limit: FloatArray, old_bbox: FloatArray, entry_cnt: IntArray, ego_length: float,
+            ego_width: float, objects: FloatArray, has_stop: BoolArray, key: FloatArray,
+            base: FloatArray, x: FloatArray, y: FloatArray, h: FloatArray, off: IntArray,
+            nv: IntArray, suffix: FloatArray, path: FloatArray, run: IntArray, tspan: float,
+            accel_max: float, headway: float, slack: float
+            ) -> tuple[int, int, int, BoolArray, FloatArray, FloatArray, FloatArray, IntArray,
+                       FloatArray, BoolArray, int, int]:
+    """``IDMAgents.update``'s first checks, then (where no agent leaves and none needs a route)
+    the target speeds of ``act`` (the last route segment's limit where it has one, in place),
+    the fixed entries' boxes (the ego's centre pose ``ego (3,)``, then the open-loop objects'
+    states ``(f - 1, 7)``), the broad phase, the interacting rows (candidates or a stop line)
+    and their corridor rectangles.
 
+    The checks: ``keep``/``gone (n,)`` the rows within ``radius`` of the ego centre and beyond
+    it, ``need`` the agents within whose route needs extending (less than ``min_length`` +
+    headway at the target speed left, not stuck), written into the workspace; their counts
+    come first. Where one is not zero, the rest is empty (the caller retires, extends and
+    calls again).
 
-@njit
-def prepare(act: IntArray, progress: FloatArray, velocity: FloatArray, start: FloatArray,
-            end: FloatArray, bounded: FloatArray, length: FloatArray, width: FloatArray,
-            target: FloatArray, end_limit: FloatArray, old_bbox: FloatArray, entry_cnt: IntArray,
-            ego: FloatArray, ego_length: float, ego_width: float, objects: FloatArray,
-            has_stop: BoolArray, key: FloatArray, base: FloatArray, x: FloatArray,
-            y: FloatArray, h: FloatArray, off: IntArray, nv: IntArray, suffix: FloatArray,
-            path: FloatArray, run: IntArray, tspan: float, accel_max: float, headway: float,
-            slack: float) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, IntArray,
-                                   FloatArray, BoolArray, int, int]:
-    """Target speeds of ``act`` (the last route segment's limit where it has one, in place),
-    the fixed entries' boxes (the ego's centre pose ``(3,)``, then the open-loop objects' states
-    ``(f - 1, 7)``), the broad phase, the interacting rows (candidates or a stop line) and their
-    corridor rectangles.
-
-    Returns ``near``, ``cover`` (``broad_phase``), the fixed entries' corners ``(f, 4, 2)`` and
+    Then ``near``, ``cover`` (``broad_phase``), the fixed entries' corners ``(f, 4, 2)`` and
     boxes ``(f, 4)``, ``rows`` (interacting rows of ``act``), their closed corridor rectangles
     ``(m, 5, 2)``, straight mask and number of bent ones (``corridor_rings``; those need GEOS
     buffers), and the number of agents of ``act`` whose entry has no rings in the entry table.
     """
     n = act.shape[0]
+    n_keep = n_gone = n_need = 0
+    for r in range(n):
+        k = act[r]
+        d = math.hypot(pose[k, 0] - ego[0], pose[k, 1] - ego[1])
+        keep[r], gone[r] = d <= radius, d > radius
+        n_keep += keep[r]
+        n_gone += gone[r]
+        if keep[r] and end[k] - progress[k] < min_length + target[k] * headway and not stuck[k]:
+            need[n_need] = k
+            n_need += 1
+    if n_gone or n_need:
+        return (n_keep, n_gone, n_need, np.zeros((0, 0), dtype=np.bool_), np.zeros((0, 4)),
+                np.zeros((0, 4, 2)), np.zeros((0, 4)), np.zeros(0, dtype=np.int64),
+                np.zeros((0, 5, 2)), np.zeros(0, dtype=np.bool_), 0, 0)
     for r in range(n):
         k = act[r]
         if end_limit[k] > 0.0:
@@ -114,7 +113,8 @@ def prepare(act: IntArray, progress: FloatArray, velocity: FloatArray, start: Fl
     missing = 0
     for r in range(n):
         missing += entry_cnt[act[r], 0] == 0
-    return near, cover, fixed_corners, fixed_bbox, rows, rect, straight, bent, missing
+    return (n_keep, n_gone, n_need, near, cover, fixed_corners, fixed_bbox, rows, rect, straight,
+            bent, missing)
 
 
 @njit
