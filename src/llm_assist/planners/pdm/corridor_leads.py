@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -19,7 +20,7 @@ import shapely
 
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
-from llm_assist.planners.pdm.kernels.corridor import corridor_hits
+from llm_assist.planners.pdm.kernels.corridor import corridor_hits, pack_candidates
 from llm_assist.planners.pdm.observation import Forecast
 from llm_assist.planners.pdm.paths import PDMPath
 
@@ -97,6 +98,13 @@ class CorridorLeads:
         self._corridors: dict[int, tuple[shapely.Polygon, float, float]] = {}
         self._candidates: dict[tuple[int, int], PathLeads] = {}
         self._step_cache: dict[tuple[int, tuple[int, ...]], StepLeads] = {}
+        self._lines: dict[int, tuple[FloatArray, FloatArray, float, float]] = {}
+        self._reds: dict[int, tuple[IntArray, FloatArray]] = {}
+
+    @cached_property
+    def sample_times(self) -> FloatArray:
+        """``(T + 1,)`` forecast time [s] of every step of the output horizon."""
+        return self.forecast.sample_time_s(np.arange(self.sampling.trajectory_num_poses + 1))
 
     def corridor(self, p: int) -> tuple[shapely.Polygon, float, float]:
         """Path ``p``'s driving corridor and the progress range of its line's vertices."""
@@ -150,25 +158,30 @@ class CorridorLeads:
         self._step_cache[key] = out
         return out
 
-    def _compute(self, p: int, times: Sequence[int]) -> None:
-        """Corridor hits of path ``p`` at the given steps.
+    def tables(self, paths: Sequence[int], times: Sequence[int]
+               ) -> tuple[IntArray, IntArray, FloatArray]:
+        """Candidates of ``paths`` at ``times`` as ``(S, P, C)`` tables for the rollout kernel.
 
-        A box certainly intersects the corridor when its centre lies well inside it and
-        certainly misses it when its bounding circle is farther than the corridor's reach; only
-        the boxes in between are tested with shapely against the corridor polygon.
+        Box index (-1 for red lights and padding), red-light index (-1 for boxes and padding)
+        and progress (-inf for padding); row ``(s, p)`` holds :meth:`candidates` ``(paths[p],
+        times[s])`` (not cached: each horizon asks once).
         """
-        fc = self.forecast
-        path = self.paths[p]
-        corridor, s_lo, s_hi = self.corridor(p)
-        # Red lights are static: one test for all steps.
-        red = np.flatnonzero(self._red_ok)
-        if len(red):
-            red = red[shapely.intersects(corridor, fc.red_light_polygons[red])]
-        red_prog = (path.project(shapely.get_coordinates(
-            shapely.centroid(fc.red_light_polygons[red]))) if len(red) else np.zeros(0))
         tt = np.asarray(times, np.intp)
-        hits = self._hits_compiled if compiled_enabled() and len(path.progress) > 1 else self._hits
-        box_ids, box_prog, bounds = hits(path, corridor, s_lo, s_hi, tt)
+        per = [(*self._box_hits(p, tt), *self._red_hits(p)) for p in paths]
+        bounds = np.stack([b for _, _, b, _, _ in per])
+        reds = np.array([len(r) for *_, r, _ in per], np.intp)
+        width = int(np.max(np.max(np.diff(bounds, axis=1), axis=1, initial=0) + reds))
+        red_start = np.concatenate([[0], np.cumsum(reds)]).astype(np.intp)
+        return pack_candidates(np.concatenate([i for i, *_ in per]),
+                               np.concatenate([g for _, g, *_ in per]), bounds,
+                               np.concatenate([r for *_, r, _ in per]),
+                               np.concatenate([g for *_, g in per]), red_start, width)
+
+    def _compute(self, p: int, times: Sequence[int]) -> None:
+        """Corridor hits of path ``p`` at the given steps (see :meth:`_box_hits`)."""
+        tt = np.asarray(times, np.intp)
+        box_ids, box_prog, bounds = self._box_hits(p, tt)
+        red, red_prog = self._red_hits(p)
         red_box = np.full(len(red), -1, np.intp)
         no_box = np.zeros(0, np.intp)
         for row, step in enumerate(tt.tolist()):
@@ -180,6 +193,34 @@ class CorridorLeads:
             else:
                 leads = PathLeads(box_ids[lo:hi], no_box, box_prog[lo:hi])
             self._candidates[(p, step)] = leads
+
+    def _red_hits(self, p: int) -> tuple[IntArray, FloatArray]:
+        """Red lights in path ``p``'s corridor and their progress (static: one test per path)."""
+        if p not in self._reds:
+            fc = self.forecast
+            path = self.paths[p]
+            red = np.flatnonzero(self._red_ok)
+            if len(red):
+                red = red[shapely.intersects(self.corridor(p)[0], fc.red_light_polygons[red])]
+            red_prog = (path.project(shapely.get_coordinates(
+                shapely.centroid(fc.red_light_polygons[red]))) if len(red) else np.zeros(0))
+            self._reds[p] = (red, red_prog)
+        return self._reds[p]
+
+    def _box_hits(self, p: int, tt: IntArray) -> tuple[IntArray, FloatArray, IntArray]:
+        """Boxes meeting path ``p``'s corridor at steps ``tt``: ids and progress in step-major
+        order, and each step's slice bounds ``(T + 1,)``.
+
+        A box certainly intersects the corridor when its centre lies well inside it and
+        certainly misses it when its bounding circle is farther than the corridor's reach; the
+        numpy path tests the boxes in between with shapely against the corridor polygon, the
+        compiled path first decides what it can from the box's distance to the corridor line.
+        """
+        path = self.paths[p]
+        if compiled_enabled() and len(path.progress) > 1:
+            return self._hits_compiled(p, tt)
+        corridor, s_lo, s_hi = self.corridor(p)
+        return self._hits(path, corridor, s_lo, s_hi, tt)
 
     def _hits(self, path: PDMPath, corridor: shapely.Polygon, s_lo: float, s_hi: float,
               tt: IntArray) -> tuple[IntArray, FloatArray, IntArray]:
@@ -223,16 +264,38 @@ class CorridorLeads:
         bounds = np.searchsorted(tt_hit, np.arange(len(tt) + 1))
         return boxes[bb_hit], prog[tt_hit, bb_hit], bounds
 
-    def _hits_compiled(self, path: PDMPath, corridor: shapely.Polygon, s_lo: float,
-                       s_hi: float, tt: IntArray) -> tuple[IntArray, FloatArray, IntArray]:
-        """:meth:`_hits` with the pair loop compiled; the unsure boxes still go to shapely."""
+    def _line(self, p: int) -> tuple[FloatArray, FloatArray, float, float]:
+        """Path ``p``'s corridor line as GEOS buffers it (``(L, 2)``; empty where the corridor
+        is built from shapely's substring, whose polygon bounds come second, else zeros) and
+        the progress range of the line's vertices (the same as :meth:`corridor`'s)."""
+        if p not in self._lines:
+            path = self.paths[p]
+            x0 = float(self._x0[p])
+            reach = self._max_target * self.sampling.trajectory_num_poses * self.sampling.dt_s
+            a = min(max(x0, 0.0), path.length)
+            b = min(max(x0 + reach, 0.0), path.length)
+            i0 = int(np.searchsorted(path.progress, a, "left"))
+            i1 = int(np.searchsorted(path.progress, b, "right"))
+            if i1 - i0 > 1:  # path.substring's vertices: progress in [a, b]
+                self._lines[p] = (np.ascontiguousarray(path.poses[i0:i1, :2]), np.zeros(4),
+                                  float(path.progress[i0]), float(path.progress[i1 - 1]))
+            else:
+                corridor, s_lo, s_hi = self.corridor(p)
+                self._lines[p] = (np.zeros((0, 2)), np.asarray(corridor.bounds, np.float64),
+                                  s_lo, s_hi)
+        return self._lines[p]
+
+    def _hits_compiled(self, p: int, tt: IntArray) -> tuple[IntArray, FloatArray, IntArray]:
+        """:meth:`_hits` with the pair loop compiled; the boxes the kernel leaves open go to
+        shapely (the corridor polygon is built only for them)."""
         fc = self.forecast
+        line, bounds, s_lo, s_hi = self._line(p)
         rows, ids, prog, unsure, corners = corridor_hits(
             np.flatnonzero(self._box_ok), fc.corners, fc.centers, fc.dxy, fc.radii,
-            fc.sample_time_s(tt), np.asarray(corridor.bounds, np.float64), self._half_width,
-            s_lo, s_hi, *path.grid_tables())
+            self.sample_times[tt], bounds, self._half_width, s_lo, s_hi, line,
+            *self.paths[p].grid_tables())
         if len(corners):
             keep = ~unsure
-            keep[unsure] = shapely.intersects(corridor, shapely.polygons(corners))
+            keep[unsure] = shapely.intersects(self.corridor(p)[0], shapely.polygons(corners))
             rows, ids, prog = rows[keep], ids[keep], prog[keep]
         return ids, prog, np.searchsorted(rows, np.arange(len(tt) + 1))

@@ -189,8 +189,6 @@ class ProposalGenerator:
         self._x0 = np.array([float(p.project(rear)) for p in proposals.paths])
         self._x[0] = self._x0[self._lat]
         self._v[0] = float(ego_state[3])
-        self._pose[0] = np.stack([p.interpolate(x) for p, x in
-                                  zip(proposals.paths, self._x0, strict=True)])[self._lat]
         self._starts_cache: dict[int, IntArray] = {}
         max_target = float(np.max(np.abs(self.target_velocities)))
         self._leads = CorridorLeads(proposals.paths, self._x0, forecast, ignored, max_target,
@@ -378,13 +376,17 @@ class ProposalGenerator:
 
     @cached_property
     def _bundle(self) -> tuple[FloatArray, ...]:
-        paths = self.proposals.paths
-        lengths = np.array([p.length for p in paths])
-        offsets = np.concatenate([[0.0], np.cumsum(np.ceil(lengths) + 16.0)[:-1]])
-        prog = np.concatenate([p.progress + o for p, o in zip(paths, offsets, strict=True)])
-        cols = [np.concatenate([p.unwrapped[:, i] for p in paths]) for i in range(3)]
+        """The paths laid end to end (progress, x, y, unwrapped heading) and each row's clip
+        range and offset in them."""
+        table, row = self._bundle_tables
+        return (*table, *row)
+
+    @cached_property
+    def _bundle_tables(self) -> tuple[FloatArray, FloatArray]:
+        """:attr:`_bundle` as a ``(4, M)`` path table and a ``(3, N)`` row table."""
+        table, lengths, offsets = _path_bundle(self.proposals.paths)
         lat = self._lat
-        return (prog, *cols, np.full(len(lat), MIN_PROGRESS_M), lengths[lat], offsets[lat])
+        return table, np.stack([np.full(len(lat), MIN_PROGRESS_M), lengths[lat], offsets[lat]])
 
     def _fill_poses(self, t_end: int, paths: range) -> None:
         """Poses of every proposal up to ``t_end`` in one interpolation per path."""
@@ -490,6 +492,28 @@ class ProposalGenerator:
         out = np.full(box.shape, np.inf)
         out[jj, cc] = sub.distance(obj)
         return out
+
+
+_BUNDLES: dict[tuple[PDMPath, ...], tuple[FloatArray, FloatArray, FloatArray]] = {}
+"""Path tables of :func:`_path_bundle` by path tuple (the planner keeps its paths from one step
+to the next; a few entries)."""
+
+
+def _path_bundle(paths: tuple[PDMPath, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The paths laid end to end, each shifted by an integer offset: ``(4, M)`` progress, x, y
+    and unwrapped heading, the path lengths and offsets (cached by the paths' identity)."""
+    hit = _BUNDLES.get(paths)
+    if hit is None:
+        lengths = np.array([p.length for p in paths])
+        offsets = np.concatenate([[0.0], np.cumsum(np.ceil(lengths) + 16.0)[:-1]])
+        table = np.empty((4, sum(len(p) for p in paths)))
+        table[0] = np.concatenate([p.progress + o for p, o in zip(paths, offsets, strict=True)])
+        for i in range(3):
+            table[1 + i] = np.concatenate([p.unwrapped[:, i] for p in paths])
+        if len(_BUNDLES) >= 8:
+            _BUNDLES.pop(next(iter(_BUNDLES)))
+        hit = _BUNDLES[paths] = (table, lengths, offsets)
+    return hit
 
 
 def _forward_fill(values: FloatArray, written: BoolArray, group_start: IntArray) -> FloatArray:

@@ -40,33 +40,23 @@ def _forecast_tables(fc: Forecast) -> tuple[FloatArray, FloatArray, IntArray] | 
     if any(not isinstance(p, shapely.Polygon) or len(p.interiors) or p.is_empty for p in polys):
         out = None
     else:
-        speed = np.where(fc.is_agent, fc.speeds, 0.0)
-        objects = np.ascontiguousarray(np.column_stack([
-            fc.centers[:, 0], fc.centers[:, 1], fc.dxy[:, 0], fc.dxy[:, 1], fc.cos_h, fc.sin_h,
-            fc.half_lengths, fc.half_widths, fc.radii, speed, fc.headings]), np.float64)
-        rings = [np.asarray(p.exterior.coords, np.float64)[:, :2] for p in polys]
-        starts = np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.intp)
-        coords = np.concatenate(rings) if rings else np.zeros((0, 2))
-        out = objects.reshape(-1, 11), np.ascontiguousarray(coords), starts
+        objects = np.empty((fc.num_boxes, 11))  # BOX_COLUMNS
+        objects[:, 0:2] = fc.centers
+        objects[:, 2:4] = fc.dxy
+        for col, values in enumerate((fc.cos_h, fc.sin_h, fc.half_lengths, fc.half_widths,
+                                      fc.radii), 4):
+            objects[:, col] = values
+        objects[:, 9] = np.where(fc.is_agent, fc.speeds, 0.0)
+        objects[:, 10] = fc.headings
+        if polys:
+            rings = [np.asarray(p.exterior.coords, np.float64)[:, :2] for p in polys]
+            starts = np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.intp)
+            coords = np.ascontiguousarray(np.concatenate(rings))
+        else:
+            starts, coords = np.zeros(1, np.intp), np.zeros((0, 2))
+        out = objects, coords, starts
     _TABLES[fc] = out
     return out
-
-
-def _pack(per_step: list[list[tuple[IntArray, IntArray, FloatArray]]]
-          ) -> tuple[IntArray, IntArray, FloatArray]:
-    """``(S, P, C)`` candidate tables from per-step, per-path ``(box, red, progress)``."""
-    n_s = max(len(per_step), 1)
-    n_p = max((len(s) for s in per_step), default=1)
-    width = max((len(c[2]) for s in per_step for c in s), default=0)
-    box = np.full((n_s, n_p, width), -1, np.intp)
-    red = np.full((n_s, n_p, width), -1, np.intp)
-    prog = np.full((n_s, n_p, width), -np.inf)
-    for i, step in enumerate(per_step):
-        for p, (b, r, s) in enumerate(step):
-            box[i, p, : len(s)], prog[i, p, : len(s)] = b, s
-            if len(r):
-                red[i, p, : len(s)] = r
-    return box, red, prog
 
 
 def _consts(gen: ProposalGenerator, square: float) -> tuple[FloatArray, FloatArray]:
@@ -90,23 +80,18 @@ def rollout_compiled(gen: ProposalGenerator) -> bool:
     rate = gen.idm_cfg.leading_agent_update_rate
     first = not gen.quirks.first_step_lead_zero
     slot = np.full(gen._x.shape[0], -1, np.intp)
-    per_step: list[list[tuple[IntArray, IntArray, FloatArray]]] = []
-    for t in range(1, t_end + 1):
-        if t % rate == 0 or (t == 1 and first):
-            slot[t] = len(per_step)
-            per_step.append([(c.box_idx, c.red_idx, c.progress) for c in
-                             (gen._leads.candidates(p, t) for p in range(len(paths)))])
-    box, red, prog = _pack(per_step)
-    b_prog, b_x, b_y, b_h, lo, hi, off = gen._bundle
+    times = [t for t in range(1, t_end + 1) if t % rate == 0 or (t == 1 and first)]
+    slot[times] = np.arange(len(times))
+    box, red, prog = gen._leads.tables(range(len(paths)), times)
+    table, row_table = gen._bundle_tables
     idm_c, geom = _consts(gen, 0.0)  # numpy's vector step squares by a product
     lat = np.ascontiguousarray(gen._lat, np.intp)
     idm = np.ascontiguousarray(np.stack([gen.target_velocities, gen._s0, gen._headway,
                                          gen._accel, gen._decel]))
     rollout_idm(gen._x, gen._v, gen._lx, gen._lv, gen._lr, 1, t_end, slot,
-                gen.forecast.sample_time_s(np.arange(len(slot))), lat, gen._group_starts(lat),
+                gen._leads.sample_times, lat, gen._group_starts(lat),
                 idm, idm_c, box, red, prog, gen._path_len.astype(np.float64),
-                np.ascontiguousarray(np.stack([b_prog, b_x, b_y, b_h])),
-                np.ascontiguousarray(np.stack([lo, hi, off])), objects, rings, starts, geom,
+                table, row_table, objects, rings, starts, geom,
                 bool(gen.quirks.lead_buffer_leak))
     return True
 
@@ -123,13 +108,9 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     t_end = gen.sampling.trajectory_num_poses
     rate = gen.idm_cfg.leading_agent_update_rate
     slot = np.full(t_end + 1, -1, np.intp)
-    per_step: list[list[tuple[IntArray, IntArray, FloatArray]]] = []
-    for t in range(t0 + 1, t_end + 1):
-        if t % rate == 0:
-            slot[t] = len(per_step)
-            c = gen._leads.candidates(p, t)
-            per_step.append([(c.box_idx, c.red_idx, c.progress)])
-    box, red, prog = _pack(per_step)
+    times = [t for t in range(t0 + 1, t_end + 1) if t % rate == 0]
+    slot[times] = np.arange(len(times))
+    box, red, prog = gen._leads.tables((p,), times)
     x, v, lx, lv, lr = (np.ascontiguousarray(a[: t_end + 1, index: index + 1])
                         for a in (gen._x, gen._v, gen._lx, gen._lv, gen._lr))
     idm_c, geom = _consts(gen, 2.0)  # the scalar reference step squares with pow
@@ -138,7 +119,7 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     zero = np.zeros(1, np.intp)
     u = path.unwrapped
     bundle = np.ascontiguousarray(np.stack([path.progress, u[:, 0], u[:, 1], u[:, 2]]))
-    rollout_idm(x, v, lx, lv, lr, t0 + 1, t_end, slot, gen.forecast.sample_time_s(np.arange(t_end + 1)),
+    rollout_idm(x, v, lx, lv, lr, t0 + 1, t_end, slot, gen._leads.sample_times,
                 zero, zero, idm, idm_c, box, red, prog, np.array([path.length]), bundle,
                 np.array([[MIN_PROGRESS_M], [path.length], [0.0]]), objects, rings, starts,
                 geom, False)
