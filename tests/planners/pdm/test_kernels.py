@@ -126,31 +126,33 @@ def _warm() -> int:
     return 0 if not misses else 3
 
 
-def test_box_hits_kernel_finds_the_numpy_pairs() -> None:
-    from llm_assist.planners.pdm.boxes import OrientedBoxes
+def test_collision_pairs_kernel_equals_numpy() -> None:
+    from llm_assist.core.vehicle import VehicleParameters
     from llm_assist.planners.pdm.observation import Forecast
-    from llm_assist.planners.pdm.scorer import _box_hits
+    from llm_assist.planners.pdm.scorer import _collision_pairs
 
     rng = np.random.default_rng(5)
     k = 40
     heading = rng.uniform(-np.pi, np.pi, k)
     centers = rng.uniform(-30, 30, (k, 2))
     hl, hw = rng.uniform(0.3, 3, k), rng.uniform(0.3, 1.2, k)
-    fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
-                  np.zeros((k, 4, 2)), centers, heading, np.hypot(hl, hw), hl, hw,
-                  np.cos(heading), np.sin(heading), np.full(k, 3.0), rng.normal(0, 3, (k, 2)),
-                  (), np.zeros(0, object), 0.1, 1)
-    e = 3000
-    h = rng.uniform(-np.pi, np.pi, e)
-    ego = OrientedBoxes(rng.uniform(-30, 30, e), rng.uniform(-30, 30, e), None, 2.588, 1.1485,
-                        cos=np.cos(h), sin=np.sin(h))
-    layer = rng.integers(0, 41, e)
     valid = rng.random(k) < 0.8
-    fast = _box_hits(ego, layer, fc, valid)
-    with numpy_reference():
-        ref = _box_hits(ego, layer, fc, valid)
-    assert len(ref[0]) > 50
-    assert sorted(zip(*fast, strict=True)) == sorted(zip(*ref, strict=True))
+    for stride in (1, 2):
+        fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
+                      np.zeros((k, 4, 2)), centers, heading, np.hypot(hl, hw), hl, hw,
+                      np.cos(heading), np.sin(heading), np.full(k, 3.0),
+                      rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, stride)
+        n, t1 = 80, 41
+        h = rng.uniform(-np.pi, np.pi, (n, t1))
+        ego = rng.uniform(-30, 30, (n, t1, 2))
+        speed = rng.uniform(0, 10, (n, t1))
+        args = (ego, np.cos(h), np.sin(h), speed, fc, valid, VehicleParameters())
+        fast = _collision_pairs(*args)
+        with numpy_reference():
+            ref = _collision_pairs(*args)
+        assert len(ref[0]) > 50
+        for a, b in zip(fast, ref, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_path_projection_kernel_equals_numpy() -> None:
@@ -179,14 +181,20 @@ def test_drivable_containment_kernels_equal_numpy() -> None:
                 shapely.box(30, -5, 60, 4)]
     area = DrivableAreaMap(("a", "b", "c"), polys, np.asarray(shapely.bounds(polys)))
     rng = np.random.default_rng(7)
-    pts = rng.uniform([-5, -8], [65, 12], (RASTER_MIN_POINTS + 5000, 2))
-    pts[:50] = [0.0, 0.0]  # on a vertex
-    fast = area.containment(pts)
-    with numpy_reference():
-        ref = area.containment(pts)
-    assert [p for p, _ in fast] == [p for p, _ in ref] == [0, 1, 2]
-    for (_, a), (_, b) in zip(fast, ref, strict=True):
-        np.testing.assert_array_equal(a, b)
+    for n_boxes in (40, RASTER_MIN_POINTS // 4 + 1000):  # shapely only; rasters for two
+        pts = rng.uniform([-5, -8], [65, 12], (5 * n_boxes, 2))
+        pts[:50] = [0.0, 0.0]  # on a vertex
+        pts[50:60] = [38.0, 9.0]
+        boxes = pts.reshape(n_boxes, 5, 2)
+        offsets, candidate, inside, polygon = area.box_point_matches(
+            boxes[:, :4].copy(), boxes[:, 4].copy())
+        ref = area.containment(pts)  # the numpy path
+        point = np.repeat(np.arange(5 * n_boxes), np.diff(offsets))
+        found = [(p, point[inside & (polygon[candidate] == p)]) for p in range(3)]
+        assert [p for p, _ in ref] == [0, 1, 2]
+        for (p, a), (q, b) in zip(found, ref, strict=True):
+            assert p == q
+            np.testing.assert_array_equal(a, b)
 
 
 def test_corridor_candidates_kernel_equals_numpy() -> None:
@@ -257,19 +265,15 @@ def test_ego_area_kernels_equal_numpy() -> None:
         assert fast.any(axis=(0, 1)).all() and not fast.all(axis=(0, 1)).any()
 
 
-def test_ttc_pairs_and_first_hits_kernels_equal_numpy() -> None:
+def test_ttc_pairs_kernel_equals_numpy() -> None:
     from llm_assist.core.vehicle import VehicleParameters
     from llm_assist.planners.pdm.observation import Forecast
-    from llm_assist.planners.pdm.scorer import _first_hits, _ttc_pairs
+    from llm_assist.planners.pdm.scorer import _ttc_pairs
 
     rng = np.random.default_rng(10)
     k = 30
     heading = rng.uniform(-np.pi, np.pi, k)
     hl, hw = rng.uniform(0.3, 3, k), rng.uniform(0.3, 1.2, k)
-    fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
-                  np.zeros((k, 4, 2)), rng.uniform(-30, 30, (k, 2)), heading, np.hypot(hl, hw),
-                  hl, hw, np.cos(heading), np.sin(heading), np.full(k, 3.0),
-                  rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, 2)
     n, t1 = 40, 41
     states = np.zeros((n, t1, 11))
     states[..., 2] = rng.uniform(-np.pi, np.pi, (n, t1))
@@ -278,19 +282,20 @@ def test_ttc_pairs_and_first_hits_kernels_equal_numpy() -> None:
     cos_h, sin_h = np.cos(states[..., 2]), np.sin(states[..., 2])
     offsets = np.asarray(FAITHFUL.scorer.ttc_future_steps, np.intp)
     valid = rng.random(k) < 0.8
-    args = (states, centers, speed, cos_h, sin_h, offsets, fc, valid, VehicleParameters(),
-            FAITHFUL.scorer, 0.1)
-    fast = _ttc_pairs(*args)
-    with numpy_reference():
-        ref = _ttc_pairs(*args)
-    assert len(ref[0]) > 50
-    for a, b in zip(fast, ref, strict=True):
-        np.testing.assert_array_equal(a, b)
-    prop, obj = rng.integers(0, 9, 500), rng.integers(0, 7, 500)
-    key = rng.integers(0, 20, 500)  # with ties: the first of them wins
-    first = _first_hits(prop, obj, key, 9, 7)
-    with numpy_reference():
-        np.testing.assert_array_equal(first, _first_hits(prop, obj, key, 9, 7))
+    for spread_y in (30.0, 4.0):  # objects everywhere, or in a band the far boxes skip
+        xy = rng.uniform([-30, -spread_y], [30, spread_y], (k, 2))
+        fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
+                      np.zeros((k, 4, 2)), xy, heading, np.hypot(hl, hw), hl, hw,
+                      np.cos(heading), np.sin(heading), np.full(k, 3.0),
+                      rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, 2)
+        args = (states, centers, speed, cos_h, sin_h, offsets, fc, valid, VehicleParameters(),
+                FAITHFUL.scorer, 0.1)
+        fast = _ttc_pairs(*args)
+        with numpy_reference():
+            ref = _ttc_pairs(*args)
+        assert len(ref[0]) > 50
+        for a, b in zip(fast, ref, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_corner_box_intersection_kernel_equals_numpy() -> None:

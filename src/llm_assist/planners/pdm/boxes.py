@@ -35,6 +35,7 @@ __all__ = [
     "box_corners_from_rear_axle",
     "box_distance_scalar",
     "boxes_intersect",
+    "ego_boxes_from_rear_axle",
     "overlapping_aabb_pairs",
     "segment_intersects_box",
 ]
@@ -156,6 +157,16 @@ def box_corners_from_rear_axle(
 
     Same arithmetic as the reference ``state_array_to_coords_array``.
     """
+    centers, corners, _, _ = ego_boxes_from_rear_axle(poses, rear_axle_to_center_m,
+                                                      half_length_m, half_width_m)
+    return centers, corners
+
+
+def ego_boxes_from_rear_axle(
+    poses: FloatArray, rear_axle_to_center_m: float, half_length_m: float, half_width_m: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`box_corners_from_rear_axle` with the heading cos and sin ``(...)`` it used
+    (``np.cos`` / ``np.sin`` of ``poses[..., 2]``)."""
     h = poses[..., 2]
     c, s = np.cos(h), np.sin(h)
     if compiled_enabled():
@@ -165,11 +176,11 @@ def box_corners_from_rear_axle(
         centers, corners = rear_axle_boxes(
             poses.reshape(-1, poses.shape[-1]), c.reshape(-1), s.reshape(-1),
             float(rear_axle_to_center_m), float(half_length_m), float(half_width_m))
-        return centers.reshape(*shape, 2), corners.reshape(*shape, 4, 2)
+        return centers.reshape(*shape, 2), corners.reshape(*shape, 4, 2), c, s
     cx = poses[..., 0] + rear_axle_to_center_m * c
     cy = poses[..., 1] + rear_axle_to_center_m * s
     corners = box_corners(np.stack([cx, cy, h], -1), 2.0 * half_length_m, 2.0 * half_width_m)
-    return np.stack([cx, cy], -1), corners
+    return np.stack([cx, cy], -1), corners, c, s
 
 
 def _separated_on(axis: FloatArray, a: FloatArray, b: FloatArray) -> BoolArray:

@@ -14,13 +14,13 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
-from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm.kernels import drivable as kernels
 from llm_assist.world.map import Layer, Map
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
+Int32Array = npt.NDArray[np.int32]
 
 __all__ = ["DrivableAreaMap", "build_drivable_area_map"]
 
@@ -80,14 +80,6 @@ class _PolygonRaster:
 
     def contains(self, x: FloatArray, y: FloatArray, prepared: shapely.Polygon) -> BoolArray:
         """Strict containment of points (exact)."""
-        if compiled_enabled():
-            st = kernels.raster_states(x, y, self.ox, self.oy, self.cell, self.nx, self.ny,
-                                       self.state)
-            out = st == 1
-            edge = np.flatnonzero(st == 2)
-            if len(edge):
-                out[edge] = shapely.contains_xy(prepared, x[edge], y[edge])
-            return out
         ix = np.floor((x - self.ox) / self.cell).astype(np.intp)
         iy = np.floor((y - self.oy) / self.cell).astype(np.intp)
         ok = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
@@ -169,13 +161,7 @@ class DrivableAreaMap:
         width = max((hi_x - lo_x) / 4096.0, 1.0)
         k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
         k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
-        if compiled_enabled():
-            offsets, cands = kernels.bounds_candidates(
-                np.ascontiguousarray(pts), lo_x, width, k_lo, k_hi,
-                np.ascontiguousarray(b[active]))
-            per_poly = [cands[offsets[a]:offsets[a + 1]] for a in range(len(active))]
-        else:
-            per_poly = self._bounds_candidates(x, y, active, lo_x, width, k_lo, k_hi)
+        per_poly = self._bounds_candidates(x, y, active, lo_x, width, k_lo, k_hi)
         prepared = self._prepared
         for p, cand in zip(active.tolist(), per_poly, strict=True):
             if len(cand) == 0:
@@ -189,10 +175,75 @@ class DrivableAreaMap:
                 out.append((p, hit))
         return out
 
+    def box_point_matches(self, corners: FloatArray, centers: FloatArray
+                          ) -> tuple[Int32Array, Int32Array, BoolArray, IntArray]:
+        """:meth:`containment` of box points, compiled: box ``b``'s points are its corners
+        ``(B, 4, 2)`` then its centre ``(B, 2)``, point index ``5 b + slot``.
+
+        Returns:
+            ``(offsets (5 B + 1,), candidate, inside, polygon)``: point ``i``'s candidate
+            polygons are ``polygon[candidate[offsets[i]:offsets[i + 1]]]`` (ascending), with
+            whether the point lies strictly inside each; a point outside every polygon's
+            bounds has none.
+        """
+        m = 5 * centers.shape[0]
+        none = (np.zeros(m + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.bool_),
+                np.zeros(0, np.intp))
+        if not self.ids or m == 0:
+            return none
+        lo_x, hi_x, lo_y, hi_y = kernels.box_points_extent(corners, centers)
+        b = self.bounds
+        active = np.flatnonzero((b[:, 0] <= hi_x) & (b[:, 2] >= lo_x)
+                                & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
+        if len(active) == 0:
+            return none
+        # The buckets of :meth:`containment`.
+        width = max((hi_x - lo_x) / 4096.0, 1.0)
+        k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
+        k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
+        point_off, poly, counts = kernels.box_point_candidates(
+            corners, centers, lo_x, width, kernels.exact_inverse(width), k_lo, k_hi,
+            np.ascontiguousarray(b[active]))
+        # Polygons with many candidates go through their cell raster (as in :meth:`containment`).
+        rastered = np.flatnonzero(counts >= RASTER_MIN_POINTS)
+        at, frame, size, states = self._raster_table(tuple(active[rastered].tolist()))
+        raster_at = np.full(len(active), -1, np.intp)
+        raster_frame = np.zeros((len(active), 4))
+        raster_size = np.zeros((len(active), 2), np.intp)
+        raster_at[rastered], raster_frame[rastered], raster_size[rastered] = at, frame, size
+        state, exact_off, exact_match, ex, ey = kernels.match_states(
+            corners, centers, point_off, poly, len(active), raster_at, raster_frame, raster_size,
+            states)
+        prepared = self._prepared
+        for a in np.flatnonzero(np.diff(exact_off)).tolist():
+            lo, hi = exact_off[a], exact_off[a + 1]
+            state[exact_match[lo:hi]] = shapely.contains_xy(prepared[active[a]], ex[lo:hi],
+                                                            ey[lo:hi])
+        return point_off, poly, state.view(np.bool_), active  # states are 0 / 1 now
+
+    def _raster_table(self, rastered: tuple[int, ...]
+                      ) -> tuple[IntArray, FloatArray, IntArray, npt.NDArray[np.uint8]]:
+        """The rasters of polygons ``rastered`` packed for the kernel: offsets of their cell
+        states, ``(origin x, origin y, cell, exact inverse)``, ``(nx, ny)`` and the states (kept
+        per set)."""
+        tables: dict[tuple[int, ...], tuple[IntArray, FloatArray, IntArray,
+                                            npt.NDArray[np.uint8]]]
+        tables = self.__dict__.setdefault("_raster_tables", {})
+        if rastered not in tables:
+            rasters = [self._raster(p) for p in rastered]
+            sizes = [len(r.state) for r in rasters]
+            at = (np.cumsum([0, *sizes])[:-1]).astype(np.intp)
+            frame = np.array([[r.ox, r.oy, r.cell, kernels.exact_inverse(r.cell)] for r in rasters],
+                             np.float64).reshape(-1, 4)
+            size = np.array([[r.nx, r.ny] for r in rasters], np.intp).reshape(-1, 2)
+            states = (np.concatenate([r.state for r in rasters]) if rasters
+                      else np.zeros(0, np.uint8))
+            tables[rastered] = (at, frame, size, states)
+        return tables[rastered]
+
     def _bounds_candidates(self, x: FloatArray, y: FloatArray, active: IntArray, lo_x: float,
                            width: float, k_lo: IntArray, k_hi: IntArray) -> list[IntArray]:
-        """Per active polygon, the points in its bucket window and closed bounds, ascending
-        (the numpy reference of ``kernels.drivable.bounds_candidates``)."""
+        """Per active polygon, the points in its bucket window and closed bounds, ascending."""
         # A linear-time stable radix sort on small integers.
         bucket = np.minimum(((x - lo_x) / width).astype(np.intp), 4095).astype(np.uint16)
         order = np.argsort(bucket, kind="stable")

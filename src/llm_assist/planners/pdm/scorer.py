@@ -31,7 +31,7 @@ from llm_assist.core.jit import compiled_enabled
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
-    box_corners_from_rear_axle,
+    ego_boxes_from_rear_axle,
     overlapping_aabb_pairs,
     segment_intersects_box,
 )
@@ -177,14 +177,14 @@ def ego_areas(
     """
     n, t = centers.shape[:2]
     poses = n * t
-    pts = np.concatenate([corners, centers[:, :, None, :]], axis=2).reshape(-1, 2)
     if compiled_enabled():
-        found = drivable.containment(pts)
-        hits = np.concatenate([h for _, h in found]) if found else np.zeros(0, np.intp)
-        offsets = np.cumsum([0] + [len(h) for _, h in found]).astype(np.intp)
-        route = np.asarray(on_route[[p for p, _ in found]], np.bool_)
-        flags: BoolArray = kernels.ego_area_flags(hits, offsets, route, poses)
+        point_off, candidate, inside, polygon = drivable.box_point_matches(
+            np.ascontiguousarray(corners, np.float64).reshape(poses, 4, 2),
+            np.ascontiguousarray(centers, np.float64).reshape(poses, 2))
+        flags: BoolArray = kernels.ego_area_flags(
+            point_off, candidate, inside, np.asarray(on_route, np.bool_)[polygon], poses)
         return flags.reshape(n, t, 3)
+    pts = np.concatenate([corners, centers[:, :, None, :]], axis=2).reshape(-1, 2)
     polys_with_corner = np.zeros(poses, np.intp)
     all_four = np.zeros(poses, bool)
     covered = np.zeros(poses * 5, bool)  # point (corner or centre) inside some polygon
@@ -287,15 +287,11 @@ def _bearing(pose: FloatArray, point: FloatArray) -> FloatArray:
     return out
 
 
-def _first_hits(prop: IntArray, obj: IntArray, order_key: IntArray, n_prop: int, n_obj: int
-                ) -> IntArray:
+def _first_hits(prop: IntArray, obj: IntArray, order_key: IntArray) -> IntArray:
     """Indices of the first hit (smallest ``order_key``) of every (proposal, object) pair, in
-    (proposal, object) order; proposals below ``n_prop``, objects below ``n_obj``."""
+    (proposal, object) order."""
     if len(prop) == 0:
         return np.zeros(0, np.intp)
-    if compiled_enabled():
-        first: IntArray = kernels.first_hits(prop, obj, order_key, n_prop, n_obj)
-        return first
     idx = np.lexsort((order_key, obj, prop))
     p, o = prop[idx], obj[idx]
     first = np.ones(len(idx), bool)
@@ -318,13 +314,6 @@ def _box_hits(
         empty = np.zeros(0, np.intp)
         return empty, empty
     t_s = np.arange(n_maps) * forecast.stride * forecast.dt_s
-    if compiled_enabled():
-        fc = forecast
-        hits: tuple[IntArray, IntArray] = kernels.box_hits(
-            ego.x, ego.y, ego.cos, ego.sin, float(ego.half_length), float(ego.half_width),
-            np.ascontiguousarray(layer, np.intp), objs, np.asarray(t_s, np.float64), fc.centers,
-            fc.dxy, fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
-        return hits
     k = np.tile(objs, n_maps)
     t_b = np.repeat(t_s, len(objs))
     b = OrientedBoxes(forecast.centers[k, 0] + t_b * forecast.dxy[k, 0],
@@ -344,6 +333,31 @@ def _box_hits(
     return ia[hit], kb[hit]
 
 
+def _collision_pairs(
+    centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, speed: FloatArray,
+    forecast: Forecast, valid: BoolArray, vehicle: VehicleParameters,
+) -> tuple[IntArray, IntArray, IntArray]:
+    """First overlaps of the ego boxes: ``(proposal, step, object)`` of the first ego box (in
+    step order) that meets each object, in (proposal, object) order."""
+    n, t1 = speed.shape
+    if compiled_enabled():
+        fc = forecast
+        pn, pt, _, k = kernels.first_box_hits(
+            centers, cos_h, sin_h, speed, np.zeros(1, np.intp), 0.0, 0.0, False, fc.stride,
+            fc.dt_s, vehicle.half_length_m, vehicle.half_width_m, np.flatnonzero(valid),
+            fc.centers, fc.dxy, fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
+        return pn, pt, k
+    time_idx = np.tile(np.arange(t1), n)
+    prop_idx = np.repeat(np.arange(n), t1)
+    ego_boxes = OrientedBoxes(centers[..., 0].ravel(), centers[..., 1].ravel(), None,
+                              vehicle.half_length_m, vehicle.half_width_m, cos=cos_h.ravel(),
+                              sin=sin_h.ravel())
+    ia, k = _box_hits(ego_boxes, time_idx // forecast.stride, forecast, valid)
+    first = _first_hits(prop_idx[ia], k, time_idx[ia])
+    ia, k = ia[first], k[first]
+    return prop_idx[ia], time_idx[ia], k
+
+
 def _ttc_pairs(
     states: FloatArray, centers: FloatArray, speed: FloatArray, cos_h: FloatArray,
     sin_h: FloatArray, offsets: IntArray, forecast: Forecast, valid: BoolArray,
@@ -359,14 +373,12 @@ def _ttc_pairs(
     n_f = len(offsets)
     if compiled_enabled():
         fc = forecast
-        flat, k = kernels.ttc_hits(
-            centers, cos_h, sin_h, speed, offsets, dt, cfg.ttc_stopped_speed_mps, fc.stride,
-            fc.dt_s, vehicle.half_length_m, vehicle.half_width_m, np.flatnonzero(valid),
-            fc.centers, fc.dxy, fc.half_lengths, fc.half_widths, fc.cos_h, fc.sin_h)
-        per_prop = t1 * n_f
-        first = _first_hits(flat // per_prop, k, flat % per_prop, n, forecast.num_boxes)
-        flat, k = flat[first], k[first]
-        return flat // per_prop, (flat // n_f) % t1, flat % n_f, k
+        hits: tuple[IntArray, IntArray, IntArray, IntArray] = kernels.first_box_hits(
+            centers, cos_h, sin_h, speed, offsets, dt, cfg.ttc_stopped_speed_mps, True,
+            fc.stride, fc.dt_s, vehicle.half_length_m, vehicle.half_width_m,
+            np.flatnonzero(valid), fc.centers, fc.dxy, fc.half_lengths, fc.half_widths,
+            fc.cos_h, fc.sin_h)
+        return hits
     time_idx = np.tile(np.arange(t1), n)
     prop_idx = np.repeat(np.arange(n), t1)
     heading = states[..., EgoIndex.HEADING]
@@ -385,7 +397,7 @@ def _ttc_pairs(
     ia, k = _box_hits(proj_boxes, (tt[sel] + offsets[f_idx[sel]]) // forecast.stride,
                       forecast, valid)
     ia = sel[ia]
-    first = _first_hits(pp[ia], k, tt[ia] * n_f + f_idx[ia], n, forecast.num_boxes)
+    first = _first_hits(pp[ia], k, tt[ia] * n_f + f_idx[ia])
     ia, k = ia[first], k[first]
     return pp[ia], tt[ia], f_idx[ia], k
 
@@ -421,8 +433,8 @@ def score(
         yaw_default_window: Quirk 10 (see ``PDMQuirks``).
         progress_clip_negative: Quirk 11 (see ``PDMQuirks``).
     """
-    n, t1, _ = states.shape
-    centers, corners = box_corners_from_rear_axle(
+    n = states.shape[0]
+    centers, corners, cos_h, sin_h = ego_boxes_from_rear_axle(
         states[..., :3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
         vehicle.half_width_m)
     areas = ego_areas(corners, centers, drivable, drivable.on_route_mask(route_lane_ids))
@@ -430,22 +442,12 @@ def score(
     speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
     valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
                         forecast.num_boxes)
-    stride = forecast.stride
-    time_idx = np.tile(np.arange(t1), n)
-    prop_idx = np.repeat(np.arange(n), t1)
 
     # --- no at-fault collision ---------------------------------------------------------
     no_collision = np.ones(n)
     collision_idx = np.full(n, np.inf)
-    cos_h, sin_h = np.cos(states[..., EgoIndex.HEADING]), np.sin(states[..., EgoIndex.HEADING])
-    ego_boxes = OrientedBoxes(centers[..., 0].ravel(), centers[..., 1].ravel(), None,
-                              vehicle.half_length_m, vehicle.half_width_m, cos=cos_h.ravel(),
-                              sin=sin_h.ravel())
-    ia, k = _box_hits(ego_boxes, time_idx // stride, forecast, valid)
-    if len(ia):
-        first = _first_hits(prop_idx[ia], k, time_idx[ia], n, forecast.num_boxes)
-        ia, k = ia[first], k[first]
-        pn, pt = prop_idx[ia], time_idx[ia]
+    pn, pt, k = _collision_pairs(centers, cos_h, sin_h, speed, forecast, valid, vehicle)
+    if len(pn):
         st = states[pn, pt]
         obj_center = forecast.centers[k] + forecast.sample_time_s(pt)[:, None] * forecast.dxy[k]
         ego_stopped = speed[pn, pt] <= cfg.collision_stopped_speed_mps

@@ -16,39 +16,29 @@ from llm_assist.core.jit import njit
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+Int32Array = npt.NDArray[np.int32]
 
 __all__ = [
-    "box_hits",
     "corner_boxes_intersect",
     "ego_area_flags",
-    "first_hits",
+    "first_box_hits",
     "rear_axle_boxes",
-    "ttc_hits",
 ]
 
 
 @njit
-def box_hits(
-    ex: FloatArray, ey: FloatArray, ecos: FloatArray, esin: FloatArray, e_hl: float,
-    e_hw: float, layer: IntArray, objs: IntArray, layer_time: FloatArray, centers: FloatArray,
-    dxy: FloatArray, half_lengths: FloatArray, half_widths: FloatArray, cos_h: FloatArray,
-    sin_h: FloatArray,
-) -> tuple[IntArray, IntArray]:
-    """``(ego index, object index)`` of every overlapping pair.
+def _layer_table(objs: IntArray, layer_time: FloatArray, centers: FloatArray, dxy: FloatArray,
+                 half_lengths: FloatArray, half_widths: FloatArray, cos_h: FloatArray,
+                 sin_h: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, FloatArray,
+                                             FloatArray, FloatArray, FloatArray]:
+    """Objects per forecast layer, sorted by x: ``(bx, by, order, bhx, bhy, sorted_x, y_range)``.
 
-    Args:
-        ex, ey, ecos, esin: ``(E,)`` ego box centres and heading cos / sin.
-        e_hl, e_hw: Ego half length and width.
-        layer: ``(E,)`` forecast layer of each ego box.
-        objs: ``(O,)`` objects taking part (valid, not ignored).
-        layer_time: ``(L,)`` forecast time [s] of each layer.
-        centers, dxy: ``(K, 2)`` object centres at t = 0 and velocities.
-        half_lengths, half_widths, cos_h, sin_h: ``(K,)`` object extents and heading.
+    ``bx, by, order, sorted_x`` are ``(L, O)``; ``bhx, bhy`` the half extents ``(O,)`` of the
+    objects' axis-aligned bounds; ``y_range (L, 2)`` the lowest and highest y any object's
+    bounds reach on the layer.
     """
-    n_e = ex.shape[0]
     n_o = objs.shape[0]
     n_l = layer_time.shape[0]
-    # Objects per layer, sorted by x: positions, half extents of their axis-aligned bounds.
     bx = np.empty((n_l, n_o))
     by = np.empty((n_l, n_o))
     order = np.empty((n_l, n_o), np.intp)
@@ -58,186 +48,207 @@ def box_hits(
         k = objs[j]
         bhx[j] = half_lengths[k] * abs(cos_h[k]) + half_widths[k] * abs(sin_h[k])
         bhy[j] = half_lengths[k] * abs(sin_h[k]) + half_widths[k] * abs(cos_h[k])
-    max_bhx = bhx.max() if n_o else 0.0
     xs = np.empty(n_o)
     sorted_x = np.empty((n_l, n_o))
+    y_range = np.empty((n_l, 2))
     for lay in range(n_l):
         t_b = layer_time[lay]
+        lo_y, hi_y = np.inf, -np.inf
         for j in range(n_o):
             k = objs[j]
             xs[j] = centers[k, 0] + t_b * dxy[k, 0]
             by[lay, j] = centers[k, 1] + t_b * dxy[k, 1]
+            lo_y = min(lo_y, by[lay, j] - bhy[j])
+            hi_y = max(hi_y, by[lay, j] + bhy[j])
         bx[lay] = xs
         order[lay] = np.argsort(xs)
         for j in range(n_o):
             sorted_x[lay, j] = xs[order[lay, j]]
-    cap = 64
-    out_e = np.empty(cap, np.intp)
-    out_k = np.empty(cap, np.intp)
-    count = 0
-    for i in range(n_e):
-        lay = layer[i]
-        if lay < 0 or lay >= n_l or n_o == 0:
-            continue
-        ac, as_ = ecos[i], esin[i]
-        ahx = e_hl * abs(ac) + e_hw * abs(as_)
-        ahy = e_hl * abs(as_) + e_hw * abs(ac)
-        reach = ahx + max_bhx + 1e-6
-        lo = np.searchsorted(sorted_x[lay], ex[i] - reach)
-        for r in range(lo, n_o):
-            if sorted_x[lay, r] > ex[i] + reach:
-                break
-            j = order[lay, r]
-            dx, dy = bx[lay, j] - ex[i], by[lay, j] - ey[i]
-            if not (abs(dx) <= ahx + bhx[j] and abs(dy) <= ahy + bhy[j]):
-                continue
-            k = objs[j]
-            bc, bs = cos_h[k], sin_h[k]
-            bl, bw = half_lengths[k], half_widths[k]
-            cd = abs(ac * bc + as_ * bs)
-            sd = abs(as_ * bc - ac * bs)
-            if (abs(dx * ac + dy * as_) > e_hl + bl * cd + bw * sd
-                    or abs(dy * ac - dx * as_) > e_hw + bl * sd + bw * cd
-                    or abs(dx * bc + dy * bs) > bl + e_hl * cd + e_hw * sd
-                    or abs(dy * bc - dx * bs) > bw + e_hl * sd + e_hw * cd):
-                continue
-            if count == cap:
-                cap *= 2
-                grown_e = np.empty(cap, np.intp)
-                grown_k = np.empty(cap, np.intp)
-                grown_e[:count] = out_e[:count]
-                grown_k[:count] = out_k[:count]
-                out_e, out_k = grown_e, grown_k
-            out_e[count], out_k[count] = i, k
-            count += 1
-    return out_e[:count].copy(), out_k[:count].copy()
+        y_range[lay, 0], y_range[lay, 1] = lo_y, hi_y
+    return bx, by, order, bhx, bhy, sorted_x, y_range
 
 
 @njit
-def ego_area_flags(hits: IntArray, offsets: IntArray, on_route: npt.NDArray[np.bool_],
-                   poses: int) -> npt.NDArray[np.bool_]:
-    """Ego-area flags ``(poses, 3)`` (``scorer.EgoAreaIndex`` columns) from the containment hits.
-
-    Args:
-        hits: Point indices (pose * 5 + slot; slots 0-3 the corners, 4 the centre) strictly
-            inside a polygon, ascending per polygon.
-        offsets: ``(A + 1,)`` polygon ``a``'s hits are ``hits[offsets[a]:offsets[a + 1]]``.
-        on_route: ``(A,)`` whether polygon ``a`` is an on-route lane.
-        poses: Number of poses.
-    """
-    polys_with_corner = np.zeros(poses, np.intp)
-    all_four = np.zeros(poses, np.bool_)
-    covered = np.zeros(poses * 5, np.bool_)
-    center_on_route = np.zeros(poses, np.bool_)
-    for a in range(offsets.shape[0] - 1):
-        last, count = -1, 0
-        for q in range(offsets[a], offsets[a + 1] + 1):
-            pose = hits[q] // 5 if q < offsets[a + 1] else -2
-            if pose != last:  # the corners of pose ``last`` in polygon a are counted
-                if count > 0:
-                    polys_with_corner[last] += 1
-                    if count == 4:
-                        all_four[last] = True
-                last, count = pose, 0
-            if q == offsets[a + 1]:
-                break
-            covered[hits[q]] = True
-            if hits[q] % 5 < 4:
-                count += 1
-            elif on_route[a]:
-                center_on_route[pose] = True
-    out = np.zeros((poses, 3), np.bool_)
-    for i in range(poses):
-        out[i, 0] = polys_with_corner[i] > 1 and not all_four[i]
-        out[i, 1] = not (covered[5 * i] and covered[5 * i + 1] and covered[5 * i + 2]
-                         and covered[5 * i + 3])
-        out[i, 2] = not center_on_route[i]
-    return out
+def _boxes_overlap(dx: float, dy: float, ac: float, as_: float, e_hl: float, e_hw: float,
+                   bc: float, bs: float, bl: float, bw: float) -> bool:
+    """``OrientedBoxes.intersects`` of one pair, ``(dx, dy)`` from the ego box to the object."""
+    cd = abs(ac * bc + as_ * bs)
+    sd = abs(as_ * bc - ac * bs)
+    return not (abs(dx * ac + dy * as_) > e_hl + bl * cd + bw * sd
+                or abs(dy * ac - dx * as_) > e_hw + bl * sd + bw * cd
+                or abs(dx * bc + dy * bs) > bl + e_hl * cd + e_hw * sd
+                or abs(dy * bc - dx * bs) > bw + e_hl * sd + e_hw * cd)
 
 
 @njit
-def ttc_hits(
+def first_box_hits(
     centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, speed: FloatArray,
-    offsets: IntArray, dt: float, stopped_mps: float, stride: int, fc_dt: float, e_hl: float,
-    e_hw: float, objs: IntArray, obj_centers: FloatArray, dxy: FloatArray,
+    offsets: IntArray, dt: float, stopped_mps: float, project: bool, stride: int, fc_dt: float,
+    e_hl: float, e_hw: float, objs: IntArray, obj_centers: FloatArray, dxy: FloatArray,
     half_lengths: FloatArray, half_widths: FloatArray, obj_cos: FloatArray,
     obj_sin: FloatArray,
-) -> tuple[IntArray, IntArray]:
-    """The TTC check's overlapping pairs (``scorer.score``): every ego box of a moving step
-    projected ``offsets`` steps ahead at its speed, against the forecast at that step.
+) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """The first overlap of every (proposal, object) pair of the scorer's box checks
+    (``scorer._collision_pairs`` and ``scorer._ttc_pairs``).
+
+    Ego box ``(p, t, f)`` is the box at step ``t``, projected ``offsets[f]`` steps ahead at its
+    speed along its heading when ``project`` (TTC; steps slower than ``stopped_mps`` are
+    skipped), else the box itself (collisions; ``offsets`` is ``[0]``). It is tested against the
+    forecast at step ``t + offsets[f]`` with the numpy path's axis-aligned bounds filter and
+    separating-axis test (touching counts). Boxes are visited in (step, offset) order per
+    proposal, so the first hit of an object is its first in that order and later boxes skip the
+    object; per-layer y bounds of all objects and an x window over the objects sorted by x skip
+    far boxes (both only drop pairs the bounds filter rejects).
 
     Args:
         centers: ``(N, T, 2)`` ego box centres.
         cos_h, sin_h, speed: ``(N, T)`` ego heading cos / sin and speed.
         offsets: ``(F,)`` projection offsets [steps]; ``dt`` the step [s].
-        stopped_mps: Steps slower than this are skipped.
+        stopped_mps: With ``project``, steps slower than this are skipped.
+        project: Project the boxes (TTC) or not (collisions).
         stride, fc_dt: The forecast's resolution [steps] and sampling interval [s].
         e_hl, e_hw: Ego half length and width.
-        objs ... obj_sin: As :func:`box_hits`.
+        objs: ``(O,)`` objects taking part (valid, not ignored), ascending.
+        obj_centers, dxy: ``(K, 2)`` object centres at t = 0 and velocities.
+        half_lengths, half_widths, obj_cos, obj_sin: ``(K,)`` object extents and heading.
 
     Returns:
-        ``(flat, object)``: ``flat = (proposal * T + step) * F + offset index`` of each pair.
+        ``(proposal, step, offset index, object)`` of each first hit, in (proposal, object)
+        order.
     """
     n, t1 = speed.shape
     n_f = offsets.shape[0]
+    n_o = objs.shape[0]
+    empty = np.zeros(0, np.intp)
+    if n_o == 0 or n == 0 or t1 == 0:
+        return empty, empty, empty, empty
+    n_l = 0
+    for f in range(n_f):
+        n_l = max(n_l, (t1 - 1 + offsets[f]) // stride + 1)
+    layer_time = np.empty(n_l)
+    for m in range(n_l):
+        layer_time[m] = (m * stride) * fc_dt
+    bx, by, order, bhx, bhy, sorted_x, y_range = _layer_table(
+        objs, layer_time, obj_centers, dxy, half_lengths, half_widths, obj_cos, obj_sin)
+    max_bhx = bhx.max()
+    hit_t = np.full(n_o, -1, np.intp)
+    hit_f = np.empty(n_o, np.intp)
+    cap = 64
+    out_p = np.empty(cap, np.intp)
+    out_t = np.empty(cap, np.intp)
+    out_f = np.empty(cap, np.intp)
+    out_k = np.empty(cap, np.intp)
     count = 0
     for p in range(n):
-        for t in range(t1):
-            if speed[p, t] >= stopped_mps:
-                count += n_f
-    flat = np.empty(count, np.intp)
-    ex = np.empty(count)
-    ey = np.empty(count)
-    ecos = np.empty(count)
-    esin = np.empty(count)
-    layer = np.empty(count, np.intp)
-    i = 0
-    n_maps = 0
-    for p in range(n):
+        found = 0
         for t in range(t1):
             v = speed[p, t]
-            if not v >= stopped_mps:
+            if project and not v >= stopped_mps:
                 continue
-            vx, vy = cos_h[p, t] * v, sin_h[p, t] * v
+            ac, as_ = cos_h[p, t], sin_h[p, t]
+            vx, vy = ac * v, as_ * v
+            ahx = e_hl * abs(ac) + e_hw * abs(as_)
+            ahy = e_hl * abs(as_) + e_hw * abs(ac)
+            reach = ahx + max_bhx + 1e-6
             for f in range(n_f):
-                shift = offsets[f] * dt
-                flat[i] = (p * t1 + t) * n_f + f
-                ex[i] = centers[p, t, 0] + vx * shift
-                ey[i] = centers[p, t, 1] + vy * shift
-                ecos[i], esin[i] = cos_h[p, t], sin_h[p, t]
-                layer[i] = (t + offsets[f]) // stride
-                n_maps = max(n_maps, layer[i] + 1)
-                i += 1
-    if count == 0 or objs.shape[0] == 0:
-        return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    layer_time = np.empty(n_maps)
-    for m in range(n_maps):
-        layer_time[m] = (m * stride) * fc_dt
-    ia, k = box_hits(ex, ey, ecos, esin, e_hl, e_hw, layer, objs, layer_time, obj_centers, dxy,
-                     half_lengths, half_widths, obj_cos, obj_sin)
-    return flat[ia], k
+                if project:
+                    shift = offsets[f] * dt
+                    ex = centers[p, t, 0] + vx * shift
+                    ey = centers[p, t, 1] + vy * shift
+                else:
+                    ex, ey = centers[p, t, 0], centers[p, t, 1]
+                lay = (t + offsets[f]) // stride
+                if lay < 0 or lay >= n_l:
+                    continue
+                # No object's bounds reach this y band (1e-3 m of slack over rounding).
+                if ey - ahy > y_range[lay, 1] + 1e-3 or ey + ahy < y_range[lay, 0] - 1e-3:
+                    continue
+                lo = np.searchsorted(sorted_x[lay], ex - reach)
+                for r in range(lo, n_o):
+                    if sorted_x[lay, r] > ex + reach:
+                        break
+                    j = order[lay, r]
+                    if hit_t[j] >= 0:
+                        continue
+                    dx, dy = bx[lay, j] - ex, by[lay, j] - ey
+                    if not (abs(dx) <= ahx + bhx[j] and abs(dy) <= ahy + bhy[j]):
+                        continue
+                    k = objs[j]
+                    if _boxes_overlap(dx, dy, ac, as_, e_hl, e_hw, obj_cos[k], obj_sin[k],
+                                      half_lengths[k], half_widths[k]):
+                        hit_t[j], hit_f[j] = t, f
+                        found += 1
+            if found == n_o:
+                break
+        if found == 0:
+            continue
+        if count + found > cap:
+            cap = max(2 * cap, count + found)
+            out_p, out_t = _grown(out_p, count, cap), _grown(out_t, count, cap)
+            out_f, out_k = _grown(out_f, count, cap), _grown(out_k, count, cap)
+        for j in range(n_o):
+            if hit_t[j] >= 0:
+                out_p[count], out_t[count] = p, hit_t[j]
+                out_f[count], out_k[count] = hit_f[j], objs[j]
+                count += 1
+                hit_t[j] = -1
+    return (out_p[:count].copy(), out_t[:count].copy(), out_f[:count].copy(),
+            out_k[:count].copy())
 
 
 @njit
-def first_hits(prop: IntArray, obj: IntArray, key: IntArray, n_prop: int, n_obj: int
-               ) -> IntArray:
-    """``scorer._first_hits``: the hit with the smallest ``key`` (the first on ties) of every
-    (proposal, object) pair, in (proposal, object) order."""
-    best = np.full(n_prop * n_obj, -1, np.intp)
-    for i in range(prop.shape[0]):
-        cell = prop[i] * n_obj + obj[i]
-        if best[cell] < 0 or key[i] < key[best[cell]]:
-            best[cell] = i
-    n = 0
-    for cell in range(best.shape[0]):
-        if best[cell] >= 0:
-            n += 1
-    out = np.empty(n, np.intp)
-    n = 0
-    for cell in range(best.shape[0]):
-        if best[cell] >= 0:
-            out[n] = best[cell]
-            n += 1
+def _grown(a: IntArray, count: int, cap: int) -> IntArray:
+    out = np.empty(cap, np.intp)
+    out[:count] = a[:count]
+    return out
+
+
+@njit
+def ego_area_flags(point_off: Int32Array, polygon: Int32Array, inside: npt.NDArray[np.bool_],
+                   on_route: npt.NDArray[np.bool_], poses: int) -> npt.NDArray[np.bool_]:
+    """Ego-area flags ``(poses, 3)`` (``scorer.EgoAreaIndex`` columns) from the containment of
+    the poses' points (``DrivableAreaMap.box_point_matches``).
+
+    Args:
+        point_off: ``(5 poses + 1,)`` point ``i`` (pose ``i // 5``; slots 0-3 the corners, 4
+            the centre) has candidate polygons ``polygon[point_off[i]:point_off[i + 1]]``.
+        polygon: Polygon indices (below ``len(on_route)``); ``inside`` whether the point lies
+            strictly inside.
+        on_route: Whether the polygon is an on-route lane.
+        poses: Number of poses.
+    """
+    n_polygons = on_route.shape[0]
+    corner_count = np.zeros(n_polygons, np.intp)
+    touched = np.empty(n_polygons, np.intp)
+    out = np.zeros((poses, 3), np.bool_)
+    for pose in range(poses):
+        n_touched = 0
+        corners_covered = 0
+        center_on_route = False
+        for slot in range(5):
+            i = 5 * pose + slot
+            covered = False
+            for q in range(point_off[i], point_off[i + 1]):
+                if not inside[q]:
+                    continue
+                a = polygon[q]
+                covered = True
+                if slot < 4:
+                    if corner_count[a] == 0:
+                        touched[n_touched] = a
+                        n_touched += 1
+                    corner_count[a] += 1
+                elif on_route[a]:
+                    center_on_route = True
+            if covered and slot < 4:
+                corners_covered += 1
+        all_four = False
+        for r in range(n_touched):
+            all_four |= corner_count[touched[r]] == 4
+            corner_count[touched[r]] = 0
+        out[pose, 0] = n_touched > 1 and not all_four
+        out[pose, 1] = corners_covered < 4
+        out[pose, 2] = not center_on_route
     return out
 
 
