@@ -298,6 +298,26 @@ def test_ttc_pairs_kernel_equals_numpy() -> None:
             np.testing.assert_array_equal(a, b)
 
 
+def test_driving_direction_kernel_equals_numpy() -> None:
+    from llm_assist.planners.pdm.scorer import driving_direction_scores
+
+    rng = np.random.default_rng(13)
+    n, t1 = 400, 41
+    centers = np.cumsum(rng.normal(0, 1.2, (n, t1, 2)), axis=1)
+    oncoming = rng.random((n, t1)) < rng.uniform(0, 1, (n, 1))  # from never to always
+    oncoming[:20] = True
+    oncoming[20:40] = False
+    centers[40, 7, 0] = np.nan  # NaN step: worst NaN, score 0
+    seen: set[float] = set()
+    for c, o in ((centers, oncoming), (centers[:, :1], oncoming[:, :1])):
+        fast = driving_direction_scores(c, o, FAITHFUL.scorer)
+        with numpy_reference():
+            ref = driving_direction_scores(c, o, FAITHFUL.scorer)
+        np.testing.assert_array_equal(fast, ref)
+        seen |= set(fast.tolist())
+    assert seen == {0.0, 0.5, 1.0}
+
+
 def test_corner_box_intersection_kernel_equals_numpy() -> None:
     from llm_assist.core.geometry import box_corners
     from llm_assist.planners.pdm.boxes import boxes_intersect

@@ -201,9 +201,10 @@ class DrivableAreaMap:
         width = max((hi_x - lo_x) / 4096.0, 1.0)
         k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
         k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
-        point_off, poly, counts = kernels.box_point_candidates(
-            corners, centers, lo_x, width, kernels.exact_inverse(width), k_lo, k_hi,
-            np.ascontiguousarray(b[active]))
+        bounds = np.ascontiguousarray(b[active])
+        inverse = kernels.exact_inverse(width)
+        counts = kernels.box_point_counts(corners, centers, lo_x, width, inverse, k_lo, k_hi,
+                                          bounds)
         # Polygons with many candidates go through their cell raster (as in :meth:`containment`).
         rastered = np.flatnonzero(counts >= RASTER_MIN_POINTS)
         at, frame, size, states = self._raster_table(tuple(active[rastered].tolist()))
@@ -211,12 +212,12 @@ class DrivableAreaMap:
         raster_frame = np.zeros((len(active), 4))
         raster_size = np.zeros((len(active), 2), np.intp)
         raster_at[rastered], raster_frame[rastered], raster_size[rastered] = at, frame, size
-        state, exact_off, exact_match, ex, ey = kernels.match_states(
-            corners, centers, point_off, poly, len(active), raster_at, raster_frame, raster_size,
-            states)
+        point_off, poly, state, exact_at, exact_count, exact_match, ex, ey = (
+            kernels.box_point_states(corners, centers, lo_x, width, inverse, k_lo, k_hi, bounds,
+                                     counts, raster_at, raster_frame, raster_size, states))
         prepared = self._prepared
-        for a in np.flatnonzero(np.diff(exact_off)).tolist():
-            lo, hi = exact_off[a], exact_off[a + 1]
+        for a in np.flatnonzero(exact_count).tolist():
+            lo, hi = exact_at[a], exact_at[a] + exact_count[a]
             state[exact_match[lo:hi]] = shapely.contains_xy(prepared[active[a]], ex[lo:hi],
                                                             ey[lo:hi])
         return point_off, poly, state.view(np.bool_), active  # states are 0 / 1 now

@@ -209,6 +209,11 @@ def driving_direction_scores(centers: FloatArray, oncoming: BoolArray, cfg: Scor
                              ) -> FloatArray:
     """Driving-direction compliance ``(N,)`` (reference ``scoring/pdm_scorer.py``): the largest distance travelled in one
     contiguous stretch outside the route lanes decides 1 / 0.5 / 0."""
+    if compiled_enabled():
+        worst: FloatArray = kernels.worst_oncoming_stretch(
+            np.ascontiguousarray(centers, np.float64), np.ascontiguousarray(oncoming, np.bool_))
+        return np.where(worst < cfg.direction_compliance_threshold_m, 1.0,
+                        np.where(worst < cfg.direction_violation_threshold_m, 0.5, 0.0))
     n, t = oncoming.shape
     step = np.zeros((n, t))
     step[:, 1:] = np.sqrt(np.sum((centers[:, 1:] - centers[:, :-1]) ** 2, -1))

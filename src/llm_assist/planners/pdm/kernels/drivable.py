@@ -23,7 +23,7 @@ IntArray = npt.NDArray[np.intp]
 UInt8Array = npt.NDArray[np.uint8]
 Int32Array = npt.NDArray[np.int32]
 
-__all__ = ["box_point_candidates", "box_points_extent", "exact_inverse", "match_states"]
+__all__ = ["box_point_counts", "box_point_states", "box_points_extent", "exact_inverse"]
 
 N_BUCKETS = 4096
 """x buckets of the candidate selection (``DrivableAreaMap.containment``)."""
@@ -99,11 +99,14 @@ def exact_inverse(size: float) -> float:
 
 
 @njit
-def box_point_candidates(
-    corners: FloatArray, centers: FloatArray, lo_x: float, width: float, width_inverse: float,
-    k_lo: IntArray, k_hi: IntArray, bounds: FloatArray,
-) -> tuple[Int32Array, Int32Array, IntArray]:
-    """The candidate polygons of every box point.
+def box_point_counts(corners: FloatArray, centers: FloatArray, lo_x: float, width: float,
+                     width_inverse: float, k_lo: IntArray, k_hi: IntArray, bounds: FloatArray
+                     ) -> IntArray:
+    """Candidates of each polygon ``(A,)``.
+
+    A box whose points' bounds lie in a polygon's closed bounds and bucket window gives it five
+    candidates, one whose points' bounds miss them none (the bucket is monotonic in x); the
+    other boxes are counted point by point.
 
     Args:
         corners, centers: ``(B, 4, 2)`` and ``(B, 2)`` box corners and centres.
@@ -111,45 +114,78 @@ def box_point_candidates(
             ``width_inverse`` from :func:`exact_inverse`.
         k_lo, k_hi: ``(A,)`` each polygon's bucket window.
         bounds: ``(A, 4)`` polygon bounds (minx, miny, maxx, maxy).
+    """
+    n_a = bounds.shape[0]
+    counts = np.zeros(n_a, np.intp)
+    for b in range(centers.shape[0]):
+        lox, hix = centers[b, 0], centers[b, 0]
+        loy, hiy = centers[b, 1], centers[b, 1]
+        for c in range(4):
+            lox, hix = min(lox, corners[b, c, 0]), max(hix, corners[b, c, 0])
+            loy, hiy = min(loy, corners[b, c, 1]), max(hiy, corners[b, c, 1])
+        k0 = _bucket(lox, lo_x, width, width_inverse)
+        k1 = _bucket(hix, lo_x, width, width_inverse)
+        for a in range(n_a):
+            if (hix < bounds[a, 0] or lox > bounds[a, 2] or hiy < bounds[a, 1]
+                    or loy > bounds[a, 3] or k1 < k_lo[a] or k0 > k_hi[a]):
+                continue
+            if (lox >= bounds[a, 0] and hix <= bounds[a, 2] and loy >= bounds[a, 1]
+                    and hiy <= bounds[a, 3] and k0 >= k_lo[a] and k1 <= k_hi[a]):
+                counts[a] += 5
+                continue
+            for slot in range(5):
+                if slot < 4:
+                    x, y = corners[b, slot, 0], corners[b, slot, 1]
+                else:
+                    x, y = centers[b, 0], centers[b, 1]
+                k = _bucket(x, lo_x, width, width_inverse)
+                if k_lo[a] <= k <= k_hi[a] and _in_bounds(x, y, bounds, a):
+                    counts[a] += 1
+    return counts
+
+
+@njit
+def box_point_states(
+    corners: FloatArray, centers: FloatArray, lo_x: float, width: float, width_inverse: float,
+    k_lo: IntArray, k_hi: IntArray, bounds: FloatArray, counts: IntArray, raster_at: IntArray,
+    raster_frame: FloatArray, raster_size: IntArray, raster_states: UInt8Array,
+) -> tuple[Int32Array, Int32Array, UInt8Array, IntArray, IntArray, IntArray, FloatArray,
+           FloatArray]:
+    """The candidate polygons of every box point with their states, and the candidates left to
+    the exact test, per polygon.
+
+    Args:
+        corners ... bounds: As :func:`box_point_counts`; ``counts`` its result.
+        raster_at: ``(A,)`` offset of polygon ``a``'s cell states in ``raster_states``, -1
+            without a raster.
+        raster_frame: ``(A, 4)`` raster origin x, y, cell size and :func:`exact_inverse` of
+            it; ``raster_size (A, 2)`` its cells along x and y (``_PolygonRaster``).
+        raster_states: The rasters' cell states (0 outside, 1 inside, 2 boundary), cell
+            ``ix * ny + iy``.
 
     Returns:
-        ``(point_offsets (5 B + 1,), polygon, counts (A,))``: point ``i``'s candidate polygons
-        are ``polygon[point_offsets[i]:point_offsets[i + 1]]``, ascending; ``counts`` the
-        candidates of each polygon.
+        ``(point_offsets (5 B + 1,), polygon, state, exact_at (A,), exact_count (A,),
+        exact_match, exact_x, exact_y)``: point ``i``'s candidate polygons are
+        ``polygon[point_offsets[i]:point_offsets[i + 1]]`` (ascending), ``state`` 0 outside,
+        1 inside, 2 unknown; polygon ``a``'s unknown candidates (ascending points) are
+        ``exact_match[exact_at[a]:exact_at[a] + exact_count[a]]``, at ``exact_x, exact_y``.
     """
     n_a = bounds.shape[0]
     m = 5 * centers.shape[0]
     starts, polys = _bucket_table(k_lo, k_hi)
-    per_point = 0
-    for k in range(N_BUCKETS):
-        per_point = max(per_point, starts[k + 1] - starts[k])
-    counts = np.zeros(n_a, np.intp)
+    exact_at = np.zeros(n_a, np.intp)
+    for a in range(1, n_a):
+        exact_at[a] = exact_at[a - 1] + counts[a - 1]
+    total = exact_at[n_a - 1] + counts[n_a - 1] if n_a else 0
     point_off = np.empty(m + 1, np.int32)
-    poly = np.empty(m + 5 * per_point, np.int32)
-    b, q_out = 0, 0
-    while True:  # the fill stops where a box might not fit; grow and go on
-        b, q_out = _fill_candidates(corners, centers, lo_x, width, width_inverse, bounds,
-                                    starts, polys, per_point, b, q_out, point_off, poly, counts)
-        if b == centers.shape[0]:
-            break
-        grown = np.empty(2 * poly.shape[0], np.int32)
-        grown[:q_out] = poly[:q_out]
-        poly = grown
-    point_off[m] = q_out
-    return point_off, poly[:q_out], counts
-
-
-@njit
-def _fill_candidates(corners: FloatArray, centers: FloatArray, lo_x: float, width: float,
-                     width_inverse: float, bounds: FloatArray, starts: IntArray, polys: IntArray,
-                     per_point: int, b0: int, q_out: int, point_off: Int32Array,
-                     poly: Int32Array, counts: IntArray) -> tuple[int, int]:
-    """:func:`box_point_candidates` from box ``b0`` on, while ``poly`` has room for a box;
-    returns the next box and the matches so far."""
-    cap = poly.shape[0]
-    for b in range(b0, centers.shape[0]):
-        if q_out + 5 * per_point > cap:
-            return b, q_out
+    poly = np.empty(total, np.int32)
+    state = np.empty(total, np.uint8)
+    exact_count = np.zeros(n_a, np.intp)
+    exact_match = np.empty(total, np.intp)  # slots of counts[a]; only the unknowns written
+    exact_x = np.empty(total)
+    exact_y = np.empty(total)
+    q_out = 0
+    for b in range(centers.shape[0]):
         for slot in range(5):
             point_off[5 * b + slot] = q_out
             if slot < 4:
@@ -159,51 +195,10 @@ def _fill_candidates(corners: FloatArray, centers: FloatArray, lo_x: float, widt
             k = _bucket(x, lo_x, width, width_inverse)
             for q in range(starts[k], starts[k + 1]):
                 a = polys[q]
-                if _in_bounds(x, y, bounds, a):
-                    poly[q_out] = a
-                    counts[a] += 1
-                    q_out += 1
-    return centers.shape[0], q_out
-
-
-@njit
-def match_states(
-    corners: FloatArray, centers: FloatArray, point_off: Int32Array, poly: Int32Array,
-    n_polygons: int, raster_at: IntArray, raster_frame: FloatArray, raster_size: IntArray,
-    raster_states: UInt8Array,
-) -> tuple[UInt8Array, IntArray, IntArray, FloatArray, FloatArray]:
-    """The state of every match of :func:`box_point_candidates`, and the matches left to the
-    exact test, per polygon.
-
-    Args:
-        corners, centers: As :func:`box_point_candidates`; ``point_off``, ``poly`` its result.
-        n_polygons: Polygons A.
-        raster_at: ``(A,)`` offset of polygon ``a``'s cell states in ``raster_states``, -1
-            without a raster.
-        raster_frame: ``(A, 4)`` raster origin x, y, cell size and :func:`exact_inverse` of
-            it; ``raster_size (A, 2)`` its cells along x and y (``_PolygonRaster``).
-        raster_states: The rasters' cell states (0 outside, 1 inside, 2 boundary), cell
-            ``ix * ny + iy``.
-
-    Returns:
-        ``(state, exact_offsets (A + 1,), exact_match, exact_x, exact_y)``: ``state`` 0
-        outside, 1 inside, 2 unknown; the unknown matches of polygon ``a`` are
-        ``exact_match[exact_offsets[a]:exact_offsets[a + 1]]`` (ascending) at ``exact_x,
-        exact_y``.
-    """
-    state = np.empty(poly.shape[0], np.uint8)
-    exact_off = np.zeros(n_polygons + 1, np.intp)
-    for b in range(centers.shape[0]):
-        for slot in range(5):
-            i = 5 * b + slot
-            if slot < 4:
-                x, y = corners[b, slot, 0], corners[b, slot, 1]
-            else:
-                x, y = centers[b, 0], centers[b, 1]
-            for q in range(point_off[i], point_off[i + 1]):
-                a = poly[q]
-                at = raster_at[a]
+                if not _in_bounds(x, y, bounds, a):
+                    continue
                 st = UNKNOWN
+                at = raster_at[a]
                 if at >= 0:
                     cell, inv = raster_frame[a, 2], raster_frame[a, 3]
                     fx = np.floor(_quotient(x - raster_frame[a, 0], cell, inv))
@@ -212,26 +207,13 @@ def match_states(
                     st = 0
                     if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
                         st = raster_states[at + int(fx) * ny + int(fy)]
-                state[q] = st
+                poly[q_out] = a
+                state[q_out] = st
                 if st == UNKNOWN:
-                    exact_off[a + 1] += 1
-    for a in range(n_polygons):
-        exact_off[a + 1] += exact_off[a]
-    fill = exact_off[:-1].copy()
-    exact_match = np.empty(exact_off[n_polygons], np.intp)
-    exact_x = np.empty(exact_off[n_polygons])
-    exact_y = np.empty(exact_off[n_polygons])
-    for b in range(centers.shape[0]):
-        for slot in range(5):
-            i = 5 * b + slot
-            for q in range(point_off[i], point_off[i + 1]):
-                if state[q] != UNKNOWN:
-                    continue
-                e = fill[poly[q]]
-                exact_match[e] = q
-                if slot < 4:
-                    exact_x[e], exact_y[e] = corners[b, slot, 0], corners[b, slot, 1]
-                else:
-                    exact_x[e], exact_y[e] = centers[b, 0], centers[b, 1]
-                fill[poly[q]] += 1
-    return state, exact_off, exact_match, exact_x, exact_y
+                    e = exact_at[a] + exact_count[a]
+                    exact_match[e] = q_out
+                    exact_x[e], exact_y[e] = x, y
+                    exact_count[a] += 1
+                q_out += 1
+    point_off[m] = q_out
+    return point_off, poly, state, exact_at, exact_count, exact_match, exact_x, exact_y

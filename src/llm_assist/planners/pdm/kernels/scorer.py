@@ -23,6 +23,7 @@ __all__ = [
     "ego_area_flags",
     "first_box_hits",
     "rear_axle_boxes",
+    "worst_oncoming_stretch",
 ]
 
 
@@ -249,6 +250,38 @@ def ego_area_flags(point_off: Int32Array, polygon: Int32Array, inside: npt.NDArr
         out[pose, 0] = n_touched > 1 and not all_four
         out[pose, 1] = corners_covered < 4
         out[pose, 2] = not center_on_route
+    return out
+
+
+@njit
+def worst_oncoming_stretch(centers: FloatArray, oncoming: npt.NDArray[np.bool_]) -> FloatArray:
+    """``scorer.driving_direction_scores``' largest distance ``(N,)`` travelled in one contiguous
+    stretch of oncoming steps.
+
+    As the numpy path: step ``t``'s length ``sqrt(dx^2 + dy^2)`` counts where step ``t`` is
+    oncoming (the first step never), summed from 0 in step order per stretch; the largest sum,
+    at least 0, NaN if any sum is NaN (numpy's ``max``).
+
+    Args:
+        centers: ``(N, T, 2)`` box centres.
+        oncoming: ``(N, T)`` the centre outside the route lanes.
+    """
+    n, t1 = oncoming.shape
+    out = np.empty(n)
+    for p in range(n):
+        worst, run = 0.0, 0.0
+        nan = False
+        for t in range(t1):
+            if t > 0 and oncoming[p, t] != oncoming[p, t - 1]:
+                nan |= np.isnan(run)
+                worst = max(worst, run)
+                run = 0.0
+            if t > 0 and oncoming[p, t]:
+                dx = centers[p, t, 0] - centers[p, t - 1, 0]
+                dy = centers[p, t, 1] - centers[p, t - 1, 1]
+                run += np.sqrt(dx * dx + dy * dy)
+        nan |= np.isnan(run)
+        out[p] = np.nan if nan else max(worst, run)
     return out
 
 
