@@ -239,9 +239,17 @@ def _savgol_matrix(n: int, window: int, poly: int, deriv: int, delta: float) -> 
     return m
 
 
-def _filt(y: FloatArray, window: int, poly: int, deriv: int = 0, delta: float = 1.0
-          ) -> FloatArray:
-    out: FloatArray = y @ _savgol_matrix(y.shape[-1], window, poly, deriv, delta).T
+def _filt(y: FloatArray, window: int, poly: int, deriv: int = 0, delta: float = 1.0,
+          out: FloatArray | None = None) -> FloatArray:
+    """The filter along the last axis of ``y`` (a matrix product), into ``out`` if given."""
+    m = _savgol_matrix(y.shape[-1], window, poly, deriv, delta)
+    res: FloatArray = np.matmul(y, m.T, out=out)
+    return res
+
+
+def _rounded(x: FloatArray) -> FloatArray:
+    """``np.round(x, 8)``, in place."""
+    out: FloatArray = np.round(x, 8, out=x)
     return out
 
 
@@ -252,32 +260,43 @@ def _within(x: FloatArray, lo: float, hi: float) -> BoolArray:
 
 def comfort_checks(states: FloatArray, dt: float, bounds: ComfortBounds, *,
                    yaw_default_window: bool = True) -> BoolArray:
-    """The six comfort checks ``(N, 6)`` of simulated states ``(N, T, 11)`` (reference ``scoring/pdm_comfort_metrics.py``)."""
+    """The six comfort checks ``(N, 6)`` of simulated states ``(N, T, 11)`` (reference ``scoring/pdm_comfort_metrics.py``).
+
+    The filtered signals are written into two reused buffers (in-place rounding, products into
+    ``out``: the same values as fresh arrays, without a page-faulting allocation per signal).
+    """
     n_t = states.shape[1]
     delta = float(np.diff(np.arange(n_t, dtype=np.float64) * dt).mean())
     ax = states[..., EgoIndex.ACCELERATION_X]
     ay = states[..., EgoIndex.ACCELERATION_Y]
-    mag = np.hypot(ax, ay)
-    lon = np.round(_filt(ax, n_t, 2), 8)
-    lat = np.round(_filt(ay, n_t, 2), 8)
-    jerk = np.round(_filt(np.round(_filt(mag, 8, 2), 8), n_t, 2, 1, delta), 8)
-    lon_jerk = np.round(_filt(np.round(_filt(ax, 8, 2), 8), n_t, 2, 1, delta), 8)
-    h = states[..., EgoIndex.HEADING]
-    unwrapped = h.copy()
-    unwrapped[..., 1:] = h[..., 1:] - 2.0 * np.pi * np.cumsum(
-        np.round(np.diff(h, axis=-1) / (2.0 * np.pi)), axis=-1)
-    yaw_window = 5 if yaw_default_window else n_t
-    yaw_acc = np.round(_filt(unwrapped, yaw_window, 3, 2, delta), 8)
-    yaw_rate = np.round(_filt(unwrapped, yaw_window, 2, 1, delta), 8)
     b = bounds
-    return np.stack([
-        _within(lon, b.min_lon_accel_mps2, b.max_lon_accel_mps2),
-        _within(lat, -b.max_abs_lat_accel_mps2, b.max_abs_lat_accel_mps2),
-        _within(jerk, -b.max_abs_jerk_mps3, b.max_abs_jerk_mps3),
-        _within(lon_jerk, -b.max_abs_lon_jerk_mps3, b.max_abs_lon_jerk_mps3),
-        _within(yaw_acc, -b.max_abs_yaw_accel_radps2, b.max_abs_yaw_accel_radps2),
-        _within(yaw_rate, -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps),
-    ], axis=-1)
+    first, second = np.empty(ax.shape), np.empty(ax.shape)
+    lon = _within(_rounded(_filt(ax, n_t, 2, out=first)), b.min_lon_accel_mps2,
+                  b.max_lon_accel_mps2)
+    lat = _within(_rounded(_filt(ay, n_t, 2, out=first)), -b.max_abs_lat_accel_mps2,
+                  b.max_abs_lat_accel_mps2)
+    mag = np.hypot(ax, ay, out=second)
+    smooth = _rounded(_filt(mag, 8, 2, out=first))
+    jerk = _within(_rounded(_filt(smooth, n_t, 2, 1, delta, out=second)),
+                   -b.max_abs_jerk_mps3, b.max_abs_jerk_mps3)
+    smooth = _rounded(_filt(ax, 8, 2, out=first))
+    lon_jerk = _within(_rounded(_filt(smooth, n_t, 2, 1, delta, out=second)),
+                       -b.max_abs_lon_jerk_mps3, b.max_abs_lon_jerk_mps3)
+    h = states[..., EgoIndex.HEADING]
+    turns = np.diff(h, axis=-1)
+    turns /= 2.0 * np.pi
+    np.round(turns, out=turns)
+    np.cumsum(turns, axis=-1, out=turns)
+    turns *= 2.0 * np.pi
+    unwrapped = first
+    unwrapped[..., 0] = h[..., 0]
+    np.subtract(h[..., 1:], turns, out=unwrapped[..., 1:])
+    yaw_window = 5 if yaw_default_window else n_t
+    yaw_acc = _within(_rounded(_filt(unwrapped, yaw_window, 3, 2, delta, out=second)),
+                      -b.max_abs_yaw_accel_radps2, b.max_abs_yaw_accel_radps2)
+    yaw_rate = _within(_rounded(_filt(unwrapped, yaw_window, 2, 1, delta, out=second)),
+                       -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps)
+    return np.stack([lon, lat, jerk, lon_jerk, yaw_acc, yaw_rate], axis=-1)
 
 
 # ------------------------------------------------------------------------------- interactions
