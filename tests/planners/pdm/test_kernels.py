@@ -170,6 +170,15 @@ def test_path_projection_kernel_equals_numpy() -> None:
     np.testing.assert_array_equal(fast[1], ref[1])
 
 
+def _box_points(centers: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray, half_l: float,
+                half_w: float) -> np.ndarray:
+    """Corners FL, RL, RR, FR and centre ``(..., 5, 2)`` with the rear-axle box arithmetic."""
+    lon = np.stack([cos_h, sin_h], -1) * half_l
+    lat = np.stack([-sin_h, cos_h], -1) * half_w
+    return np.stack([centers + lon + lat, centers - lon + lat, centers - lon - lat,
+                     centers + lon - lat, centers], -2)
+
+
 def test_drivable_containment_kernels_equal_numpy() -> None:
     import shapely
 
@@ -181,20 +190,26 @@ def test_drivable_containment_kernels_equal_numpy() -> None:
                 shapely.box(30, -5, 60, 4)]
     area = DrivableAreaMap(("a", "b", "c"), polys, np.asarray(shapely.bounds(polys)))
     rng = np.random.default_rng(7)
-    for n_boxes in (40, RASTER_MIN_POINTS // 4 + 1000):  # shapely only; rasters for two
-        pts = rng.uniform([-5, -8], [65, 12], (5 * n_boxes, 2))
-        pts[:50] = [0.0, 0.0]  # on a vertex
-        pts[50:60] = [38.0, 9.0]
-        boxes = pts.reshape(n_boxes, 5, 2)
-        offsets, candidate, inside, polygon = area.box_point_matches(
-            boxes[:, :4].copy(), boxes[:, 4].copy())
+    half_l, half_w = 2.5, 1.25
+    for n_boxes in (40, RASTER_MIN_POINTS // 2):  # shapely only; rasters for two
+        centers = rng.uniform([-5, -8], [65, 12], (n_boxes, 2))
+        heading = rng.uniform(-np.pi, np.pi, n_boxes)
+        centers[:3], heading[:3] = [57.5, 2.75], 0.0  # a corner on the vertex (60, 4)
+        centers[3] = [31.0, 1.25]  # a centre off the edge x = 30 by a corner's offset
+        cos_h, sin_h = np.cos(heading), np.sin(heading)
+        offsets, polygon, mask = area.box_point_masks(centers, cos_h, sin_h, half_l, half_w)
+        pts = _box_points(centers, cos_h, sin_h, half_l, half_w).reshape(-1, 2)
         ref = area.containment(pts)  # the numpy path
-        point = np.repeat(np.arange(5 * n_boxes), np.diff(offsets))
-        found = [(p, point[inside & (polygon[candidate] == p)]) for p in range(3)]
+        box = np.repeat(np.arange(n_boxes), np.diff(offsets))
+        found = []
+        for p in range(3):
+            bits = (mask[polygon == p, None] >> np.arange(5)) & 1
+            found.append((p, (5 * box[polygon == p, None] + np.arange(5))[bits == 1]))
         assert [p for p, _ in ref] == [0, 1, 2]
         for (p, a), (q, b) in zip(found, ref, strict=True):
             assert p == q
-            np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(np.sort(a), b)
+        assert 0 not in ref[2][1] and 4 in ref[2][1]  # the corner on the vertex is not inside
 
 
 def test_corridor_candidates_kernel_equals_numpy() -> None:
@@ -243,24 +258,26 @@ def test_corridor_candidates_kernel_equals_numpy() -> None:
 def test_ego_area_kernels_equal_numpy() -> None:
     import shapely
 
+    from llm_assist.core.vehicle import VehicleParameters
     from llm_assist.planners.pdm.drivable import DrivableAreaMap
-    from llm_assist.planners.pdm.scorer import ego_areas
+    from llm_assist.planners.pdm.scorer import ego_areas, ego_box_areas
 
     polys = np.empty(4, object)
     polys[:] = [shapely.box(0, 0, 50, 3.5), shapely.box(0, 3.5, 50, 7),
                 shapely.Polygon([(40, -2), (70, -2), (70, 9), (45, 9)]),
                 shapely.Point(25, 3.5).buffer(4.0)]
     area = DrivableAreaMap(("a", "b", "c", "d"), polys, np.asarray(shapely.bounds(polys)))
+    vehicle = VehicleParameters()
+    half_l, half_w = vehicle.half_length_m, vehicle.half_width_m
     rng = np.random.default_rng(9)
     for n in (7, 5000):  # shapely only; the raster for the large sets
-        centers = np.column_stack([rng.uniform(-5, 75, (n, 11)), rng.uniform(-3, 10, (n, 11))])
-        centers = centers.reshape(2, n, 11).transpose(1, 2, 0).copy()
-        corners = centers[:, :, None, :] + rng.uniform(-2.5, 2.5, (n, 11, 4, 2))
-        corners[0, 0] = [[0, 0], [3.5, 3.5], [50, 7], [0, 3.5]]  # on vertices and edges
+        centers = np.stack([rng.uniform(-5, 75, (n, 11)), rng.uniform(-3, 10, (n, 11))], -1)
+        heading = rng.normal(0, 0.3, (n, 11)) + np.pi * (rng.random((n, 11)) < 0.2)
+        cos_h, sin_h = np.cos(heading), np.sin(heading)
         on_route = np.array([True, False, True, False])
-        fast = ego_areas(corners, centers, area, on_route)
-        with numpy_reference():
-            ref = ego_areas(corners, centers, area, on_route)
+        fast = ego_box_areas(centers, cos_h, sin_h, vehicle, area, on_route)
+        pts = _box_points(centers, cos_h, sin_h, half_l, half_w)
+        ref = ego_areas(pts[..., :4, :], centers, area, on_route)  # the numpy path
         np.testing.assert_array_equal(fast, ref)
         assert fast.any(axis=(0, 1)).all() and not fast.all(axis=(0, 1)).any()
 

@@ -24,7 +24,12 @@ import numpy.typing as npt
 
 from llm_assist.core.geometry import box_corners
 from llm_assist.core.jit import compiled_enabled
-from llm_assist.planners.pdm.kernels.scorer import corner_boxes_intersect, rear_axle_boxes
+from llm_assist.core.vehicle import VehicleParameters
+from llm_assist.planners.pdm.kernels.scorer import (
+    corner_boxes_intersect,
+    rear_axle_boxes,
+    rear_axle_centers,
+)
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -33,9 +38,11 @@ IntArray = npt.NDArray[np.intp]
 __all__ = [
     "OrientedBoxes",
     "box_corners_from_rear_axle",
+    "box_corners_from_rear_axle_at",
     "box_distance_scalar",
     "boxes_intersect",
     "ego_boxes_from_rear_axle",
+    "ego_centers_from_rear_axle",
     "overlapping_aabb_pairs",
     "segment_intersects_box",
 ]
@@ -181,6 +188,30 @@ def ego_boxes_from_rear_axle(
     cy = poses[..., 1] + rear_axle_to_center_m * s
     corners = box_corners(np.stack([cx, cy, h], -1), 2.0 * half_length_m, 2.0 * half_width_m)
     return np.stack([cx, cy], -1), corners, c, s
+
+
+def ego_centers_from_rear_axle(poses: FloatArray, rear_axle_to_center_m: float
+                               ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The centres ``(..., 2)`` of :func:`ego_boxes_from_rear_axle` with the heading cos and sin,
+    compiled (its corners not made)."""
+    h = poses[..., 2]
+    c, s = np.cos(h), np.sin(h)
+    centers = rear_axle_centers(poses.reshape(-1, poses.shape[-1]), c.reshape(-1),
+                                s.reshape(-1), float(rear_axle_to_center_m))
+    return centers.reshape(*h.shape, 2), c, s
+
+
+def box_corners_from_rear_axle_at(poses: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
+                                  vehicle: VehicleParameters) -> FloatArray:
+    """Corners ``(M, 4, 2)`` of ego boxes at rear-axle poses ``(M, >= 2)`` with their heading
+    cos / sin ``(M,)`` (compiled ``box_corners_from_rear_axle``, on given trig values)."""
+    _, corners = rear_axle_boxes(np.ascontiguousarray(poses, np.float64),
+                                 np.ascontiguousarray(cos_h, np.float64),
+                                 np.ascontiguousarray(sin_h, np.float64),
+                                 vehicle.rear_axle_to_center_m, vehicle.half_length_m,
+                                 vehicle.half_width_m)
+    out: FloatArray = corners
+    return out
 
 
 def _separated_on(axis: FloatArray, a: FloatArray, b: FloatArray) -> BoolArray:

@@ -175,23 +175,30 @@ class DrivableAreaMap:
                 out.append((p, hit))
         return out
 
-    def box_point_matches(self, corners: FloatArray, centers: FloatArray
-                          ) -> tuple[Int32Array, Int32Array, BoolArray, IntArray]:
-        """:meth:`containment` of box points, compiled: box ``b``'s points are its corners
-        ``(B, 4, 2)`` then its centre ``(B, 2)``, point index ``5 b + slot``.
+    def box_point_masks(self, centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
+                        half_length: float, half_width: float
+                        ) -> tuple[Int32Array, Int32Array, npt.NDArray[np.uint8]]:
+        """:meth:`containment` of the points of oriented boxes, compiled.
+
+        Box ``b``'s points are its corners FL, RL, RR, FR (``box_corners_from_rear_axle``'s
+        arithmetic) and its centre, slots 0-4.
+
+        Args:
+            centers: ``(B, 2)`` box centres; ``cos_h, sin_h`` ``(B,)`` their heading.
+            half_length, half_width: Box half extents.
 
         Returns:
-            ``(offsets (5 B + 1,), candidate, inside, polygon)``: point ``i``'s candidate
-            polygons are ``polygon[candidate[offsets[i]:offsets[i + 1]]]`` (ascending), with
-            whether the point lies strictly inside each; a point outside every polygon's
-            bounds has none.
+            ``(offsets (B + 1,), polygon, mask)``: box ``b``'s entries
+            ``offsets[b]:offsets[b + 1]`` are the polygons (indices) whose closed bounds hold
+            any of its points, each with the points strictly inside it (bit ``slot`` of
+            ``mask``).
         """
-        m = 5 * centers.shape[0]
-        none = (np.zeros(m + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.bool_),
-                np.zeros(0, np.intp))
-        if not self.ids or m == 0:
+        n_b = centers.shape[0]
+        none = (np.zeros(n_b + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.uint8))
+        if not self.ids or n_b == 0:
             return none
-        lo_x, hi_x, lo_y, hi_y = kernels.box_points_extent(corners, centers)
+        hl, hw = float(half_length), float(half_width)
+        lo_x, hi_x, lo_y, hi_y = kernels.box_points_extent(centers, cos_h, sin_h, hl, hw)
         b = self.bounds
         active = np.flatnonzero((b[:, 0] <= hi_x) & (b[:, 2] >= lo_x)
                                 & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
@@ -201,10 +208,10 @@ class DrivableAreaMap:
         width = max((hi_x - lo_x) / 4096.0, 1.0)
         k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
         k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
-        bounds = np.ascontiguousarray(b[active])
         inverse = kernels.exact_inverse(width)
-        counts = kernels.box_point_counts(corners, centers, lo_x, width, inverse, k_lo, k_hi,
-                                          bounds)
+        bounds = np.ascontiguousarray(b[active])
+        counts = kernels.box_point_counts(centers, cos_h, sin_h, hl, hw, lo_x, width, inverse,
+                                          k_lo, k_hi, bounds)
         # Polygons with many candidates go through their cell raster (as in :meth:`containment`).
         rastered = np.flatnonzero(counts >= RASTER_MIN_POINTS)
         at, frame, size, states = self._raster_table(tuple(active[rastered].tolist()))
@@ -212,15 +219,16 @@ class DrivableAreaMap:
         raster_frame = np.zeros((len(active), 4))
         raster_size = np.zeros((len(active), 2), np.intp)
         raster_at[rastered], raster_frame[rastered], raster_size[rastered] = at, frame, size
-        point_off, poly, state, exact_at, exact_count, exact_match, ex, ey = (
-            kernels.box_point_states(corners, centers, lo_x, width, inverse, k_lo, k_hi, bounds,
-                                     counts, raster_at, raster_frame, raster_size, states))
+        offsets, poly, mask, exact_at, exact_count, exact_entry, exact_bit, ex, ey = (
+            kernels.box_point_masks(centers, cos_h, sin_h, hl, hw, lo_x, width, inverse, k_lo,
+                                    k_hi, bounds, counts, raster_at, raster_frame, raster_size,
+                                    states))
         prepared = self._prepared
         for a in np.flatnonzero(exact_count).tolist():
             lo, hi = exact_at[a], exact_at[a] + exact_count[a]
-            state[exact_match[lo:hi]] = shapely.contains_xy(prepared[active[a]], ex[lo:hi],
-                                                            ey[lo:hi])
-        return point_off, poly, state.view(np.bool_), active  # states are 0 / 1 now
+            inside = shapely.contains_xy(prepared[active[a]], ex[lo:hi], ey[lo:hi])
+            kernels.apply_exact(mask, exact_entry[lo:hi], exact_bit[lo:hi], inside)
+        return offsets, active[poly].astype(np.int32), mask
 
     def _raster_table(self, rastered: tuple[int, ...]
                       ) -> tuple[IntArray, FloatArray, IntArray, npt.NDArray[np.uint8]]:

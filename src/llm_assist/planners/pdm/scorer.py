@@ -31,7 +31,9 @@ from llm_assist.core.jit import compiled_enabled
 from llm_assist.core.vehicle import VehicleParameters
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
+    box_corners_from_rear_axle_at,
     ego_boxes_from_rear_axle,
+    ego_centers_from_rear_axle,
     overlapping_aabb_pairs,
     segment_intersects_box,
 )
@@ -55,6 +57,7 @@ __all__ = [
     "comfort_checks",
     "driving_direction_scores",
     "ego_areas",
+    "ego_box_areas",
     "score",
 ]
 
@@ -173,17 +176,11 @@ def ego_areas(
 ) -> BoolArray:
     """Ego-area flags ``(N, T, 3)`` (reference ``scoring/pdm_scorer.py: _calculate_ego_area``) from ego corners ``(N, T, 4, 2)`` and centres.
 
-    Containment is strict (a corner on a lane edge is in neither lane).
+    Containment is strict (a corner on a lane edge is in neither lane). The numpy reference of
+    :func:`ego_box_areas`.
     """
     n, t = centers.shape[:2]
     poses = n * t
-    if compiled_enabled():
-        point_off, candidate, inside, polygon = drivable.box_point_matches(
-            np.ascontiguousarray(corners, np.float64).reshape(poses, 4, 2),
-            np.ascontiguousarray(centers, np.float64).reshape(poses, 2))
-        flags: BoolArray = kernels.ego_area_flags(
-            point_off, candidate, inside, np.asarray(on_route, np.bool_)[polygon], poses)
-        return flags.reshape(n, t, 3)
     pts = np.concatenate([corners, centers[:, :, None, :]], axis=2).reshape(-1, 2)
     polys_with_corner = np.zeros(poses, np.intp)
     all_four = np.zeros(poses, bool)
@@ -203,6 +200,24 @@ def ego_areas(
     out[:, EgoAreaIndex.NON_DRIVABLE_AREA] = ~covered.reshape(poses, 5)[:, :4].all(axis=1)
     out[:, EgoAreaIndex.ONCOMING_TRAFFIC] = ~center_on_route
     return out.reshape(n, t, 3)
+
+
+def ego_box_areas(
+    centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, vehicle: VehicleParameters,
+    drivable: DrivableAreaMap, on_route: BoolArray,
+) -> BoolArray:
+    """:func:`ego_areas` of the ego boxes at centres ``(N, T, 2)`` with heading cos / sin
+    ``(N, T)``, compiled: the corners (``box_corners_from_rear_axle``'s arithmetic) are made
+    where the containment kernels read them."""
+    n, t = centers.shape[:2]
+    box_off, polygon, mask = drivable.box_point_masks(
+        np.ascontiguousarray(centers, np.float64).reshape(n * t, 2),
+        np.ascontiguousarray(cos_h, np.float64).reshape(-1),
+        np.ascontiguousarray(sin_h, np.float64).reshape(-1), vehicle.half_length_m,
+        vehicle.half_width_m)
+    flags: BoolArray = kernels.ego_area_flags(box_off, polygon, mask,
+                                              np.asarray(on_route, np.bool_))
+    return flags.reshape(n, t, 3)
 
 
 def driving_direction_scores(centers: FloatArray, oncoming: BoolArray, cfg: ScorerConfig
@@ -458,10 +473,17 @@ def score(
         progress_clip_negative: Quirk 11 (see ``PDMQuirks``).
     """
     n = states.shape[0]
-    centers, corners, cos_h, sin_h = ego_boxes_from_rear_axle(
-        states[..., :3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
-        vehicle.half_width_m)
-    areas = ego_areas(corners, centers, drivable, drivable.on_route_mask(route_lane_ids))
+    on_route = drivable.on_route_mask(route_lane_ids)
+    corners: FloatArray | None = None
+    if compiled_enabled():  # no corner arrays: the kernels make the corners they read
+        centers, cos_h, sin_h = ego_centers_from_rear_axle(states[..., :3],
+                                                           vehicle.rear_axle_to_center_m)
+        areas = ego_box_areas(centers, cos_h, sin_h, vehicle, drivable, on_route)
+    else:
+        centers, corners, cos_h, sin_h = ego_boxes_from_rear_axle(
+            states[..., :3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
+            vehicle.half_width_m)
+        areas = ego_areas(corners, centers, drivable, on_route)
     off_lane = areas[..., EgoAreaIndex.MULTIPLE_LANES] | areas[..., EgoAreaIndex.NON_DRIVABLE_AREA]
     speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
     valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
@@ -478,7 +500,11 @@ def score(
         track_stopped = ~forecast.is_agent[k] | (forecast.speeds[k]
                                                  <= cfg.track_stopped_speed_mps)
         behind = _bearing(st[:, :3], obj_center) > cfg.agent_behind_tolerance_rad
-        ego_c = corners[pn, pt]
+        if corners is None:
+            ego_c = box_corners_from_rear_axle_at(states[pn, pt, :3], cos_h[pn, pt],
+                                                  sin_h[pn, pt], vehicle)
+        else:
+            ego_c = corners[pn, pt]
         obj_corners = forecast.corners[k] + forecast.sample_time_s(pt)[:, None, None] * (
             forecast.dxy[k][:, None, :])
         front = segment_intersects_box(ego_c[:, 0], ego_c[:, 3], obj_corners)

@@ -1,12 +1,14 @@
-"""Containment of ego box points in the drivable-area polygons
-(``drivable.DrivableAreaMap.box_point_matches``), compiled.
+"""Containment of the points of oriented boxes (ego poses) in the drivable-area polygons
+(``drivable.DrivableAreaMap.box_point_masks``), compiled.
 
-Box ``b``'s points are its four corners then its centre, point index ``5 b + slot``. A point
-is a candidate of polygon ``a`` when its x bucket lies in the polygon's bucket window and the
-point in the polygon's closed bounds (the numpy path's selection,
-``DrivableAreaMap.containment``). A candidate of a polygon with a cell raster is decided by its
-cell where the cell lies wholly inside or outside (``_PolygonRaster``); every other candidate is
-left to the exact test (shapely), as on the numpy path.
+Box ``b``'s points are its four corners (FL, RL, RR, FR, with the arithmetic of
+``kernels.scorer.rear_axle_boxes``) then its centre, slot 0-4. A point is a candidate of
+polygon ``a`` when its x bucket lies in the polygon's bucket window and the point in the
+polygon's closed bounds (the numpy path's selection, ``DrivableAreaMap.containment``). A
+candidate of a polygon with a cell raster is decided by its cell where the cell lies wholly
+inside or outside (``_PolygonRaster``); every other candidate is left to the exact test
+(shapely), as on the numpy path. Corners are computed where they are read, not stored (1.4 M
+of them in the 8505-proposal sweep).
 """
 
 from __future__ import annotations
@@ -23,28 +25,45 @@ IntArray = npt.NDArray[np.intp]
 UInt8Array = npt.NDArray[np.uint8]
 Int32Array = npt.NDArray[np.int32]
 
-__all__ = ["box_point_counts", "box_point_states", "box_points_extent", "exact_inverse"]
+__all__ = ["apply_exact", "box_point_counts", "box_point_masks", "box_points_extent",
+           "exact_inverse"]
 
 N_BUCKETS = 4096
 """x buckets of the candidate selection (``DrivableAreaMap.containment``)."""
 
-UNKNOWN = 2
-"""State of a candidate the exact test decides (0 outside, 1 inside)."""
+
+@njit
+def _box_points(centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, half_l: float,
+                half_w: float, b: int, xs: FloatArray, ys: FloatArray) -> None:
+    """Box ``b``'s five points into ``xs, ys`` ``(5,)`` (``rear_axle_boxes``' corner formula)."""
+    cx, cy = centers[b, 0], centers[b, 1]
+    c, s = cos_h[b], sin_h[b]
+    lon_x, lon_y = c * half_l, s * half_l
+    lat_x, lat_y = -s * half_w, c * half_w
+    xs[0], ys[0] = cx + lon_x + lat_x, cy + lon_y + lat_y
+    xs[1], ys[1] = cx - lon_x + lat_x, cy - lon_y + lat_y
+    xs[2], ys[2] = cx - lon_x - lat_x, cy - lon_y - lat_y
+    xs[3], ys[3] = cx + lon_x - lat_x, cy + lon_y - lat_y
+    xs[4], ys[4] = cx, cy
 
 
 @njit
-def box_points_extent(corners: FloatArray, centers: FloatArray
-                      ) -> tuple[float, float, float, float]:
+def box_points_extent(centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
+                      half_l: float, half_w: float) -> tuple[float, float, float, float]:
     """``(min x, max x, min y, max y)`` of all box points, NaN if any coordinate is NaN (as
-    numpy's ``min`` / ``max``)."""
+    numpy's ``min`` / ``max``).
+
+    Args:
+        centers: ``(B, 2)`` box centres; ``cos_h, sin_h`` ``(B,)`` their heading.
+        half_l, half_w: Half length and width.
+    """
     lo_x, hi_x, lo_y, hi_y = np.inf, -np.inf, np.inf, -np.inf
     nan_x, nan_y = False, False
+    xs, ys = np.empty(5), np.empty(5)
     for b in range(centers.shape[0]):
+        _box_points(centers, cos_h, sin_h, half_l, half_w, b, xs, ys)
         for slot in range(5):
-            if slot < 4:
-                x, y = corners[b, slot, 0], corners[b, slot, 1]
-            else:
-                x, y = centers[b, 0], centers[b, 1]
+            x, y = xs[slot], ys[slot]
             nan_x |= np.isnan(x)
             nan_y |= np.isnan(y)
             lo_x, hi_x = min(lo_x, x), max(hi_x, x)
@@ -99,9 +118,9 @@ def exact_inverse(size: float) -> float:
 
 
 @njit
-def box_point_counts(corners: FloatArray, centers: FloatArray, lo_x: float, width: float,
-                     width_inverse: float, k_lo: IntArray, k_hi: IntArray, bounds: FloatArray
-                     ) -> IntArray:
+def box_point_counts(centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, half_l: float,
+                     half_w: float, lo_x: float, width: float, width_inverse: float,
+                     k_lo: IntArray, k_hi: IntArray, bounds: FloatArray) -> IntArray:
     """Candidates of each polygon ``(A,)``.
 
     A box whose points' bounds lie in a polygon's closed bounds and bucket window gives it five
@@ -109,7 +128,7 @@ def box_point_counts(corners: FloatArray, centers: FloatArray, lo_x: float, widt
     other boxes are counted point by point.
 
     Args:
-        corners, centers: ``(B, 4, 2)`` and ``(B, 2)`` box corners and centres.
+        centers, cos_h, sin_h, half_l, half_w: The boxes (:func:`box_points_extent`).
         lo_x, width: The buckets: ``int((x - lo_x) / width)``, at most 4095;
             ``width_inverse`` from :func:`exact_inverse`.
         k_lo, k_hi: ``(A,)`` each polygon's bucket window.
@@ -117,12 +136,13 @@ def box_point_counts(corners: FloatArray, centers: FloatArray, lo_x: float, widt
     """
     n_a = bounds.shape[0]
     counts = np.zeros(n_a, np.intp)
+    xs, ys = np.empty(5), np.empty(5)
     for b in range(centers.shape[0]):
-        lox, hix = centers[b, 0], centers[b, 0]
-        loy, hiy = centers[b, 1], centers[b, 1]
+        _box_points(centers, cos_h, sin_h, half_l, half_w, b, xs, ys)
+        lox, hix, loy, hiy = xs[4], xs[4], ys[4], ys[4]
         for c in range(4):
-            lox, hix = min(lox, corners[b, c, 0]), max(hix, corners[b, c, 0])
-            loy, hiy = min(loy, corners[b, c, 1]), max(hiy, corners[b, c, 1])
+            lox, hix = min(lox, xs[c]), max(hix, xs[c])
+            loy, hiy = min(loy, ys[c]), max(hiy, ys[c])
         k0 = _bucket(lox, lo_x, width, width_inverse)
         k1 = _bucket(hix, lo_x, width, width_inverse)
         for a in range(n_a):
@@ -134,28 +154,25 @@ def box_point_counts(corners: FloatArray, centers: FloatArray, lo_x: float, widt
                 counts[a] += 5
                 continue
             for slot in range(5):
-                if slot < 4:
-                    x, y = corners[b, slot, 0], corners[b, slot, 1]
-                else:
-                    x, y = centers[b, 0], centers[b, 1]
-                k = _bucket(x, lo_x, width, width_inverse)
-                if k_lo[a] <= k <= k_hi[a] and _in_bounds(x, y, bounds, a):
+                k = _bucket(xs[slot], lo_x, width, width_inverse)
+                if k_lo[a] <= k <= k_hi[a] and _in_bounds(xs[slot], ys[slot], bounds, a):
                     counts[a] += 1
     return counts
 
 
 @njit
-def box_point_states(
-    corners: FloatArray, centers: FloatArray, lo_x: float, width: float, width_inverse: float,
-    k_lo: IntArray, k_hi: IntArray, bounds: FloatArray, counts: IntArray, raster_at: IntArray,
-    raster_frame: FloatArray, raster_size: IntArray, raster_states: UInt8Array,
-) -> tuple[Int32Array, Int32Array, UInt8Array, IntArray, IntArray, IntArray, FloatArray,
-           FloatArray]:
-    """The candidate polygons of every box point with their states, and the candidates left to
+def box_point_masks(
+    centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, half_l: float, half_w: float,
+    lo_x: float, width: float, width_inverse: float, k_lo: IntArray, k_hi: IntArray,
+    bounds: FloatArray, counts: IntArray, raster_at: IntArray, raster_frame: FloatArray,
+    raster_size: IntArray, raster_states: UInt8Array,
+) -> tuple[Int32Array, Int32Array, UInt8Array, IntArray, IntArray, IntArray, UInt8Array,
+           FloatArray, FloatArray]:
+    """Per box, its candidate polygons with the points known inside, and the candidates left to
     the exact test, per polygon.
 
     Args:
-        corners ... bounds: As :func:`box_point_counts`; ``counts`` its result.
+        centers ... bounds: As :func:`box_point_counts`; ``counts`` its result.
         raster_at: ``(A,)`` offset of polygon ``a``'s cell states in ``raster_states``, -1
             without a raster.
         raster_frame: ``(A, 4)`` raster origin x, y, cell size and :func:`exact_inverse` of
@@ -164,41 +181,50 @@ def box_point_states(
             ``ix * ny + iy``.
 
     Returns:
-        ``(point_offsets (5 B + 1,), polygon, state, exact_at (A,), exact_count (A,),
-        exact_match, exact_x, exact_y)``: point ``i``'s candidate polygons are
-        ``polygon[point_offsets[i]:point_offsets[i + 1]]`` (ascending), ``state`` 0 outside,
-        1 inside, 2 unknown; polygon ``a``'s unknown candidates (ascending points) are
-        ``exact_match[exact_at[a]:exact_at[a] + exact_count[a]]``, at ``exact_x, exact_y``.
+        ``(box_offsets (B + 1,), polygon, mask, exact_at (A,), exact_count (A,), exact_entry,
+        exact_bit, exact_x, exact_y)``: box ``b``'s entries ``box_offsets[b]:box_offsets[b +
+        1]`` name a candidate polygon and the points (bit ``slot``) known strictly inside it;
+        polygon ``a``'s unknown candidates (in point order) are
+        ``exact_at[a]:exact_at[a] + exact_count[a]`` of ``exact_entry`` (their entry),
+        ``exact_bit`` (their bit) and ``exact_x, exact_y``.
     """
     n_a = bounds.shape[0]
-    m = 5 * centers.shape[0]
+    n_b = centers.shape[0]
     starts, polys = _bucket_table(k_lo, k_hi)
     exact_at = np.zeros(n_a, np.intp)
     for a in range(1, n_a):
         exact_at[a] = exact_at[a - 1] + counts[a - 1]
     total = exact_at[n_a - 1] + counts[n_a - 1] if n_a else 0
-    point_off = np.empty(m + 1, np.int32)
-    poly = np.empty(total, np.int32)
-    state = np.empty(total, np.uint8)
+    box_off = np.empty(n_b + 1, np.int32)
+    poly = np.empty(total, np.int32)  # at most one entry per candidate
+    mask = np.zeros(total, np.uint8)
     exact_count = np.zeros(n_a, np.intp)
-    exact_match = np.empty(total, np.intp)  # slots of counts[a]; only the unknowns written
+    exact_entry = np.empty(total, np.intp)  # slots of counts[a]; only the unknowns written
+    exact_bit = np.empty(total, np.uint8)
     exact_x = np.empty(total)
     exact_y = np.empty(total)
-    q_out = 0
-    for b in range(centers.shape[0]):
+    entry_of = np.full(n_a, -1, np.intp)  # this box's entry of each polygon
+    xs, ys = np.empty(5), np.empty(5)
+    n_entries = 0
+    for b in range(n_b):
+        box_off[b] = n_entries
+        first = n_entries
+        _box_points(centers, cos_h, sin_h, half_l, half_w, b, xs, ys)
         for slot in range(5):
-            point_off[5 * b + slot] = q_out
-            if slot < 4:
-                x, y = corners[b, slot, 0], corners[b, slot, 1]
-            else:
-                x, y = centers[b, 0], centers[b, 1]
+            x, y = xs[slot], ys[slot]
             k = _bucket(x, lo_x, width, width_inverse)
             for q in range(starts[k], starts[k + 1]):
                 a = polys[q]
                 if not _in_bounds(x, y, bounds, a):
                     continue
-                st = UNKNOWN
+                e = entry_of[a]
+                if e < 0:
+                    e = n_entries
+                    entry_of[a] = e
+                    poly[e] = a
+                    n_entries += 1
                 at = raster_at[a]
+                st = 2
                 if at >= 0:
                     cell, inv = raster_frame[a, 2], raster_frame[a, 3]
                     fx = np.floor(_quotient(x - raster_frame[a, 0], cell, inv))
@@ -207,13 +233,24 @@ def box_point_states(
                     st = 0
                     if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
                         st = raster_states[at + int(fx) * ny + int(fy)]
-                poly[q_out] = a
-                state[q_out] = st
-                if st == UNKNOWN:
-                    e = exact_at[a] + exact_count[a]
-                    exact_match[e] = q_out
-                    exact_x[e], exact_y[e] = x, y
+                if st == 1:
+                    mask[e] |= np.uint8(1 << slot)
+                elif st == 2:
+                    w = exact_at[a] + exact_count[a]
+                    exact_entry[w], exact_bit[w] = e, np.uint8(1 << slot)
+                    exact_x[w], exact_y[w] = x, y
                     exact_count[a] += 1
-                q_out += 1
-    point_off[m] = q_out
-    return point_off, poly, state, exact_at, exact_count, exact_match, exact_x, exact_y
+        for e in range(first, n_entries):
+            entry_of[poly[e]] = -1
+    box_off[n_b] = n_entries
+    return (box_off, poly[:n_entries], mask[:n_entries], exact_at, exact_count, exact_entry,
+            exact_bit, exact_x, exact_y)
+
+
+@njit
+def apply_exact(mask: UInt8Array, exact_entry: IntArray, exact_bit: UInt8Array,
+                inside: npt.NDArray[np.bool_]) -> None:
+    """Set the bits of the exact candidates found inside (``mask`` in place)."""
+    for q in range(inside.shape[0]):
+        if inside[q]:
+            mask[exact_entry[q]] |= exact_bit[q]

@@ -23,6 +23,7 @@ __all__ = [
     "ego_area_flags",
     "first_box_hits",
     "rear_axle_boxes",
+    "rear_axle_centers",
     "worst_oncoming_stretch",
 ]
 
@@ -205,51 +206,36 @@ def _grown(a: IntArray, count: int, cap: int) -> IntArray:
 
 
 @njit
-def ego_area_flags(point_off: Int32Array, polygon: Int32Array, inside: npt.NDArray[np.bool_],
-                   on_route: npt.NDArray[np.bool_], poses: int) -> npt.NDArray[np.bool_]:
+def ego_area_flags(box_off: Int32Array, polygon: Int32Array, mask: npt.NDArray[np.uint8],
+                   on_route: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
     """Ego-area flags ``(poses, 3)`` (``scorer.EgoAreaIndex`` columns) from the containment of
-    the poses' points (``DrivableAreaMap.box_point_matches``).
+    the poses' points (``DrivableAreaMap.box_point_masks``).
 
     Args:
-        point_off: ``(5 poses + 1,)`` point ``i`` (pose ``i // 5``; slots 0-3 the corners, 4
-            the centre) has candidate polygons ``polygon[point_off[i]:point_off[i + 1]]``.
-        polygon: Polygon indices (below ``len(on_route)``); ``inside`` whether the point lies
-            strictly inside.
-        on_route: Whether the polygon is an on-route lane.
-        poses: Number of poses.
+        box_off: ``(poses + 1,)`` pose ``i``'s entries are ``box_off[i]:box_off[i + 1]``.
+        polygon: The entries' polygons; ``mask`` their points strictly inside (bits 0-3 the
+            corners, bit 4 the centre).
+        on_route: Whether each polygon is an on-route lane.
     """
-    n_polygons = on_route.shape[0]
-    corner_count = np.zeros(n_polygons, np.intp)
-    touched = np.empty(n_polygons, np.intp)
+    poses = box_off.shape[0] - 1
     out = np.zeros((poses, 3), np.bool_)
-    for pose in range(poses):
-        n_touched = 0
-        corners_covered = 0
-        center_on_route = False
-        for slot in range(5):
-            i = 5 * pose + slot
-            covered = False
-            for q in range(point_off[i], point_off[i + 1]):
-                if not inside[q]:
-                    continue
-                a = polygon[q]
-                covered = True
-                if slot < 4:
-                    if corner_count[a] == 0:
-                        touched[n_touched] = a
-                        n_touched += 1
-                    corner_count[a] += 1
-                elif on_route[a]:
-                    center_on_route = True
-            if covered and slot < 4:
-                corners_covered += 1
+    for i in range(poses):
+        with_corner = 0
         all_four = False
-        for r in range(n_touched):
-            all_four |= corner_count[touched[r]] == 4
-            corner_count[touched[r]] = 0
-        out[pose, 0] = n_touched > 1 and not all_four
-        out[pose, 1] = corners_covered < 4
-        out[pose, 2] = not center_on_route
+        covered = 0
+        center_on_route = False
+        for e in range(box_off[i], box_off[i + 1]):
+            m = mask[e]
+            corners = m & 15
+            covered |= corners
+            if corners:
+                with_corner += 1
+                all_four |= corners == 15
+            if m & 16 and on_route[polygon[e]]:
+                center_on_route = True
+        out[i, 0] = with_corner > 1 and not all_four
+        out[i, 1] = covered != 15
+        out[i, 2] = not center_on_route
     return out
 
 
@@ -309,6 +295,18 @@ def corner_boxes_intersect(a: FloatArray, b: FloatArray) -> npt.NDArray[np.bool_
                     sep = True
         out[i] = not sep
     return out
+
+
+@njit
+def rear_axle_centers(poses: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
+                      rear_to_center: float) -> FloatArray:
+    """The centres ``(M, 2)`` of :func:`rear_axle_boxes` alone."""
+    m = poses.shape[0]
+    centers = np.empty((m, 2))
+    for i in range(m):
+        centers[i, 0] = poses[i, 0] + rear_to_center * cos_h[i]
+        centers[i, 1] = poses[i, 1] + rear_to_center * sin_h[i]
+    return centers
 
 
 @njit
