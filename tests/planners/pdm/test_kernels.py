@@ -198,6 +198,11 @@ def test_drivable_containment_kernels_equal_numpy() -> None:
         centers[3] = [31.0, 1.25]  # a centre off the edge x = 30 by a corner's offset
         cos_h, sin_h = np.cos(heading), np.sin(heading)
         offsets, polygon, mask = area.box_point_masks(centers, cos_h, sin_h, half_l, half_w)
+        # Weighted (boxes standing for many): the rasters' path, the same masks.
+        weighted = area.box_point_masks(centers, cos_h, sin_h, half_l, half_w,
+                                        np.full(n_boxes, RASTER_MIN_POINTS))
+        for a, b in zip((offsets, polygon, mask), weighted, strict=True):
+            np.testing.assert_array_equal(a, b)
         pts = _box_points(centers, cos_h, sin_h, half_l, half_w).reshape(-1, 2)
         ref = area.containment(pts)  # the numpy path
         box = np.repeat(np.arange(n_boxes), np.diff(offsets))
@@ -333,6 +338,41 @@ def test_driving_direction_kernel_equals_numpy() -> None:
         np.testing.assert_array_equal(fast, ref)
         seen |= set(fast.tolist())
     assert seen == {0.0, 0.5, 1.0}
+
+
+def test_unique_rows_kernel_equals_numpy() -> None:
+    from llm_assist.planners.pdm.kernels.scorer import unique_rows
+
+    rng = np.random.default_rng(14)
+    rows = rng.normal(0, 1, (300, 7))[rng.integers(0, 60, 300)]
+    rows[5, 2] = -0.0 * rows[5, 2]  # bitwise distinct from its twins (signed zero, NaN)
+    rows[7] = np.nan
+    first, inverse = unique_rows(rows.view(np.uint64))
+    _, ref_first, ref_inverse = np.unique(rows.view(np.uint64), axis=0, return_index=True,
+                                          return_inverse=True)
+    order = np.argsort(ref_first)  # distinct rows in order of their first occurrence
+    np.testing.assert_array_equal(first, ref_first[order])
+    np.testing.assert_array_equal(inverse, np.argsort(order)[ref_inverse.ravel()])
+
+
+def test_sweep_scores_with_repeated_proposals_equal_numpy() -> None:
+    from llm_assist.planners.pdm.sweep import SweepSpec, evaluate_sweep
+    from tests.planners.pdm.roads import ego_state, planner_input, straight_road, traffic
+
+    road = straight_road(length_a_m=300.0, length_b_m=300.0)
+    planner = PDMClosedPlanner(FAITHFUL)
+    planner.initialize(road.initialization())
+    inp = planner_input(ego_state(60.0), traffic(30, 60.0, seed=3))
+    spec = SweepSpec(lateral_offsets=(-1.0, 1.0), speed_limit_fraction=(0.4, 1.0),
+                     min_gap_to_lead_agent=(0.5, 1.0, 2.0), headway_time=(1.0, 2.0),
+                     accel_max=(1.0, 2.0))
+    fast = evaluate_sweep(planner, inp, spec).scores
+    with numpy_reference():
+        ref = evaluate_sweep(planner, inp, spec).scores
+    states = np.ascontiguousarray(evaluate_sweep(planner, inp, spec).simulated)
+    assert len(np.unique(states.reshape(len(states), -1), axis=0)) < len(states)  # repeats
+    for f in dataclasses.fields(ref):
+        np.testing.assert_array_equal(getattr(fast, f.name), getattr(ref, f.name), f.name)
 
 
 def test_corner_box_intersection_kernel_equals_numpy() -> None:

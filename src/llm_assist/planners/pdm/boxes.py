@@ -190,15 +190,17 @@ def ego_boxes_from_rear_axle(
     return np.stack([cx, cy], -1), corners, c, s
 
 
-def ego_centers_from_rear_axle(poses: FloatArray, rear_axle_to_center_m: float
-                               ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The centres ``(..., 2)`` of :func:`ego_boxes_from_rear_axle` with the heading cos and sin,
-    compiled (its corners not made)."""
-    h = poses[..., 2]
-    c, s = np.cos(h), np.sin(h)
-    centers = rear_axle_centers(poses.reshape(-1, poses.shape[-1]), c.reshape(-1),
-                                s.reshape(-1), float(rear_axle_to_center_m))
-    return centers.reshape(*h.shape, 2), c, s
+def ego_centers_from_rear_axle(poses: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
+                               rear_axle_to_center_m: float) -> FloatArray:
+    """The centres ``(..., 2)`` of :func:`ego_boxes_from_rear_axle` from the heading cos and sin
+    ``(...)`` of rear-axle poses ``(..., >= 2)``, compiled (its corners not made)."""
+    shape = poses.shape[:-1]
+    centers = rear_axle_centers(poses.reshape(-1, poses.shape[-1]),
+                                np.ascontiguousarray(cos_h, np.float64).reshape(-1),
+                                np.ascontiguousarray(sin_h, np.float64).reshape(-1),
+                                float(rear_axle_to_center_m))
+    out: FloatArray = centers.reshape(*shape, 2)
+    return out
 
 
 def box_corners_from_rear_axle_at(poses: FloatArray, cos_h: FloatArray, sin_h: FloatArray,

@@ -176,7 +176,7 @@ class DrivableAreaMap:
         return out
 
     def box_point_masks(self, centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
-                        half_length: float, half_width: float
+                        half_length: float, half_width: float, weights: IntArray | None = None
                         ) -> tuple[Int32Array, Int32Array, npt.NDArray[np.uint8]]:
         """:meth:`containment` of the points of oriented boxes, compiled.
 
@@ -186,6 +186,9 @@ class DrivableAreaMap:
         Args:
             centers: ``(B, 2)`` box centres; ``cos_h, sin_h`` ``(B,)`` their heading.
             half_length, half_width: Box half extents.
+            weights: ``(B,)`` how many boxes each box stands for (default 1): the candidate
+                counts that choose the rasters count each box that often, so a batch of
+                distinct boxes takes the rasters of the batch it was taken from.
 
         Returns:
             ``(offsets (B + 1,), polygon, mask)``: box ``b``'s entries
@@ -210,8 +213,9 @@ class DrivableAreaMap:
         k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
         inverse = kernels.exact_inverse(width)
         bounds = np.ascontiguousarray(b[active])
+        w = np.ones(n_b, np.intp) if weights is None else np.ascontiguousarray(weights, np.intp)
         counts = kernels.box_point_counts(centers, cos_h, sin_h, hl, hw, lo_x, width, inverse,
-                                          k_lo, k_hi, bounds)
+                                          k_lo, k_hi, bounds, w)
         # Polygons with many candidates go through their cell raster (as in :meth:`containment`).
         rastered = np.flatnonzero(counts >= RASTER_MIN_POINTS)
         at, frame, size, states = self._raster_table(tuple(active[rastered].tolist()))

@@ -19,7 +19,7 @@ track therefore never change the result, so only first overlaps are classified.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
 from functools import lru_cache
 
@@ -204,17 +204,18 @@ def ego_areas(
 
 def ego_box_areas(
     centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, vehicle: VehicleParameters,
-    drivable: DrivableAreaMap, on_route: BoolArray,
+    drivable: DrivableAreaMap, on_route: BoolArray, weights: IntArray | None = None,
 ) -> BoolArray:
     """:func:`ego_areas` of the ego boxes at centres ``(N, T, 2)`` with heading cos / sin
     ``(N, T)``, compiled: the corners (``box_corners_from_rear_axle``'s arithmetic) are made
-    where the containment kernels read them."""
+    where the containment kernels read them; ``weights`` ``(N * T,)`` as
+    ``DrivableAreaMap.box_point_masks``."""
     n, t = centers.shape[:2]
     box_off, polygon, mask = drivable.box_point_masks(
         np.ascontiguousarray(centers, np.float64).reshape(n * t, 2),
         np.ascontiguousarray(cos_h, np.float64).reshape(-1),
         np.ascontiguousarray(sin_h, np.float64).reshape(-1), vehicle.half_length_m,
-        vehicle.half_width_m)
+        vehicle.half_width_m, weights)
     flags: BoolArray = kernels.ego_area_flags(box_off, polygon, mask,
                                               np.asarray(on_route, np.bool_))
     return flags.reshape(n, t, 3)
@@ -441,53 +442,57 @@ def _ttc_pairs(
     return pp[ia], tt[ia], f_idx[ia], k
 
 
-def score(
+@dataclass(frozen=True, eq=False)
+class _Metrics:
+    """The per-proposal parts of :class:`Scores` (all but comfort and the aggregation)."""
+
+    no_collision: FloatArray
+    collision_idx: FloatArray
+    drivable_area: FloatArray
+    driving_direction: FloatArray
+    progress_raw_m: FloatArray
+    ttc: FloatArray
+    ttc_idx: FloatArray
+    ego_areas: BoolArray
+
+    def take(self, idx: IntArray) -> _Metrics:
+        """The rows ``idx``."""
+        return _Metrics(*(getattr(self, f.name)[idx] for f in fields(self)))
+
+
+def _proposal_metrics(
     states: FloatArray,
+    trig: tuple[FloatArray, FloatArray] | None,
+    speed: FloatArray,
+    weights: IntArray | None,
     forecast: Forecast,
-    ignored: set[str] | frozenset[str],
+    valid: BoolArray,
     drivable: DrivableAreaMap,
-    route_lane_ids: frozenset[str],
+    on_route: BoolArray,
     centerline: PDMPath,
     scene_map: Map,
     vehicle: VehicleParameters,
     cfg: ScorerConfig,
     dt: float,
-    *,
-    yaw_default_window: bool = True,
-    progress_clip_negative: bool = True,
-) -> Scores:
-    """Score simulated proposals (reference ``scoring/pdm_scorer.py``).
-
-    Args:
-        states: ``(N, T + 1, 11)`` simulated ego states (``EgoIndex``, rear axle), t = 0 now.
-        forecast: Objects and their constant-velocity forecast.
-        ignored: Tokens the collision and TTC checks skip (collided ids).
-        drivable: Drivable-area map of the step.
-        route_lane_ids: On-route lanes (oncoming = centre outside them).
-        centerline: The centerline progress is measured on.
-        scene_map: The map (intersection layer for TTC).
-        vehicle: Ego geometry.
-        cfg: Scorer constants.
-        dt: Step [s].
-        yaw_default_window: Quirk 10 (see ``PDMQuirks``).
-        progress_clip_negative: Quirk 11 (see ``PDMQuirks``).
-    """
+    progress_clip_negative: bool,
+) -> _Metrics:
+    """Every metric of a proposal that depends on its states alone (no comfort: its filters'
+    BLAS products run on the whole batch); ``trig`` the heading cos / sin on the compiled path
+    (``None``: the numpy path), ``weights`` the proposals each row stands for."""
     n = states.shape[0]
-    on_route = drivable.on_route_mask(route_lane_ids)
     corners: FloatArray | None = None
-    if compiled_enabled():  # no corner arrays: the kernels make the corners they read
-        centers, cos_h, sin_h = ego_centers_from_rear_axle(states[..., :3],
-                                                           vehicle.rear_axle_to_center_m)
-        areas = ego_box_areas(centers, cos_h, sin_h, vehicle, drivable, on_route)
+    if trig is not None:  # no corner arrays: the kernels make the corners they read
+        cos_h, sin_h = trig
+        centers = ego_centers_from_rear_axle(states[..., :3], cos_h, sin_h,
+                                             vehicle.rear_axle_to_center_m)
+        box_weights = None if weights is None else np.repeat(weights, states.shape[1])
+        areas = ego_box_areas(centers, cos_h, sin_h, vehicle, drivable, on_route, box_weights)
     else:
         centers, corners, cos_h, sin_h = ego_boxes_from_rear_axle(
             states[..., :3], vehicle.rear_axle_to_center_m, vehicle.half_length_m,
             vehicle.half_width_m)
         areas = ego_areas(corners, centers, drivable, on_route)
     off_lane = areas[..., EgoAreaIndex.MULTIPLE_LANES] | areas[..., EgoAreaIndex.NON_DRIVABLE_AREA]
-    speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
-    valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
-                        forecast.num_boxes)
 
     # --- no at-fault collision ---------------------------------------------------------
     no_collision = np.ones(n)
@@ -547,22 +552,80 @@ def score(
         ttc[pn[infraction]] = 0.0
         np.minimum.at(ttc_idx, pn[infraction], pt[infraction].astype(np.float64))
 
+    return _Metrics(no_collision, collision_idx, drivable_score, direction, progress_raw, ttc,
+                    ttc_idx, areas)
+
+
+def score(
+    states: FloatArray,
+    forecast: Forecast,
+    ignored: set[str] | frozenset[str],
+    drivable: DrivableAreaMap,
+    route_lane_ids: frozenset[str],
+    centerline: PDMPath,
+    scene_map: Map,
+    vehicle: VehicleParameters,
+    cfg: ScorerConfig,
+    dt: float,
+    *,
+    yaw_default_window: bool = True,
+    progress_clip_negative: bool = True,
+) -> Scores:
+    """Score simulated proposals (reference ``scoring/pdm_scorer.py``).
+
+    Args:
+        states: ``(N, T + 1, 11)`` simulated ego states (``EgoIndex``, rear axle), t = 0 now.
+        forecast: Objects and their constant-velocity forecast.
+        ignored: Tokens the collision and TTC checks skip (collided ids).
+        drivable: Drivable-area map of the step.
+        route_lane_ids: On-route lanes (oncoming = centre outside them).
+        centerline: The centerline progress is measured on.
+        scene_map: The map (intersection layer for TTC).
+        vehicle: Ego geometry.
+        cfg: Scorer constants.
+        dt: Step [s].
+        yaw_default_window: Quirk 10 (see ``PDMQuirks``).
+        progress_clip_negative: Quirk 11 (see ``PDMQuirks``).
+    """
+    n = states.shape[0]
+    speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
+    valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
+                        forecast.num_boxes)
+    args = (forecast, valid, drivable, drivable.on_route_mask(route_lane_ids), centerline,
+            scene_map, vehicle, cfg, dt, progress_clip_negative)
+    if compiled_enabled():
+        heading = states[..., EgoIndex.HEADING]
+        cos_h, sin_h = np.cos(heading), np.sin(heading)
+        # Bitwise-equal proposals (a sweep's policies often coincide) are scored once: every
+        # metric but comfort is a function of the proposal's own rows.
+        first, inverse = kernels.unique_rows(
+            np.ascontiguousarray(states, np.float64).reshape(n, -1).view(np.uint64))
+        if len(first) < n:
+            m = _proposal_metrics(
+                states[first], (cos_h[first], sin_h[first]), speed[first],
+                np.bincount(inverse, minlength=len(first)), *args).take(inverse)
+        else:
+            m = _proposal_metrics(states, (cos_h, sin_h), speed, None, *args)
+    else:
+        m = _proposal_metrics(states, None, speed, None, *args)
+
+
     # --- comfort and aggregation ------------------------------------------------------
     checks = comfort_checks(states, dt, cfg.comfort, yaw_default_window=yaw_default_window)
     comfort: FloatArray = np.asarray(checks.all(axis=1), dtype=np.float64)
-    multi = np.stack([no_collision, drivable_score, direction])
-    total, progress = aggregate_scores(multi, progress_raw, ttc, comfort, cfg)
+    multi = np.stack([m.no_collision, m.drivable_area, m.driving_direction])
+    total, progress = aggregate_scores(multi, m.progress_raw_m, m.ttc, comfort, cfg)
     return Scores(
         total=total,
-        no_collision=no_collision,
-        drivable_area=drivable_score,
-        driving_direction=direction,
+        no_collision=m.no_collision,
+        drivable_area=m.drivable_area,
+        driving_direction=m.driving_direction,
         progress=progress,
-        progress_raw_m=progress_raw,
-        ttc=ttc,
+        progress_raw_m=m.progress_raw_m,
+        ttc=m.ttc,
         comfort=comfort,
-        collision_time_s=collision_idx * dt,
-        ttc_time_s=ttc_idx * dt,
-        ego_areas=areas,
+        collision_time_s=m.collision_idx * dt,
+        ttc_time_s=m.ttc_idx * dt,
+        ego_areas=m.ego_areas,
         comfort_checks=checks,
     )

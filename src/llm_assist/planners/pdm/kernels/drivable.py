@@ -120,8 +120,9 @@ def exact_inverse(size: float) -> float:
 @njit
 def box_point_counts(centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, half_l: float,
                      half_w: float, lo_x: float, width: float, width_inverse: float,
-                     k_lo: IntArray, k_hi: IntArray, bounds: FloatArray) -> IntArray:
-    """Candidates of each polygon ``(A,)``.
+                     k_lo: IntArray, k_hi: IntArray, bounds: FloatArray, weights: IntArray
+                     ) -> IntArray:
+    """Candidates of each polygon ``(A,)``, box ``b``'s points counted ``weights[b]`` times.
 
     A box whose points' bounds lie in a polygon's closed bounds and bucket window gives it five
     candidates, one whose points' bounds miss them none (the bucket is monotonic in x); the
@@ -133,6 +134,7 @@ def box_point_counts(centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, 
             ``width_inverse`` from :func:`exact_inverse`.
         k_lo, k_hi: ``(A,)`` each polygon's bucket window.
         bounds: ``(A, 4)`` polygon bounds (minx, miny, maxx, maxy).
+        weights: ``(B,)`` the boxes each box stands for (``>= 1``).
     """
     n_a = bounds.shape[0]
     counts = np.zeros(n_a, np.intp)
@@ -151,12 +153,12 @@ def box_point_counts(centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray, 
                 continue
             if (lox >= bounds[a, 0] and hix <= bounds[a, 2] and loy >= bounds[a, 1]
                     and hiy <= bounds[a, 3] and k0 >= k_lo[a] and k1 <= k_hi[a]):
-                counts[a] += 5
+                counts[a] += 5 * weights[b]
                 continue
             for slot in range(5):
                 k = _bucket(xs[slot], lo_x, width, width_inverse)
                 if k_lo[a] <= k <= k_hi[a] and _in_bounds(xs[slot], ys[slot], bounds, a):
-                    counts[a] += 1
+                    counts[a] += weights[b]
     return counts
 
 
@@ -172,7 +174,8 @@ def box_point_masks(
     the exact test, per polygon.
 
     Args:
-        centers ... bounds: As :func:`box_point_counts`; ``counts`` its result.
+        centers ... bounds: As :func:`box_point_counts`; ``counts`` its result (at least the
+            candidates of each polygon).
         raster_at: ``(A,)`` offset of polygon ``a``'s cell states in ``raster_states``, -1
             without a raster.
         raster_frame: ``(A, 4)`` raster origin x, y, cell size and :func:`exact_inverse` of

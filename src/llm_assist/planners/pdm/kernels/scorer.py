@@ -24,6 +24,7 @@ __all__ = [
     "first_box_hits",
     "rear_axle_boxes",
     "rear_axle_centers",
+    "unique_rows",
     "worst_oncoming_stretch",
 ]
 
@@ -237,6 +238,44 @@ def ego_area_flags(box_off: Int32Array, polygon: Int32Array, mask: npt.NDArray[n
         out[i, 1] = covered != 15
         out[i, 2] = not center_on_route
     return out
+
+
+@njit
+def unique_rows(rows: npt.NDArray[np.uint64]) -> tuple[IntArray, IntArray]:
+    """Bitwise-distinct rows ``(N, K)`` (float bits): ``(first (U,), inverse (N,))``, the first
+    row of each distinct content in row order and the distinct index of every row."""
+    n, k = rows.shape
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    table = np.full(size, -1, np.intp)
+    first = np.empty(n, np.intp)
+    inverse = np.empty(n, np.intp)
+    n_u = 0
+    for i in range(n):
+        h = np.uint64(14695981039346656037)
+        for j in range(k):
+            h = (h ^ rows[i, j]) * np.uint64(1099511628211)
+        slot = np.int64(h & np.uint64(size - 1))
+        while True:
+            u = table[slot]
+            if u < 0:
+                table[slot] = n_u
+                first[n_u] = i
+                inverse[i] = n_u
+                n_u += 1
+                break
+            r = first[u]
+            same = True
+            for j in range(k):
+                if rows[r, j] != rows[i, j]:
+                    same = False
+                    break
+            if same:
+                inverse[i] = u
+                break
+            slot = np.int64((slot + 1) & (size - 1))
+    return first[:n_u].copy(), inverse
 
 
 @njit
