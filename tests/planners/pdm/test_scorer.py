@@ -8,6 +8,7 @@ import pytest
 from llm_assist.core.indices import EgoIndex, ObjectType
 from llm_assist.core.vehicle import PACIFICA
 from llm_assist.planners.pdm.boxes import box_corners_from_rear_axle
+from llm_assist.planners.pdm.comfort import _savgol_matrix, comfort_checks
 from llm_assist.planners.pdm.config import (
     ComfortBounds,
     ObservationConfig,
@@ -20,9 +21,7 @@ from llm_assist.planners.pdm.paths import PDMPath
 from llm_assist.planners.pdm.route import Route, lane_discrete_path
 from llm_assist.planners.pdm.scorer import (
     EgoAreaIndex,
-    _savgol_matrix,
     aggregate_scores,
-    comfort_checks,
     driving_direction_scores,
     ego_areas,
     score,
