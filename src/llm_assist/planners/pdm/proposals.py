@@ -388,6 +388,10 @@ class ProposalGenerator:
         lat = self._lat
         return table, np.stack([np.full(len(lat), MIN_PROGRESS_M), lengths[lat], offsets[lat]])
 
+    def _path_table(self, p: int) -> FloatArray:
+        """Path ``p`` alone as a ``(4, K)`` bundle table (progress, x, y, unwrapped heading)."""
+        return _path_bundle((self.proposals.paths[p],))[0]
+
     def _fill_poses(self, t_end: int, paths: range) -> None:
         """Poses of every proposal up to ``t_end`` in one interpolation per path."""
         n_l = self._num_policies

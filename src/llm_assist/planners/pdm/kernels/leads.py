@@ -67,13 +67,15 @@ def box_distance(ax: float, ay: float, ac: float, as_: float, al: float, aw: flo
 
 
 @njit
-def _interp(q: float, xp: FloatArray, fp: FloatArray) -> float:
-    """``np.interp`` at one point (numpy's formula; the last vertex at or below ``q``)."""
+def _interp3(q: float, xp: FloatArray, f0: FloatArray, f1: FloatArray, f2: FloatArray
+             ) -> tuple[float, float, float]:
+    """``np.interp`` of three tables at one point, one search (numpy's formula for each; the
+    last vertex at or below ``q``)."""
     n = xp.shape[0]
     if q < xp[0]:
-        return fp[0]
+        return f0[0], f1[0], f2[0]
     if q >= xp[n - 1]:
-        return fp[n - 1]
+        return f0[n - 1], f1[n - 1], f2[n - 1]
     lo, hi = 0, n - 1
     while hi - lo > 1:  # xp[lo] <= q < xp[hi]
         mid = (lo + hi) >> 1
@@ -82,9 +84,12 @@ def _interp(q: float, xp: FloatArray, fp: FloatArray) -> float:
         else:
             hi = mid
     if xp[lo] == q:
-        return fp[lo]
-    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
-    return slope * (q - xp[lo]) + fp[lo]
+        return f0[lo], f1[lo], f2[lo]
+    span = xp[lo + 1] - xp[lo]
+    du = q - xp[lo]
+    return ((f0[lo + 1] - f0[lo]) / span * du + f0[lo],
+            (f1[lo + 1] - f1[lo]) / span * du + f1[lo],
+            (f2[lo + 1] - f2[lo]) / span * du + f2[lo])
 
 
 @njit
@@ -92,8 +97,8 @@ def _pose_at(q_raw: float, lo: float, hi: float, off: float, prog: FloatArray,
              ux: FloatArray, uy: FloatArray, uh: FloatArray) -> tuple[float, float, float]:
     """The laid-end-to-end path bundle at progress ``q_raw`` (``ProposalGenerator._poses_at``)."""
     q = min(max(q_raw, lo), hi) + off
-    h = _interp(q, prog, uh)
-    return _interp(q, prog, ux), _interp(q, prog, uy), np.arctan2(np.sin(h), np.cos(h))
+    x, y, h = _interp3(q, prog, ux, uy, uh)
+    return x, y, np.arctan2(np.sin(h), np.cos(h))
 
 
 @njit

@@ -117,12 +117,10 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     idm = np.array([[a[index]] for a in (gen.target_velocities, gen._s0, gen._headway,
                                          gen._accel, gen._decel)], np.float64)
     zero = np.zeros(1, np.intp)
-    u = path.unwrapped
-    bundle = np.ascontiguousarray(np.stack([path.progress, u[:, 0], u[:, 1], u[:, 2]]))
     rollout_idm(x, v, lx, lv, lr, t0 + 1, t_end, slot, gen._leads.sample_times,
-                zero, zero, idm, idm_c, box, red, prog, np.array([path.length]), bundle,
-                np.array([[MIN_PROGRESS_M], [path.length], [0.0]]), objects, rings, starts,
-                geom, False)
+                zero, zero, idm, idm_c, box, red, prog, np.array([path.length]),
+                gen._path_table(p), np.array([[MIN_PROGRESS_M], [path.length], [0.0]]),
+                objects, rings, starts, geom, False)
     for arr, col in zip((gen._x, gen._v, gen._lx, gen._lv, gen._lr), (x, v, lx, lv, lr),
                         strict=True):
         arr[: t_end + 1, index] = col[:, 0]
