@@ -375,6 +375,33 @@ def test_sweep_scores_with_repeated_proposals_equal_numpy() -> None:
         np.testing.assert_array_equal(getattr(fast, f.name), getattr(ref, f.name), f.name)
 
 
+def test_tracker_kernel_copies_repeated_proposals(monkeypatch: pytest.MonkeyPatch) -> None:
+    from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
+    from llm_assist.planners.pdm.kernels import tracker
+    from llm_assist.planners.pdm.simulation import simulate_proposals
+
+    rng = np.random.default_rng(15)
+    heading = np.cumsum(rng.normal(0, 0.02, (12, 41)), axis=1)
+    speed = rng.uniform(2, 12, (12, 1))
+    xy = np.cumsum(0.1 * speed[..., None] * np.stack([np.cos(heading), np.sin(heading)], -1),
+                   axis=1)
+    ref = np.concatenate([xy, heading[..., None]], -1)[rng.integers(0, 12, 40)]
+    calls = []
+    run = tracker.track_proposals
+    monkeypatch.setattr(tracker, "track_proposals", lambda *a: calls.append(a) or run(*a))
+    x0 = np.zeros(11)
+    x0[3] = 8.0
+    got = simulate_proposals(ref, x0, 0.1, 3.089, TrackerConfig(), BicycleConfig())
+    ref_b, v_ref, ksum, stop_ref, x0_, consts, _ = calls[0]
+    for b in range(len(ref)):  # each proposal alone: nothing to copy
+        one = np.zeros((1, *got.shape[1:]))
+        one[:, 0] = x0_
+        run(ref_b[b:b + 1].copy(), v_ref[:, b:b + 1].copy(), ksum[:, :, b:b + 1].copy(),
+            stop_ref[:, b:b + 1].copy(), x0_, consts, one)
+        np.testing.assert_array_equal(got[b], one[0])
+    assert (tracker._repeats(ref_b, v_ref, ksum, stop_ref) >= 0).sum() > 10  # copies made
+
+
 def test_corner_box_intersection_kernel_equals_numpy() -> None:
     from llm_assist.core.geometry import box_corners
     from llm_assist.planners.pdm.boxes import boxes_intersect

@@ -33,6 +33,55 @@ def _principal(a: float) -> float:
 
 
 @njit
+def _same_inputs(ref_bits: npt.NDArray[np.uint64], v_bits: npt.NDArray[np.uint64],
+                 k_bits: npt.NDArray[np.uint64], stop_ref: BoolArray, b: int, r: int) -> bool:
+    """Whether proposals ``b`` and ``r`` have bitwise-equal tracker inputs."""
+    for k in range(ref_bits.shape[1]):
+        for c in range(3):
+            if ref_bits[b, k, c] != ref_bits[r, k, c]:
+                return False
+    for k in range(v_bits.shape[0]):
+        if v_bits[k, b] != v_bits[k, r] or stop_ref[k, b] != stop_ref[k, r]:
+            return False
+        for c in range(5):
+            if k_bits[c, k, b] != k_bits[c, k, r]:
+                return False
+    return True
+
+
+@njit
+def _repeats(ref: FloatArray, v_ref: FloatArray, ksum: FloatArray, stop_ref: BoolArray
+             ) -> npt.NDArray[np.intp]:
+    """Per proposal, an earlier one with bitwise-equal inputs (reference poses, reference
+    speeds, curvature sums, stop flags: the same simulation), else -1."""
+    bsz, m1, _ = ref.shape
+    ref_bits = ref.view(np.uint64)
+    v_bits = v_ref.view(np.uint64)
+    k_bits = ksum.view(np.uint64)
+    size = 1
+    while size < 2 * bsz:
+        size *= 2
+    table = np.full(size, -1, np.intp)
+    out = np.full(bsz, -1, np.intp)
+    for b in range(bsz):
+        h = np.uint64(14695981039346656037)  # of the reference poses; all inputs compared
+        for k in range(m1):
+            for c in range(3):
+                h = (h ^ ref_bits[b, k, c]) * np.uint64(1099511628211)
+        slot = np.int64(h & np.uint64(size - 1))
+        while True:
+            r = table[slot]
+            if r < 0:
+                table[slot] = b
+                break
+            if _same_inputs(ref_bits, v_bits, k_bits, stop_ref, b, r):
+                out[b] = r
+                break
+            slot = np.int64((slot + 1) & (size - 1))
+    return out
+
+
+@njit
 def track_proposals(
     ref: FloatArray,
     v_ref: FloatArray,
@@ -52,6 +101,8 @@ def track_proposals(
         x0: ``(11,)`` ego state (``EgoIndex``).
         consts: Scalars in :data:`TRACKER_CONSTANTS` order.
         out: ``(B, M + 1, 11)`` zeros, filled in place (row 0 is the caller's).
+
+    ``ref``, ``v_ref`` and ``ksum`` are C-contiguous.
     """
     (lon_gain, c_a0, c_a1, c_c0, c_c1, c_c2, c_b10, c_b11, c_b00, c_b01, c_b02, b2, ql0, ql1,
      ql2, r_lat, stop_v, stop_gain, f_acc, f_steer, max_steer, inv_l, dt) = (
@@ -62,7 +113,13 @@ def track_proposals(
     bsz = ref.shape[0]
     m = ref.shape[1] - 1
     den_const = ql2 * b2 * b2 + r_lat
+    # A proposal with the inputs of an earlier one has its simulation (a sweep's policies often
+    # give the same reference): copied, not run again.
+    repeat_of = _repeats(ref, v_ref, ksum, stop_ref)
     for b in range(bsz):
+        if repeat_of[b] >= 0:
+            out[b, 1:] = out[repeat_of[b], 1:]
+            continue
         x, y, h, v = x0[0], x0[1], x0[2], x0[3]
         acc0, delta, omega_prev = x0[5], x0[7], x0[9]
         for k in range(m):
