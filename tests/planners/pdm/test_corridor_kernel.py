@@ -22,6 +22,7 @@ from llm_assist.planners.pdm.kernels.corridor import (
     line_tables,
     quad_line_decision,
 )
+from tests.planners.pdm.leads_check import compare_candidates
 
 HALF_W = 1.1485
 
@@ -118,26 +119,17 @@ def test_compiled_candidates_equal_numpy_near_the_edges() -> None:
         return CorridorLeads(paths, start, fc, {"o3"}, 8.0, HALF_W, FAITHFUL.sampling,
                              FAITHFUL.idm, FAITHFUL.quirks)
 
-    fast, ref = leads(), leads()
+    found, red_found = compare_candidates(leads, len(paths))
+    assert found > 1000 and red_found > 0
+    # The rollout's tables hold the numpy path's rows.
+    ref = leads()
     rate = FAITHFUL.idm.leading_agent_update_rate
     steps = [t for t in range(1, FAITHFUL.sampling.trajectory_num_poses + 1) if t % rate == 0]
-    found = red_found = 0
-    for p in range(len(paths)):
-        for t in steps:
-            a = fast.candidates(p, t)
-            with numpy_reference():
-                b = ref.candidates(p, t)
-            np.testing.assert_array_equal(a.box_idx, b.box_idx)
-            np.testing.assert_array_equal(a.red_idx, b.red_idx)
-            np.testing.assert_array_equal(a.progress, b.progress)
-            found += len(a.box_idx)
-            red_found += np.count_nonzero(a.red_idx >= 0)
-    assert found > 1000 and red_found > 0
-    # The rollout's tables hold the same rows.
     box, red, prog = leads().tables(range(len(paths)), steps)
     for s, t in enumerate(steps):
         for p in range(len(paths)):
-            c = ref.candidates(p, t)
+            with numpy_reference():
+                c = ref.candidates(p, t)
             n = len(c.progress)
             np.testing.assert_array_equal(box[s, p, :n], c.box_idx)
             np.testing.assert_array_equal(red[s, p, :n], c.red_idx)

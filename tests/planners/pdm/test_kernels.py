@@ -25,6 +25,7 @@ from llm_assist.scenarios.builtin.suite import ALL_TYPES, generate_scenario
 from llm_assist.sim.history import SimulationHistory
 from llm_assist.sim.simulator import run_simulation
 from llm_assist.world.scenario import Scenario, Tracks, TrafficLights
+from tests.planners.pdm.leads_check import compare_candidates
 
 ITERATIONS = 5
 """Closed-loop steps per scenario (each planned over the full 8 s horizon)."""
@@ -244,19 +245,7 @@ def test_corridor_candidates_kernel_equals_numpy() -> None:
         return CorridorLeads(paths, start, fc, {"o3", "o7"}, 12.0, 1.1485,
                              FAITHFUL.sampling, FAITHFUL.idm, FAITHFUL.quirks)
 
-    fast, ref = leads(), leads()
-    rate = FAITHFUL.idm.leading_agent_update_rate
-    steps = [t for t in range(1, FAITHFUL.sampling.trajectory_num_poses + 1) if t % rate == 0]
-    found = 0
-    for p in range(len(paths)):
-        for t in steps:
-            a = fast.candidates(p, t)
-            with numpy_reference():
-                b = ref.candidates(p, t)
-            np.testing.assert_array_equal(a.box_idx, b.box_idx)
-            np.testing.assert_array_equal(a.red_idx, b.red_idx)
-            np.testing.assert_array_equal(a.progress, b.progress)
-            found += len(a.box_idx)
+    found, _ = compare_candidates(leads, len(paths))
     assert found > 100
 
 

@@ -149,18 +149,11 @@ class DrivableAreaMap:
         if not self.ids or len(pts) == 0:
             return out
         x, y = pts[:, 0], pts[:, 1]
-        lo_x, hi_x = float(x.min()), float(x.max())
-        lo_y, hi_y = float(y.min()), float(y.max())
-        b = self.bounds
-        active = np.flatnonzero((b[:, 0] <= hi_x) & (b[:, 2] >= lo_x)
-                                & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
+        lo_x = float(x.min())
+        active, width, k_lo, k_hi = self._buckets(lo_x, float(x.max()), float(y.min()),
+                                                  float(y.max()))
         if len(active) == 0:
             return out
-        # Bucket the points along x, so a polygon only looks at the points in the buckets its
-        # bounds span.
-        width = max((hi_x - lo_x) / 4096.0, 1.0)
-        k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
-        k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
         per_poly = self._bounds_candidates(x, y, active, lo_x, width, k_lo, k_hi)
         prepared = self._prepared
         for p, cand in zip(active.tolist(), per_poly, strict=True):
@@ -174,6 +167,20 @@ class DrivableAreaMap:
             if len(hit):
                 out.append((p, hit))
         return out
+
+    def _buckets(self, lo_x: float, hi_x: float, lo_y: float, hi_y: float
+                 ) -> tuple[IntArray, float, IntArray, IntArray]:
+        """The polygons whose bounds meet the points' extent, and the x buckets their bounds
+        span: ``(active, bucket width, first bucket, last bucket)``. Points are bucketed along
+        x (4096 buckets, at least 1 m wide) so that a polygon only looks at the points in its
+        buckets; :meth:`containment` and :meth:`box_point_masks` share the rule."""
+        b = self.bounds
+        active = np.flatnonzero((b[:, 0] <= hi_x) & (b[:, 2] >= lo_x)
+                                & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
+        width = max((hi_x - lo_x) / 4096.0, 1.0)
+        k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
+        k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
+        return active, width, k_lo, k_hi
 
     def box_point_masks(self, centers: FloatArray, cos_h: FloatArray, sin_h: FloatArray,
                         half_length: float, half_width: float, weights: IntArray | None = None
@@ -202,17 +209,11 @@ class DrivableAreaMap:
             return none
         hl, hw = float(half_length), float(half_width)
         lo_x, hi_x, lo_y, hi_y = kernels.box_points_extent(centers, cos_h, sin_h, hl, hw)
-        b = self.bounds
-        active = np.flatnonzero((b[:, 0] <= hi_x) & (b[:, 2] >= lo_x)
-                                & (b[:, 1] <= hi_y) & (b[:, 3] >= lo_y))
+        active, width, k_lo, k_hi = self._buckets(lo_x, hi_x, lo_y, hi_y)
         if len(active) == 0:
             return none
-        # The buckets of :meth:`containment`.
-        width = max((hi_x - lo_x) / 4096.0, 1.0)
-        k_lo = np.clip((b[active, 0] - lo_x) // width, 0, 4095).astype(np.intp)
-        k_hi = np.clip((b[active, 2] - lo_x) // width, 0, 4095).astype(np.intp)
         inverse = kernels.exact_inverse(width)
-        bounds = np.ascontiguousarray(b[active])
+        bounds = np.ascontiguousarray(self.bounds[active])
         w = np.ones(n_b, np.intp) if weights is None else np.ascontiguousarray(weights, np.intp)
         counts = kernels.box_point_counts(centers, cos_h, sin_h, hl, hw, lo_x, width, inverse,
                                           k_lo, k_hi, bounds, w)
