@@ -12,7 +12,9 @@ import functools
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -116,6 +118,14 @@ def test_workers_load_the_compiled_cache(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stdout + done.stderr
 
 
+def _both_paths(fn: Callable[..., Any], *args: Any) -> tuple[Any, Any]:
+    """``fn(*args)`` on the compiled path, then on the numpy reference."""
+    fast = fn(*args)
+    with numpy_reference():
+        ref = fn(*args)
+    return fast, ref
+
+
 def _warm() -> int:
     """Plan one step; 0 when no kernel compiled in this process, 3 when one did."""
     from llm_assist.core import jit
@@ -148,9 +158,7 @@ def test_collision_pairs_kernel_equals_numpy() -> None:
         ego = rng.uniform(-30, 30, (n, t1, 2))
         speed = rng.uniform(0, 10, (n, t1))
         args = (ego, np.cos(h), np.sin(h), speed, fc, valid, VehicleParameters())
-        fast = _collision_pairs(*args)
-        with numpy_reference():
-            ref = _collision_pairs(*args)
+        fast, ref = _both_paths(_collision_pairs, *args)
         assert len(ref[0]) > 50
         for a, b in zip(fast, ref, strict=True):
             np.testing.assert_array_equal(a, b)
@@ -301,9 +309,7 @@ def test_ttc_pairs_kernel_equals_numpy() -> None:
                       rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, 2)
         args = (states, centers, speed, cos_h, sin_h, offsets, fc, valid, VehicleParameters(),
                 FAITHFUL.scorer, 0.1)
-        fast = _ttc_pairs(*args)
-        with numpy_reference():
-            ref = _ttc_pairs(*args)
+        fast, ref = _both_paths(_ttc_pairs, *args)
         assert len(ref[0]) > 50
         for a, b in zip(fast, ref, strict=True):
             np.testing.assert_array_equal(a, b)
@@ -321,9 +327,7 @@ def test_driving_direction_kernel_equals_numpy() -> None:
     centers[40, 7, 0] = np.nan  # NaN step: worst NaN, score 0
     seen: set[float] = set()
     for c, o in ((centers, oncoming), (centers[:, :1], oncoming[:, :1])):
-        fast = driving_direction_scores(c, o, FAITHFUL.scorer)
-        with numpy_reference():
-            ref = driving_direction_scores(c, o, FAITHFUL.scorer)
+        fast, ref = _both_paths(driving_direction_scores, c, o, FAITHFUL.scorer)
         np.testing.assert_array_equal(fast, ref)
         seen |= set(fast.tolist())
     assert seen == {0.0, 0.5, 1.0}
@@ -401,9 +405,7 @@ def test_corner_box_intersection_kernel_equals_numpy() -> None:
     a = box_corners(np.array([[0.0, 0.0, 0.3]]), 4.6, 1.9)
     b[0] = box_corners(np.array([[4.6 * np.cos(0.3), 4.6 * np.sin(0.3), 0.3]]), 4.6, 1.9)[0]
     for pair in ((a, b), (b, b[::-1]), (b[:, None], b[None, :50])):
-        fast = boxes_intersect(*pair)
-        with numpy_reference():
-            ref = boxes_intersect(*pair)
+        fast, ref = _both_paths(boxes_intersect, *pair)
         np.testing.assert_array_equal(fast, ref)
         assert fast.any() and not fast.all()
 
@@ -414,9 +416,7 @@ def test_rear_axle_box_kernel_equals_numpy() -> None:
     rng = np.random.default_rng(12)
     states = rng.normal(0, 30, (20, 41, 11))
     for poses in (states[..., :3], states[3, 7, :3].copy()):
-        fast = box_corners_from_rear_axle(poses, 1.461, 2.588, 1.1485)
-        with numpy_reference():
-            ref = box_corners_from_rear_axle(poses, 1.461, 2.588, 1.1485)
+        fast, ref = _both_paths(box_corners_from_rear_axle, poses, 1.461, 2.588, 1.1485)
         for a, b in zip(fast, ref, strict=True):
             assert a.shape == b.shape
             np.testing.assert_array_equal(a, b)
