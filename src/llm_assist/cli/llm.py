@@ -166,6 +166,9 @@ def finetune(
     drop_ties: bool = typer.Option(False, "--drop-ties/--keep-ties",
                                    help="Leave out scenarios where every menu item scored the "
                                         "same below 1 (labelled keep by the tie rule)."),
+    mirror: bool = typer.Option(False, "--mirror/--no-mirror",
+                                help="Also train on every row's mirror image (left and right "
+                                     "exchanged, the label mirrored)."),
 ) -> None:
     """LoRA-train the embedded model on a dataset (CPU, extra `train`) and export GGUF."""
     try:
@@ -177,7 +180,7 @@ def finetune(
         raise typer.Exit(1) from exc
     try:
         cfg = TrainConfig(rank=rank, epochs=epochs, adapt_blocks=adapt_blocks, lr=lr, seed=seed,
-                          drop_ties=drop_ties)
+                          drop_ties=drop_ties, mirror=mirror)
         report = run(data, out, cfg, n_threads=threads, log=typer.echo)
     except (DatasetError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -23,6 +23,7 @@ from llm_assist.core.digest import file_sha256
 from llm_assist.core.jsonio import write_json
 from llm_assist.distill.dataset import TRAIN_SEED_LIMIT, DatasetError, load_rows, without_ties
 from llm_assist.distill.export import write_adapter
+from llm_assist.distill.mirror import mirrored_rows
 from llm_assist.distill.train import (
     Tokenized,
     TrainConfig,
@@ -136,6 +137,10 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
     if not train_rows:
         raise DatasetError(f"{data}: no training rows")
     log(f"{len(rows)} rows -> {len(train_rows)} training, {len(val_rows)} validation")
+    if config.mirror:
+        mirrors = mirrored_rows(train_rows)
+        log(f"mirror: {len(mirrors)} mirrored training rows added")
+        train_rows = [*train_rows, *mirrors]
     base = embedded_model_path()
     client = LlamaCppClient(n_ctx=2048, n_threads=n_threads)
     try:

@@ -60,6 +60,8 @@ class TrainConfig:
         max_rows_per_scenario: Rows kept per labelled scenario (its first triggers).
         drop_ties: Leave out the rows of scenarios where every menu item scored the same and
             below 1 (nothing helped, so the label is ``keep`` by the tie rule, not by merit).
+        mirror: Add the mirror image of every training row (left and right exchanged,
+            :mod:`~llm_assist.distill.mirror`); validation rows stay as labelled.
     """
 
     rank: int = 8
@@ -74,6 +76,7 @@ class TrainConfig:
     val_fraction: float = 0.15
     max_rows_per_scenario: int = 3
     drop_ties: bool = False
+    mirror: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.rank <= 64 or not self.alpha > 0:
