@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from llm_assist.core.jsonio import write_jsonl
+from llm_assist.distill.finetune import training_rows
 from llm_assist.distill.menu import MENU, menu_item, reply_for
 from llm_assist.distill.mirror import (
     MIRROR_SUFFIX,
@@ -10,6 +14,7 @@ from llm_assist.distill.mirror import (
     mirror_row,
     mirrored_rows,
 )
+from llm_assist.distill.train import TrainConfig
 from llm_assist.planners.assist.compact import (
     CompactScene,
     LaneFact,
@@ -76,3 +81,23 @@ def test_a_row_mirrors_prompt_label_reply_and_candidates() -> None:
     assert m["provenance"] == {"seed": 1, "mirrored": True}
     assert row["label"] == "left_lane"  # the original is not touched
     assert mirrored_rows([row, {**row, "label": "no_such_item"}]) == [m]
+
+
+def test_finetune_adds_mirrors_of_training_rows_only(tmp_path: Path) -> None:
+    prompt = format_compact(_scene(+1.0))
+    rows = [{"id": f"easy/hard_cones_intruding_lane/{seed}/0/nonreactive#0",
+             "messages": [{"role": "system", "content": "S"},
+                          {"role": "user", "content": prompt}],
+             "reply": reply_for(menu_item("left_lane"), prompt), "label": "left_lane",
+             "candidates": {"keep": 0.0, "left_lane": 1.0}, "provenance": {"seed": seed}}
+            for seed in range(20)]
+    data = write_jsonl(tmp_path / "d.jsonl", rows)
+    plain = training_rows(data, TrainConfig(val_fraction=0.3), log=lambda _: None)
+    used, train, val = training_rows(data, TrainConfig(val_fraction=0.3, mirror=True),
+                                     log=lambda _: None)
+    assert used == plain[0] and val == plain[2] and 0 < len(val) < len(rows)
+    assert train[:len(plain[1])] == plain[1]
+    mirrors = train[len(plain[1]):]
+    assert [m["id"] for m in mirrors] == [r["id"] + MIRROR_SUFFIX for r in plain[1]]
+    assert {m["label"] for m in mirrors} == {"right_lane"}
+    assert not any(r["id"].endswith(MIRROR_SUFFIX) for r in val)

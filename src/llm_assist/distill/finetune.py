@@ -35,7 +35,7 @@ from llm_assist.distill.train import (
     train_lora,
 )
 
-__all__ = ["FinetuneReport", "finetune", "validate_replies"]
+__all__ = ["FinetuneReport", "finetune", "training_rows", "validate_replies"]
 
 
 @dataclass(frozen=True)
@@ -108,19 +108,14 @@ def validate_replies(rows: Sequence[dict[str, Any]], adapter: Path | None,
             "replies": replies}
 
 
-def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig(),
-             n_threads: int | None = None, check_jax: int = 4,
-             log: Callable[[str], None] = print) -> FinetuneReport:
-    """Train, export and validate an adapter from dataset ``data`` into ``out`` (a .gguf).
+def training_rows(data: Path, config: TrainConfig, log: Callable[[str], None] = print
+                  ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Dataset ``data``'s rows as used (ties dropped if configured), and the training rows
+    (mirror images added if configured) and validation rows of ``config``'s split.
 
     Raises:
         DatasetError: The dataset is missing, malformed, empty or holds evaluation seeds.
     """
-    from llm_assist.distill.weights import load_gguf_weights
-    from llm_assist.llm.llamacpp_client import LlamaCppClient
-    from llm_assist.llm.llamacpp_models import embedded_model_path
-
-    data, out = Path(data), Path(out)
     rows = load_rows(data)
     leaked = sorted({r["provenance"]["seed"] for r in rows
                      if r.get("provenance", {}).get("seed", 0) >= TRAIN_SEED_LIMIT})
@@ -138,9 +133,27 @@ def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfi
         raise DatasetError(f"{data}: no training rows")
     log(f"{len(rows)} rows -> {len(train_rows)} training, {len(val_rows)} validation")
     if config.mirror:
+        # Mirrors of training rows only: a validation scenario's image would leak its label.
         mirrors = mirrored_rows(train_rows)
         log(f"mirror: {len(mirrors)} mirrored training rows added")
         train_rows = [*train_rows, *mirrors]
+    return rows, train_rows, val_rows
+
+
+def finetune(data: str | Path, out: str | Path, config: TrainConfig = TrainConfig(),
+             n_threads: int | None = None, check_jax: int = 4,
+             log: Callable[[str], None] = print) -> FinetuneReport:
+    """Train, export and validate an adapter from dataset ``data`` into ``out`` (a .gguf).
+
+    Raises:
+        DatasetError: The dataset is missing, malformed, empty or holds evaluation seeds.
+    """
+    from llm_assist.distill.weights import load_gguf_weights
+    from llm_assist.llm.llamacpp_client import LlamaCppClient
+    from llm_assist.llm.llamacpp_models import embedded_model_path
+
+    data, out = Path(data), Path(out)
+    rows, train_rows, val_rows = training_rows(data, config, log)
     base = embedded_model_path()
     client = LlamaCppClient(n_ctx=2048, n_threads=n_threads)
     try:
