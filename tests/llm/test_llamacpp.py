@@ -184,8 +184,23 @@ def test_jump_forward_skips_sampling_of_forced_text(embedded_client: LlamaCppCli
     assert c.text[:-1] == literal and c.text[-1].isdigit() and c.finish_reason == "stop"
     sampled = embedded_client.decode_stats["sampled"] - before["sampled"]
     forced = embedded_client.decode_stats["forced"] - before["forced"]
-    assert sampled <= 2 and forced >= 10  # only the first token and the digit are sampled
+    # Only the first token, the literal's last token (token healing) and the digit are sampled.
+    assert sampled <= 3 and forced >= 10
     assert c.completion_tokens == sampled + forced
+
+
+def test_jump_forward_leaves_the_last_forced_token_to_the_model(
+        embedded_client: LlamaCppClient) -> None:
+    """The forced " [" must not be fed as a token of its own: the tokenizer writes " [-" as one
+    token, so after a forced " [" the model never saw a "-" and dropped every sign (this reply
+    was "offsets = [1.5, 2.0, 3.5]" before token healing)."""
+    grammar = OutputConstraint.gbnf('root ::= "offsets = [" n (", " n){0,3} "]"\n'
+                                    'n ::= "-"? [0-9] "." [0-9]\n')
+    msgs = [ChatMessage.user("Write exactly this line and nothing else: "
+                             "offsets = [-1.5, -2.0, -3.5]")]
+    (c,) = embedded_client.complete(msgs, SamplingParams(temperature=0.0, max_tokens=24),
+                                    grammar)
+    assert c.text == "offsets = [-1.5, -2.0, -3.5]"
 
 
 def test_quantized_copy_is_made_once_and_runs(tmp_path: Path) -> None:

@@ -169,6 +169,9 @@ def finetune(
     mirror: bool = typer.Option(False, "--mirror/--no-mirror",
                                 help="Also train on every row's mirror image (left and right "
                                      "exchanged, the label mirrored)."),
+    block_weight: float = typer.Option(1.0, "--block-weight", min=1.0, max=100.0,
+                                       help="Loss weight of the python block's tokens against "
+                                            "the rationale's."),
 ) -> None:
     """LoRA-train the embedded model on a dataset (CPU, extra `train`) and export GGUF."""
     try:
@@ -180,7 +183,8 @@ def finetune(
         raise typer.Exit(1) from exc
     try:
         cfg = TrainConfig(rank=rank, epochs=epochs, adapt_blocks=adapt_blocks, lr=lr, seed=seed,
-                          drop_ties=drop_ties, mirror=mirror)
+                          drop_ties=drop_ties, mirror=mirror,
+                          block_weight=block_weight)
         report = run(data, out, cfg, n_threads=threads, log=typer.echo)
     except (DatasetError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -62,6 +62,10 @@ class TrainConfig:
             below 1 (nothing helped, so the label is ``keep`` by the tie rule, not by merit).
         mirror: Add the mirror image of every training row (left and right exchanged,
             :mod:`~llm_assist.distill.mirror`); validation rows stay as labelled.
+        block_weight: Loss weight of the reply's python block tokens against the rationale's
+            (1: every token alike). The decision is one or two tokens of the block (which key,
+            the sign of the first offset) among ~35 reply tokens, so with equal weights a
+            model that never reads the free side still reaches a low mean loss.
     """
 
     rank: int = 8
@@ -77,6 +81,7 @@ class TrainConfig:
     max_rows_per_scenario: int = 3
     drop_ties: bool = False
     mirror: bool = False
+    block_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.rank <= 64 or not self.alpha > 0:
@@ -87,6 +92,8 @@ class TrainConfig:
             raise ValueError("need 1 <= epochs <= 100, 1 <= batch <= 64, 0 < lr < 1")
         if not 0.0 <= self.val_fraction < 1.0 or self.max_rows_per_scenario < 1:
             raise ValueError("need 0 <= val_fraction < 1 and max_rows_per_scenario >= 1")
+        if not 1.0 <= self.block_weight <= 100.0:
+            raise ValueError("need 1 <= block_weight <= 100")
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,6 +106,7 @@ class TokenizedRow:
         rest: Tokens after the shared prefix: the user turn, the assistant header, the reply.
         n_prompt: How many of ``rest`` are prompt (the reply starts there).
         reply: The target reply text.
+        n_block: How many of the reply's tokens are its python block (0: no block).
     """
 
     id: str
@@ -106,6 +114,7 @@ class TokenizedRow:
     rest: tuple[int, ...]
     n_prompt: int
     reply: str
+    n_block: int = 0
 
 
 @dataclass(frozen=True)
@@ -154,10 +163,15 @@ def tokenize_rows(rows: Sequence[dict[str, Any]], chat: Callable[[list[dict[str,
     # token is predicted from a real context.
     n = max(1, _common_prefix(prompts) - 1) if len(prompts) > 1 else len(prompts[0]) // 2
     out = []
+    n_end = len(reply(""))  # what the reply tokenizer appends (the end-of-turn token)
     for r, p in zip(rows, prompts, strict=True):
         target = reply(r["reply"])
+        end = r["reply"].find("```", r["reply"].find("```python") + 9) \
+            if r["reply"].startswith("```python") else -1
+        n_block = 0 if end < 0 else min(len(target), len(reply(r["reply"][:end + 3])) - n_end)
         out.append(TokenizedRow(str(r["id"]), str(r["id"]).split("#")[0],
-                                tuple(p[n:]) + tuple(target), len(p) - n, r["reply"]))
+                                tuple(p[n:]) + tuple(target), len(p) - n, r["reply"],
+                                n_block))
     return Tokenized(tuple(prompts[0][:n]), tuple(out))
 
 
@@ -233,9 +247,10 @@ def train_lora(weights: LlamaWeights, train: Tokenized, val: Tokenized | None,
             # Position p predicts token p + 1: the reply's tokens are the targets.
             pos = np.arange(row.n_prompt - 1, len(row.rest) - 1, dtype=np.int32)
             h = frozen_rest(frozen, embed, kv_pre, jnp.asarray(toks))
-            items.append({"h": np.asarray(h), "pos": pos,
-                          "tgt": np.asarray(row.rest[row.n_prompt:], dtype=np.int32),
-                          "len": length})
+            tgt = np.asarray(row.rest[row.n_prompt:], dtype=np.int32)
+            w = np.ones(len(tgt), dtype=np.float32)
+            w[: row.n_block] = config.block_weight
+            items.append({"h": np.asarray(h), "pos": pos, "tgt": tgt, "w": w, "len": length})
         return items
 
     log(f"frozen blocks 0-{first - 1}: {len(train.rows)} training rows")
@@ -297,7 +312,7 @@ def train_lora(weights: LlamaWeights, train: Tokenized, val: Tokenized | None,
         for i, it in enumerate(batch):
             h[i, : it["len"]] = it["h"]
             k = len(it["tgt"])
-            pos[i, :k], tgt[i, :k], w[i, :k] = it["pos"], it["tgt"], 1.0
+            pos[i, :k], tgt[i, :k], w[i, :k] = it["pos"], it["tgt"], it["w"]
         return jnp.asarray(h), jnp.asarray(pos), jnp.asarray(tgt), jnp.asarray(w)
 
     def mean_val() -> float:

@@ -13,7 +13,8 @@ llama.cpp's sampler API (model loading, tokenising and batched evaluation stay w
   token triggers the full masked resample (what llama.cpp's own ``common_sampler`` does). Where
   the grammar admits exactly one continuation (the fixed keys and punctuation of a PAR or UNC
   reply), the forced text is appended without sampling and evaluated in one batch
-  ("jump-forward"). The output is still guaranteed to match the grammar.
+  ("jump-forward"), all but its last token, which the model samples itself so that it can
+  merge with what follows (token healing). The output is still guaranteed to match the grammar.
 * **KV reuse of a fixed system prompt.** The common prefix of consecutive prompts is never
   re-evaluated, and the llama.cpp state after each system prompt is kept (small LRU), so a
   system prompt is restored rather than recomputed when other prompts ran in between.
@@ -375,8 +376,15 @@ class LlamaCppClient(BaseLLMClient):
                 break
             step = [token]
             forced = sampler.forced_bytes(limit=4 * (max_new - len(generated)))
-            if forced:
-                step += self._forced_tokens(forced)
+            # Token healing: the last forced token is left to the model, which may merge it
+            # with what follows. Forcing it would split text the model was trained on as one
+            # token: " [" then "-" instead of " [-", a pair the tokenizer never produces, so a
+            # negative offset list could not start (the model answered left where the right
+            # lane was the free one).
+            held = self._forced_tokens(forced)[:-1] if forced else []
+            if held:
+                sampler.accept_bytes(bytes(llm.detokenize(held)))
+                step += held
             step = step[: max_new - len(generated)]
             self.decode_stats["sampled"] += 1
             self.decode_stats["forced"] += len(step) - 1

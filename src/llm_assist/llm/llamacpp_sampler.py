@@ -4,7 +4,8 @@ and jump-forward over text the grammar forces.
 A token is sampled without the grammar first and kept if the grammar accepts it; only a
 rejected token triggers the full masked resample (what llama.cpp's own ``common_sampler``
 does). :meth:`Sampler.forced_bytes` finds the bytes a grammar admits as the only continuation,
-with :class:`JumpTables` (per-token first bytes and single-byte tokens) built once per model.
+with :class:`JumpTables` (per-token first bytes and single-byte tokens) built once per model;
+the caller takes what it appends with :meth:`Sampler.accept_bytes`.
 """
 
 from __future__ import annotations
@@ -123,19 +124,21 @@ class Sampler:
         lc.llama_sampler_accept(self._grammar, token)
         return token
 
-    def _valid_mask(self, data: Any, view: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        """Which of ``ids`` the grammar accepts next (leaves the grammar state unchanged)."""
+    def _valid_mask(self, grammar: Any, data: Any, view: np.ndarray, ids: np.ndarray
+                    ) -> np.ndarray:
+        """Which of ``ids`` ``grammar`` accepts next (leaves its state unchanged)."""
         view["id"] = ids
         view["logit"] = 0.0
         view["p"] = 0.0
         arr = self._lc.llama_token_data_array(data=data, size=len(ids), selected=-1,
                                               sorted=False)
-        self._lc.llama_sampler_apply(self._grammar, ctypes.byref(arr))
+        self._lc.llama_sampler_apply(grammar, ctypes.byref(arr))
         mask: np.ndarray = np.isfinite(view["logit"][: len(ids)])
         return mask
 
     def forced_bytes(self, limit: int) -> bytes:
-        """The bytes the grammar allows as the only continuation (and advance over them).
+        """The bytes the grammar allows as the only continuation (the grammar stays where it
+        is: :meth:`accept_bytes` advances it over what the caller takes).
 
         A byte is forced when every token the grammar accepts starts with it and the sequence
         may not end here. A cheap probe over single-byte tokens rules most positions out before
@@ -144,21 +147,34 @@ class Sampler:
         jump = self._jump
         if self._grammar is None or jump is None:
             return b""
+        lc = self._lc
+        grammar = lc.llama_sampler_clone(self._grammar)
         out = bytearray()
-        n_vocab = self._view.shape[0]
-        all_ids = np.arange(n_vocab, dtype=np.int32)
-        while len(out) < limit:
-            probe_ok = self._valid_mask(self._probe, self._probe_view, jump.probe_ids)
-            if probe_ok[-1] or probe_ok[:-1].sum() > 1:
-                break  # the reply may end here, or two different bytes may follow
-            valid = self._valid_mask(self._candidates, self._view, all_ids)
-            firsts = np.unique(jump.first_byte[valid])
-            if len(firsts) != 1 or firsts[0] < 0 or jump.byte_token[firsts[0]] < 0:
-                break
-            byte = int(firsts[0])
-            self._lc.llama_sampler_accept(self._grammar, int(jump.byte_token[byte]))
-            out.append(byte)
+        try:
+            n_vocab = self._view.shape[0]
+            all_ids = np.arange(n_vocab, dtype=np.int32)
+            while len(out) < limit:
+                probe_ok = self._valid_mask(grammar, self._probe, self._probe_view,
+                                            jump.probe_ids)
+                if probe_ok[-1] or probe_ok[:-1].sum() > 1:
+                    break  # the reply may end here, or two different bytes may follow
+                valid = self._valid_mask(grammar, self._candidates, self._view, all_ids)
+                firsts = np.unique(jump.first_byte[valid])
+                if len(firsts) != 1 or firsts[0] < 0 or jump.byte_token[firsts[0]] < 0:
+                    break
+                byte = int(firsts[0])
+                lc.llama_sampler_accept(grammar, int(jump.byte_token[byte]))
+                out.append(byte)
+        finally:
+            lc.llama_sampler_free(grammar)
         return bytes(out)
+
+    def accept_bytes(self, data: bytes) -> None:
+        """Advance the grammar over ``data`` (a prefix of :meth:`forced_bytes`)."""
+        if self._grammar is None or self._jump is None:
+            return
+        for byte in data:
+            self._lc.llama_sampler_accept(self._grammar, int(self._jump.byte_token[byte]))
 
     def close(self) -> None:
         for name in ("_grammar", "_chain"):
