@@ -151,3 +151,22 @@ def test_validation_counts_a_reply_that_does_not_come_and_goes_on() -> None:
     assert len(logged) == 2 and "LLMTimeoutError" in logged[0]
     ok = validate_replies(ROWS[:1], None, TEST_THREADS, log=logged.append)
     assert ok["failed"] == 0 and isinstance(ok["replies"][0], str) and ok["parsed"] == 1.0
+
+
+def test_block_weight_covers_exactly_the_python_block(client) -> None:  # type: ignore[no-untyped-def]
+    from llm_assist.distill.train import TrainConfig, tokenize_rows
+    from llm_assist.llm.types import ChatMessage
+
+    block = '```python\nnew_args["lateral_offsets"] = [-1.0, -2.0, -3.0]\n```'
+    rows = [{"id": f"g{i}#0", "messages": [{"role": "system", "content": "S"},
+                                           {"role": "user", "content": u}], "reply": r}
+            for i, (u, r) in enumerate((("a", block + "\nReasoning: the right lane is free."),
+                                        ("b", "no block here.")))]
+    tok = tokenize_rows(rows, lambda m: client.tokenize_chat(
+        [ChatMessage(x["role"], x["content"]) for x in m]), client.tokenize_reply)
+    first, second = tok.rows
+    reply = first.rest[first.n_prompt:]
+    assert bytes(client._llm.detokenize(list(reply[:first.n_block]))).decode() == block
+    assert second.n_block == 0
+    with pytest.raises(ValueError, match="block_weight"):
+        TrainConfig(block_weight=0.5)
