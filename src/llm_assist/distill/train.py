@@ -39,6 +39,7 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+_BLOCK_OPEN = "```python"
 _BUCKET = 32  # rows are padded to a multiple of this many tokens (fewer recompilations)
 
 
@@ -165,10 +166,11 @@ def tokenize_rows(rows: Sequence[dict[str, Any]], chat: Callable[[list[dict[str,
     out = []
     n_end = len(reply(""))  # what the reply tokenizer appends (the end-of-turn token)
     for r, p in zip(rows, prompts, strict=True):
-        target = reply(r["reply"])
-        end = r["reply"].find("```", r["reply"].find("```python") + 9) \
-            if r["reply"].startswith("```python") else -1
-        n_block = 0 if end < 0 else min(len(target), len(reply(r["reply"][:end + 3])) - n_end)
+        text = r["reply"]
+        target = reply(text)
+        # The PAR reply opens with its block (menu.MenuItem.block): up to the closing fence.
+        end = text.find("```", len(_BLOCK_OPEN)) if text.startswith(_BLOCK_OPEN) else -1
+        n_block = 0 if end < 0 else min(len(target), len(reply(text[:end + 3])) - n_end)
         out.append(TokenizedRow(str(r["id"]), str(r["id"]).split("#")[0],
                                 tuple(p[n:]) + tuple(target), len(p) - n, r["reply"],
                                 n_block))
