@@ -137,9 +137,21 @@ def _warm() -> int:
     return 0 if not misses else 3
 
 
+def _box_forecast(rng: np.random.Generator, xy: np.ndarray, heading: np.ndarray,
+                  hl: np.ndarray, hw: np.ndarray, stride: int) -> Any:
+    """A forecast of ``len(xy)`` random boxes (half lengths ``hl``, half widths ``hw``) for the
+    scorer's pair kernels; the velocities are drawn from ``rng``."""
+    from llm_assist.planners.pdm.observation import Forecast
+
+    k = len(xy)
+    return Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
+                    np.zeros((k, 4, 2)), xy, heading, np.hypot(hl, hw), hl, hw,
+                    np.cos(heading), np.sin(heading), np.full(k, 3.0),
+                    rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, stride)
+
+
 def test_collision_pairs_kernel_equals_numpy() -> None:
     from llm_assist.core.vehicle import VehicleParameters
-    from llm_assist.planners.pdm.observation import Forecast
     from llm_assist.planners.pdm.scorer import _collision_pairs
 
     rng = np.random.default_rng(5)
@@ -149,10 +161,7 @@ def test_collision_pairs_kernel_equals_numpy() -> None:
     hl, hw = rng.uniform(0.3, 3, k), rng.uniform(0.3, 1.2, k)
     valid = rng.random(k) < 0.8
     for stride in (1, 2):
-        fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
-                      np.zeros((k, 4, 2)), centers, heading, np.hypot(hl, hw), hl, hw,
-                      np.cos(heading), np.sin(heading), np.full(k, 3.0),
-                      rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, stride)
+        fc = _box_forecast(rng, centers, heading, hl, hw, stride)
         n, t1 = 80, 41
         h = rng.uniform(-np.pi, np.pi, (n, t1))
         ego = rng.uniform(-30, 30, (n, t1, 2))
@@ -286,7 +295,6 @@ def test_ego_area_kernels_equal_numpy() -> None:
 
 def test_ttc_pairs_kernel_equals_numpy() -> None:
     from llm_assist.core.vehicle import VehicleParameters
-    from llm_assist.planners.pdm.observation import Forecast
     from llm_assist.planners.pdm.scorer import _ttc_pairs
 
     rng = np.random.default_rng(10)
@@ -303,10 +311,7 @@ def test_ttc_pairs_kernel_equals_numpy() -> None:
     valid = rng.random(k) < 0.8
     for spread_y in (30.0, 4.0):  # objects everywhere, or in a band the far boxes skip
         xy = rng.uniform([-30, -spread_y], [30, spread_y], (k, 2))
-        fc = Forecast(tuple(f"o{i}" for i in range(k)), np.zeros(k, np.int8), np.ones(k, bool),
-                      np.zeros((k, 4, 2)), xy, heading, np.hypot(hl, hw), hl, hw,
-                      np.cos(heading), np.sin(heading), np.full(k, 3.0),
-                      rng.normal(0, 3, (k, 2)), (), np.zeros(0, object), 0.1, 2)
+        fc = _box_forecast(rng, xy, heading, hl, hw, 2)
         args = (states, centers, speed, cos_h, sin_h, offsets, fc, valid, VehicleParameters(),
                 FAITHFUL.scorer, 0.1)
         fast, ref = _both_paths(_ttc_pairs, *args)
