@@ -20,6 +20,8 @@ def test_dataset_refuses_evaluation_seeds_and_unknown_groups(tmp_path: Path) -> 
     res = runner.invoke(main, ["llm", "dataset", "--out", out, "--groups", "hard:0-1",
                                "--types", "no_such_type"])
     assert res.exit_code == 2 and "no scenario type matches" in res.output
+    res = runner.invoke(main, ["llm", "dataset", "--out", out, "--ties", "nearest"])
+    assert res.exit_code == 2 and "'keep', 'used'" in res.output
     assert not Path(out).exists()
 
 

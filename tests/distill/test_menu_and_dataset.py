@@ -131,6 +131,28 @@ def test_label_rule_prefers_keep_and_earlier_items_on_ties() -> None:
     assert choose([c("keep", 1.0), c("slow", 1.0)]).name == "keep"
 
 
+def test_used_tie_rule_gives_keep_to_the_tied_change_pdm_drove_most() -> None:
+    from llm_assist.distill.label import CandidateResult, choose
+
+    def c(name: str, score: float, llm_steps: int) -> CandidateResult:
+        return CandidateResult(name, score, {}, 3, llm_steps, 0.0)
+
+    keep = c("keep", 0.8, 0)
+    tied = [keep, c("nudge_left", 0.8, 2), c("slow", 0.8, 9), c("cautious", 0.8, 9),
+            c("assertive", 0.5, 30)]  # drove most, but worse than keep: never the label
+    assert choose(tied).name == "keep"  # the rule
+    assert choose(tied, ties="used").name == "slow"  # most steps; equal counts: earlier item
+    unused = [keep, c("nudge_left", 0.8, 0), c("slow", 0.7, 4)]
+    assert choose(unused, ties="used").name == "keep"  # no tied change ever drove
+    better = [keep, c("left_lane", 0.9, 1), c("slow", 0.8, 9)]
+    assert choose(better, ties="used").name == "left_lane"  # a real gain beats the tie rule
+    # min_gain: a change that beats keep by less than the margin counts as tied
+    small = [keep, c("left_lane", 0.81, 1), c("slow", 0.8, 9)]
+    assert choose(small, min_gain=0.02, ties="used").name == "slow"
+    with pytest.raises(ValueError, match="unknown tie rule"):
+        choose(tied, ties="nearest")
+
+
 def test_without_ties_drops_only_scenarios_nothing_helped() -> None:
     from llm_assist.distill.dataset import without_ties
 

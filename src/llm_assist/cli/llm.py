@@ -101,12 +101,18 @@ def dataset(
     min_gain: float = typer.Option(0.0, "--min-gain", min=0.0, max=1.0,
                                    help="Label a change only if it beats PDM's own parameters "
                                         "by more than this (scenario score)."),
+    ties: str = typer.Option("keep", "--ties",
+                             help="Where PDM's own parameters tie the best: keep (label them) "
+                                  "or used (the tied change PDM's scorer drove most)."),
     openai_out: str | None = typer.Option(None, "--openai",
                                           help="Also write OpenAI chat fine-tuning JSONL."),
 ) -> None:
     """Label PAR queries closed loop with PDM's parameter menu (the distillation dataset)."""
     from llm_assist.distill import dataset as ds
+    from llm_assist.distill.label import TIE_RULES
 
+    if ties not in TIE_RULES:
+        raise typer.BadParameter(f"use one of {list(TIE_RULES)}", param_hint="--ties")
     known = ds.type_groups()
     jobs = []
     wanted = {t.strip() for t in types.split(",") if t.strip()}
@@ -143,7 +149,8 @@ def dataset(
         typer.echo(f"[{n}/{total}] {label.job.key}: {label.best} ({len(label.prompts)} "
                    f"queries) {scores}")
 
-    counts = ds.build_dataset(out, jobs, workers=workers, progress=progress, min_gain=min_gain)
+    counts = ds.build_dataset(out, jobs, workers=workers, progress=progress, min_gain=min_gain,
+                              ties=ties)
     typer.echo(f"{counts['scenarios']} scenarios labelled ({counts['skipped']} already done), "
                f"{counts['rows']} rows written to {out}")
     if openai_out:

@@ -169,9 +169,10 @@ def _read_jsonl(path: Path, missing_ok: bool = True) -> list[Any]:
 
 def build_dataset(out: str | Path, jobs: Sequence[LabelJob], workers: int = 1,
                   progress: Callable[[ScenarioLabel, int, int], None] | None = None,
-                  min_gain: float = MIN_GAIN) -> dict[str, int]:
-    """Label ``jobs`` (skipping those already in ``out``) and append their rows (``min_gain``:
-    see :data:`~llm_assist.distill.label.MIN_GAIN`).
+                  min_gain: float = MIN_GAIN, ties: str = "keep") -> dict[str, int]:
+    """Label ``jobs`` (skipping those already in ``out``) and append their rows (``min_gain``
+    and ``ties``: see :data:`~llm_assist.distill.label.MIN_GAIN` and
+    :data:`~llm_assist.distill.label.TIE_RULES`).
 
     Returns:
         Counts: ``scenarios`` labelled now, ``skipped`` (already done), ``rows`` written now.
@@ -186,7 +187,7 @@ def build_dataset(out: str | Path, jobs: Sequence[LabelJob], workers: int = 1,
     labels: Iterable[ScenarioLabel]
     pool = ProcessPoolExecutor(workers) if workers > 1 and len(todo) > 1 else None
     try:
-        label = functools.partial(label_scenario, min_gain=min_gain)
+        label = functools.partial(label_scenario, min_gain=min_gain, ties=ties)
         labels = pool.map(label, todo) if pool else map(label, todo)
         for done_label in labels:
             # Rows first, then the scenario record: a scenario counts as done only once its

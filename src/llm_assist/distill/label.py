@@ -7,7 +7,9 @@ trigger is PDM-Closed's own, so a scenario where ``keep`` never triggers has no 
 labelled with one simulation. The label is the item with the best nuPlan score (ties: the
 earliest menu item, see :mod:`menu`), unless it beats ``keep`` by less than :data:`MIN_GAIN`;
 its rollout's prompts become the training rows, each
-answered with that item's reply.
+answered with that item's reply. Under the ``used`` tie rule (:data:`TIE_RULES`) a ``keep``
+label goes instead to the change that drove as well as ``keep`` and whose proposals PDM's
+scorer chose on the most steps, so "PDM is right" is said with a change PDM itself uses.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.simulator import run_simulation
 from llm_assist.world.scenario import Scenario
 
-__all__ = ["MIN_GAIN", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel", "choose",
+__all__ = ["MIN_GAIN", "TIE_RULES", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel", "choose",
            "label_scenario"]
 
 TIE_TOLERANCE = 1e-9
@@ -37,6 +39,13 @@ MIN_GAIN = 0.0
 adapter's data: 0). Closed-loop scores of similar runs differ by a few thousandths for reasons
 no prompt shows (a later trigger, a slightly different gap): 17 of 190 training labels are such
 changes, ``--min-gain 0.02`` turns them into ``keep``."""
+
+TIE_RULES = ("keep", "used")
+"""Who wins when ``keep`` is the label: ``keep`` itself (the issue's rule: ties go to PDM's
+defaults), or ``used``: among the changes that score at least as well as ``keep``, the one
+whose proposals drove the most steps (earliest menu item on equal counts; ``keep`` if no such
+change drove a step). A tied change is, by the label's own test, as good closed loop as
+``keep``; the reply is then a non-empty block that PDM's scorer takes up."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,18 +148,34 @@ def _rollout(job: LabelJob, item: MenuItem, scenario: Scenario
     return res, prompts
 
 
-def choose(results: Sequence[CandidateResult], min_gain: float = MIN_GAIN) -> CandidateResult:
+def choose(results: Sequence[CandidateResult], min_gain: float = MIN_GAIN,
+           ties: str = "keep") -> CandidateResult:
     """The label among candidates (``keep`` first): the best score, the earliest on ties, and
-    ``keep`` unless the best beats it by more than ``min_gain``."""
-    best = results[0]
+    ``keep`` unless the best beats it by more than ``min_gain``; then the tie rule ``ties``
+    (:data:`TIE_RULES`).
+
+    Raises:
+        ValueError: Unknown tie rule.
+    """
+    if ties not in TIE_RULES:
+        raise ValueError(f"unknown tie rule {ties!r}; choose from {list(TIE_RULES)}")
+    keep = results[0]
+    best = keep
     for res in results[1:]:
         if res.score > best.score + TIE_TOLERANCE:
             best = res
-    return best if best.score > results[0].score + min_gain else results[0]
+    if best.score > keep.score + min_gain:
+        return best
+    if ties == "used":
+        used = [r for r in results[1:]
+                if r.llm_steps > 0 and r.score >= keep.score - TIE_TOLERANCE]
+        if used:
+            return max(used, key=lambda r: r.llm_steps)  # max keeps the earliest of equals
+    return keep
 
 
 def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU,
-                   min_gain: float = MIN_GAIN) -> ScenarioLabel:
+                   min_gain: float = MIN_GAIN, ties: str = "keep") -> ScenarioLabel:
     """Simulate every menu item on ``job``'s scenario and choose the label."""
     scenario = _scenario(job)  # simulations never modify it: one for every candidate
     first, prompts0 = _rollout(job, menu[0], scenario)
@@ -161,5 +186,5 @@ def label_scenario(job: LabelJob, menu: Sequence[MenuItem] = MENU,
             res, prompts = _rollout(job, item, scenario)
             results.append(res)
             prompts_of[item.name] = prompts
-    best = choose(results, min_gain)
+    best = choose(results, min_gain, ties)
     return ScenarioLabel(job, scenario.token, tuple(results), best.name, tuple(prompts_of[best.name]))
