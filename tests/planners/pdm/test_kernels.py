@@ -374,10 +374,12 @@ def test_sweep_scores_with_repeated_proposals_equal_numpy() -> None:
 
 
 def test_tracker_kernel_copies_repeated_proposals(monkeypatch: pytest.MonkeyPatch) -> None:
+    from llm_assist.planners.pdm import kernels
     from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
     from llm_assist.planners.pdm.kernels import tracker
     from llm_assist.planners.pdm.simulation import simulate_proposals
 
+    monkeypatch.setattr(kernels, "DEDUPLICATE", False)  # the repeats reach the kernel
     rng = np.random.default_rng(15)
     heading = np.cumsum(rng.normal(0, 0.02, (12, 41)), axis=1)
     speed = rng.uniform(2, 12, (12, 1))

@@ -28,6 +28,7 @@ import shapely
 from llm_assist.core.geometry import wrap_angle
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.core.vehicle import VehicleParameters
+from llm_assist.planners.pdm import kernels
 from llm_assist.planners.pdm.boxes import (
     OrientedBoxes,
     box_corners_from_rear_axle,
@@ -37,6 +38,7 @@ from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
 from llm_assist.planners.pdm.corridor_leads import CorridorLeads
 from llm_assist.planners.pdm.idm import IDMPolicySet, idm_step, idm_step_scalar
 from llm_assist.planners.pdm.kernels.rollout import extend_compiled, rollout_compiled
+from llm_assist.planners.pdm.kernels.scorer import unique_rows
 from llm_assist.planners.pdm.observation import Forecast
 from llm_assist.planners.pdm.paths import MIN_PROGRESS_M, PDMPath
 
@@ -108,18 +110,34 @@ class Rollout:
     """IDM rollout of every proposal along its path.
 
     Attributes:
-        idm: ``(N, T + 1, 2)`` progress and speed (``StateIDMIndex``).
         poses: ``(N, T + 1, 3)`` rear-axle reference poses (the path at the IDM progress).
-        lead: ``(N, T + 1, 3)`` leading-agent states used at each step (``LeadIndex``).
         target_velocities: ``(N,)`` free-road speeds.
         num_steps: Steps filled (the proposal horizon; the best proposal is extended later).
+        steps: ``(5, num_steps + 1, N)`` progress, speed and the lead's progress, speed and
+            rear length of the filled steps, time-major (:attr:`idm` and :attr:`lead` lay them
+            out per proposal when asked: a sweep's 8505 proposals need only the poses).
     """
 
-    idm: FloatArray
     poses: FloatArray
-    lead: FloatArray
     target_velocities: FloatArray
     num_steps: int
+    steps: FloatArray
+
+    @property
+    def idm(self) -> FloatArray:
+        """``(N, T + 1, 2)`` progress and speed (``StateIDMIndex``), zero after ``num_steps``."""
+        return self._per_proposal(0, 2)
+
+    @property
+    def lead(self) -> FloatArray:
+        """``(N, T + 1, 3)`` leading-agent states used at each step (``LeadIndex``), zero after
+        ``num_steps``."""
+        return self._per_proposal(2, 5)
+
+    def _per_proposal(self, start: int, stop: int) -> FloatArray:
+        out = np.zeros((*self.poses.shape[:2], stop - start))
+        out[:, : self.num_steps + 1] = self.steps[start:stop].transpose(2, 1, 0)
+        return out
 
 
 SCALAR_LEAD_ROWS = 4
@@ -169,10 +187,9 @@ class ProposalGenerator:
         self.quirks = quirks
         n = len(proposals)
         horizon = sampling.trajectory_num_poses + 1
-        # Time-major state: IDM progress / speed, lead progress / speed / rear length, poses.
+        # Time-major state: IDM progress / speed, lead progress / speed / rear length.
         self._x, self._v = np.zeros((horizon, n)), np.zeros((horizon, n))
         self._lx, self._lv, self._lr = (np.zeros((horizon, n)) for _ in range(3))
-        self._pose = np.zeros((horizon, n, 3))
         pol = proposals.policies
         li = proposals.longitudinal_idx
         self.target_velocities = pol.target_velocities(speed_limit_mps)[li]
@@ -204,11 +221,11 @@ class ProposalGenerator:
             for t in range(1, self.sampling.proposal_num_poses + 1):
                 self._step(t, everyone, tuple(range(n_p)), lat_local)
         t_end = self.sampling.proposal_num_poses
-        self._fill_poses(t_end, range(n_p))
-        idm = np.stack([self._x.T, self._v.T], -1)
-        lead = np.stack([self._lx.T, self._lv.T, self._lr.T], -1)
-        return Rollout(idm, self._pose.transpose(1, 0, 2).copy(), lead, self.target_velocities,
-                       t_end)
+        poses = np.zeros((len(self._lat), self._x.shape[0], 3))
+        self._fill_poses(t_end, range(n_p), poses)
+        steps = np.stack([a[: t_end + 1] for a in (self._x, self._v, self._lx, self._lv,
+                                                    self._lr)])
+        return Rollout(poses, self.target_velocities, t_end, steps)
 
     def extend(self, index: int) -> tuple[FloatArray, FloatArray]:
         """Continue proposal ``index`` to the trajectory horizon (reference ``proposal/pdm_generator.py: generate_trajectory``).
@@ -392,13 +409,25 @@ class ProposalGenerator:
         """Path ``p`` alone as a ``(4, K)`` bundle table (progress, x, y, unwrapped heading)."""
         return _path_bundle((self.proposals.paths[p],))[0]
 
-    def _fill_poses(self, t_end: int, paths: range) -> None:
-        """Poses of every proposal up to ``t_end`` in one interpolation per path."""
+    def _fill_poses(self, t_end: int, paths: range, out: FloatArray) -> None:
+        """Poses ``out[:, : t_end + 1]`` of every proposal in one interpolation per path.
+
+        On the compiled path a path's bitwise-equal progress histories (a sweep's policies often
+        coincide) are interpolated once: the interpolation is elementwise, so the copies carry
+        the same bits.
+        """
         n_l = self._num_policies
         for p in paths:
             sl = slice(p * n_l, (p + 1) * n_l)
-            self._pose[: t_end + 1, sl] = self.proposals.paths[p].interpolate(
-                self._x[: t_end + 1, sl])
+            x = self._x[: t_end + 1, sl].T
+            path = self.proposals.paths[p]
+            if n_l > 1 and kernels.DEDUPLICATE and compiled_enabled():
+                x = np.ascontiguousarray(x)
+                first, inverse = unique_rows(x.view(np.uint64))
+                if len(first) < n_l:
+                    out[sl, : t_end + 1] = path.interpolate(x[first])[inverse]
+                    continue
+            out[sl, : t_end + 1] = path.interpolate(x)
 
     def _update_leads(self, t: int, rows: slice, paths: tuple[int, ...], lat_local: IntArray
                       ) -> None:
@@ -418,7 +447,6 @@ class ProposalGenerator:
         has_lead: BoolArray = np.asarray(ahead.any(axis=1))
         if has_lead.any():
             pose = self._poses_at(t - 1, rows, paths)
-            self._pose[t - 1, rows] = pose
             box = cand.box_idx[lat_local]
             dist = np.full(ahead.shape, np.inf)
             is_box = ahead & (box >= 0)

@@ -483,6 +483,12 @@ def _proposal_metrics(
                     ttc_idx, areas)
 
 
+def _speed(states: FloatArray) -> FloatArray:
+    """``(N, T + 1)`` speed of simulated states."""
+    out: FloatArray = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
+    return out
+
+
 def score(
     states: FloatArray,
     forecast: Forecast,
@@ -515,26 +521,27 @@ def score(
         progress_clip_negative: Quirk 11 (see ``PDMQuirks``).
     """
     n = states.shape[0]
-    speed = np.hypot(states[..., EgoIndex.VELOCITY_X], states[..., EgoIndex.VELOCITY_Y])
     valid = np.fromiter((tok not in ignored for tok in forecast.tokens), bool,
                         forecast.num_boxes)
     args = (forecast, valid, drivable, drivable.on_route_mask(route_lane_ids), centerline,
             scene_map, vehicle, cfg, dt, progress_clip_negative)
     if compiled_enabled():
-        heading = states[..., EgoIndex.HEADING]
-        cos_h, sin_h = np.cos(heading), np.sin(heading)
         # Bitwise-equal proposals (a sweep's policies often coincide) are scored once: every
-        # metric but comfort is a function of the proposal's own rows.
+        # metric but comfort is a function of the proposal's own rows (speed and heading trig
+        # too: elementwise).
         first, inverse = kernels.unique_rows(
             np.ascontiguousarray(states, np.float64).reshape(n, -1).view(np.uint64))
+        distinct = states[first] if len(first) < n else states
+        heading = distinct[..., EgoIndex.HEADING]
+        trig = np.cos(heading), np.sin(heading)
+        speed = _speed(distinct)
         if len(first) < n:
-            m = _proposal_metrics(
-                states[first], (cos_h[first], sin_h[first]), speed[first],
-                np.bincount(inverse, minlength=len(first)), *args).take(inverse)
+            m = _proposal_metrics(distinct, trig, speed,
+                                  np.bincount(inverse, minlength=len(first)), *args).take(inverse)
         else:
-            m = _proposal_metrics(states, (cos_h, sin_h), speed, None, *args)
+            m = _proposal_metrics(states, trig, speed, None, *args)
     else:
-        m = _proposal_metrics(states, None, speed, None, *args)
+        m = _proposal_metrics(states, None, _speed(states), None, *args)
 
 
     # --- comfort and aggregation ------------------------------------------------------

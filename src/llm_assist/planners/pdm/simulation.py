@@ -22,8 +22,10 @@ import numpy.typing as npt
 from llm_assist.core.geometry import principal_angle, wrap_angle
 from llm_assist.core.indices import EgoIndex
 from llm_assist.core.jit import compiled_enabled
+from llm_assist.planners.pdm import kernels as pdm_kernels
 from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
 from llm_assist.planners.pdm.kernels import tracker as kernels
+from llm_assist.planners.pdm.kernels.scorer import unique_rows
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -77,9 +79,22 @@ def fit_velocity_profile(
     accelerations; with ``reference_band`` it is tuplan_garage's actual matrix, whose
     construction keeps only ``-a_i`` in all rows but the last (``PDMQuirks``).
     """
+    return _velocity_fit(_heading_displacements(poses), dt, jerk_penalty, reference_band)
+
+
+def _heading_displacements(poses: FloatArray) -> FloatArray:
+    """``p_k = cos h_k dx_k + sin h_k dy_k`` ``(B, M)`` of :func:`fit_velocity_profile`
+    (elementwise: a row's values do not depend on the other rows)."""
     dxy = np.diff(poses[..., :2], axis=-2)  # (B, M, 2)
     h = poses[..., :-1, 2]
-    p = np.cos(h) * dxy[..., 0] + np.sin(h) * dxy[..., 1]
+    out: FloatArray = np.cos(h) * dxy[..., 0] + np.sin(h) * dxy[..., 1]
+    return out
+
+
+def _velocity_fit(p: FloatArray, dt: float, jerk_penalty: float, reference_band: bool
+                  ) -> FloatArray:
+    """The fit's BLAS product ``p @ G^T``: a row's bits can depend on its position in the batch
+    (OpenBLAS computes the last row of an odd batch in another kernel)."""
     g = _velocity_fit_matrix(p.shape[-1], dt, jerk_penalty, reference_band)
     out: FloatArray = p @ g.T
     return out
@@ -262,13 +277,44 @@ def simulate_proposals(
     Returns:
         Simulated states ``(B, M + 1, 11)``; row 0 is the ego state for every proposal.
     """
-    e = EgoIndex
     ref = np.asarray(reference_poses, np.float64)
+    bsz, k1, _ = ref.shape
+    if compiled_enabled() and pdm_kernels.DEDUPLICATE and bsz > 1:
+        first, inverse = unique_rows(np.ascontiguousarray(ref).reshape(bsz, -1).view(np.uint64))
+        if len(first) < bsz:
+            # The velocity fit's product runs on the whole batch, every row in its place (its
+            # bits depend on the position); all before it and after it is row by row, so it
+            # runs once per distinct (reference, velocity profile).
+            v_prof = _velocity_fit(_heading_displacements(ref[first])[inverse], dt,
+                                   tracker.jerk_penalty, reference_jerk_band)
+            key = np.empty((bsz, k1), np.uint64)
+            key[:, 0] = inverse
+            key[:, 1:] = v_prof.view(np.uint64)
+            first, inverse = unique_rows(key)
+            distinct = _simulate(ref[first], v_prof[first], initial_state, dt, wheel_base_m,
+                                 tracker, bicycle)
+            out: FloatArray = distinct[inverse]
+            return out
+    v_prof = fit_velocity_profile(ref, dt, tracker.jerk_penalty,
+                                  reference_band=reference_jerk_band)
+    return _simulate(ref, v_prof, initial_state, dt, wheel_base_m, tracker, bicycle)
+
+
+def _simulate(
+    ref: FloatArray,
+    v_prof: FloatArray,
+    initial_state: FloatArray,
+    dt: float,
+    wheel_base_m: float,
+    tracker: TrackerConfig,
+    bicycle: BicycleConfig,
+) -> FloatArray:
+    """:func:`simulate_proposals` from the references and their velocity profiles (row by
+    row: a row's result does not depend on the other rows)."""
+    e = EgoIndex
     bsz, k1, _ = ref.shape
     m = k1 - 1
     horizon = tracker.tracking_horizon
-    v_prof = fit_velocity_profile(ref, dt, tracker.jerk_penalty,
-                                  reference_band=reference_jerk_band)
     dtheta = wrap_angle(np.diff(ref[..., 2], axis=-1))
     k_prof = fit_curvature_profile(dtheta, v_prof, dt, tracker.curvature_rate_penalty,
                                    tracker.initial_curvature_penalty)

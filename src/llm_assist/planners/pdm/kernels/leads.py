@@ -101,6 +101,89 @@ def _pose_at(q_raw: float, lo: float, hi: float, off: float, prog: FloatArray,
     return x, y, np.arctan2(np.sin(h), np.cos(h))
 
 
+_FREE_ROAD = -2
+"""Object index of a lead search that found nothing ahead (``-1``: a red light)."""
+
+
+@njit
+def _lead_search(
+    x_e: float, p: int, j: int, slot: int, t_s: float, cand_box: IntArray, cand_red: IntArray,
+    cand_prog: FloatArray, path_len: FloatArray, bundle: FloatArray, row_bundle: FloatArray,
+    objects: FloatArray, red_rings: FloatArray, red_start: IntArray, ego_geom: FloatArray,
+    cd: FloatArray, dist: FloatArray, ego_ring: FloatArray,
+) -> tuple[float, int, float]:
+    """Nearest candidate ahead of row ``j`` (path ``p``, progress ``x_e``) at a search step:
+    ``(lead progress, object index or -1 (red light) or _FREE_ROAD, the object's speed along
+    the ego heading)``; a function of ``(slot, p, x_e)`` alone (``row_bundle`` is per path)."""
+    n_cand = cand_prog.shape[2]
+    r2c, e_hl, e_hw, e_rad = ego_geom[0], ego_geom[1], ego_geom[2], ego_geom[3]
+    prog, ux, uy, uh = bundle[0], bundle[1], bundle[2], bundle[3]
+    best_k = -1
+    has_box = False
+    for c in range(n_cand):
+        dist[c] = math.inf
+        if cand_prog[slot, p, c] > x_e:
+            if best_k < 0:
+                best_k = c
+            if cand_box[slot, p, c] >= 0:
+                has_box = True
+    if best_k < 0:  # free road
+        return path_len[p], _FREE_ROAD, 0.0
+    ex, ey, eh = _pose_at(x_e, row_bundle[0, j], row_bundle[1, j], row_bundle[2, j], prog, ux,
+                          uy, uh)
+    ec, es = np.cos(eh), np.sin(eh)
+    gx, gy = ex + r2c * ec, ey + r2c * es
+    if has_box:
+        upper = math.inf
+        for c in range(n_cand):
+            cd[c] = math.inf
+            b = cand_box[slot, p, c]
+            if b >= 0 and cand_prog[slot, p, c] > x_e:
+                ox = objects[b, 0] + t_s * objects[b, 2]
+                oy = objects[b, 1] + t_s * objects[b, 3]
+                cd[c] = np.hypot(ox - gx, oy - gy)
+                upper = min(upper, cd[c])
+        for c in range(n_cand):
+            b = cand_box[slot, p, c]
+            if (b >= 0 and cand_prog[slot, p, c] > x_e
+                    and cd[c] - e_rad - objects[b, 8] <= upper + 1e-9):
+                ox = objects[b, 0] + t_s * objects[b, 2]
+                oy = objects[b, 1] + t_s * objects[b, 3]
+                dist[c] = box_distance(gx, gy, ec, es, e_hl, e_hw, ox, oy, objects[b, 4],
+                                       objects[b, 5], objects[b, 6], objects[b, 7])
+    for c in range(n_cand):
+        r = cand_red[slot, p, c]
+        if r >= 0 and cand_prog[slot, p, c] > x_e:
+            lon_x, lon_y = e_hl * ec, e_hl * es
+            lat_x, lat_y = -e_hw * es, e_hw * ec
+            ego_ring[0, 0], ego_ring[0, 1] = gx + lon_x + lat_x, gy + lon_y + lat_y
+            ego_ring[1, 0], ego_ring[1, 1] = gx - lon_x + lat_x, gy - lon_y + lat_y
+            ego_ring[2, 0], ego_ring[2, 1] = gx - lon_x - lat_x, gy - lon_y - lat_y
+            ego_ring[3, 0], ego_ring[3, 1] = gx + lon_x - lat_x, gy + lon_y - lat_y
+            ego_ring[4, 0], ego_ring[4, 1] = ego_ring[0, 0], ego_ring[0, 1]
+            dist[c] = polygon_distance(ego_ring, red_rings[red_start[r]:red_start[r + 1]])
+    k = 0
+    for c in range(1, n_cand):
+        if dist[c] < dist[k]:
+            k = c
+    b = cand_box[slot, p, k]
+    speed = objects[b, 9] * np.cos(objects[b, 10] - eh) if b >= 0 else 0.0
+    return x_e + dist[k], b, speed
+
+
+@njit
+def _memo_slot(keys: npt.NDArray[np.uint64], paths: IntArray, stamp: IntArray, key: np.uint64,
+               p: int, step: int) -> np.int64:
+    """Slot of ``(p, key)`` in the open-addressing table of search step ``step``: where it
+    is (``stamp == step``, same path and key) or the free slot to take (``stamp != step``)."""
+    mask = np.uint64(keys.shape[0] - 1)
+    h = (key ^ (np.uint64(p) * np.uint64(0x9E3779B97F4A7C15))) * np.uint64(0xFF51AFD7ED558CCD)
+    s = np.int64((h ^ (h >> np.uint64(29))) & mask)
+    while stamp[s] == step and (paths[s] != p or keys[s] != key):
+        s = np.int64((np.uint64(s) + np.uint64(1)) & mask)
+    return s
+
+
 @njit
 def rollout_idm(
     x: FloatArray, v: FloatArray, lx: FloatArray, lv: FloatArray, lr: FloatArray,
@@ -109,6 +192,7 @@ def rollout_idm(
     cand_box: IntArray, cand_red: IntArray, cand_prog: FloatArray, path_len: FloatArray,
     bundle: FloatArray, row_bundle: FloatArray, objects: FloatArray,
     red_rings: FloatArray, red_start: IntArray, ego_geom: FloatArray, leak: bool,
+    reuse: bool,
 ) -> None:
     """Steps ``t_first..t_last`` of the IDM rollout with lead searches, in place.
 
@@ -136,17 +220,30 @@ def rollout_idm(
         red_start: ``(R + 1,)`` first vertex of each ring.
         ego_geom: ``(rear axle to centre, half length, half width, bounding radius)``.
         leak: The reference's shared lead buffer (quirk ``lead_buffer_leak``).
+        reuse: Rows of a path whose progress equals an earlier row's bit for bit take that
+            row's search result instead of searching again (the search is a function of path
+            and progress alone; the shared buffer is still applied row by row). A sweep's
+            policies often coincide: 8505 rows have ~2,800 distinct progress histories.
     """
     n = x.shape[1]
     n_cand = cand_prog.shape[2]
     dt, delta_exp = idm_consts[0], idm_consts[1]
     clamp_gap, clamp_v = idm_consts[2] != 0.0, idm_consts[3] != 0.0
     square = idm_consts[4]
-    r2c, e_hl, e_hw, e_rad = ego_geom[0], ego_geom[1], ego_geom[2], ego_geom[3]
-    prog, ux, uy, uh = bundle[0], bundle[1], bundle[2], bundle[3]
+    e_hl = ego_geom[1]
     cd = np.empty(n_cand)
     dist = np.empty(n_cand)
     ego_ring = np.empty((5, 2))
+    x_bits = x.view(np.uint64)
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    memo_key = np.zeros(size if reuse else 1, np.uint64)
+    memo_path = np.zeros(size if reuse else 1, np.intp)
+    memo_row = np.zeros(size if reuse else 1, np.intp)
+    memo_stamp = np.full(size if reuse else 1, -1, np.intp)
+    found_x, found_v = np.empty(n), np.empty(n)
+    found_b = np.empty(n, np.intp)
     for t in range(t_first, t_last + 1):
         slot = search_slot[t]
         if slot < 0:
@@ -160,69 +257,33 @@ def rollout_idm(
                     buf_v, buf_r = 0.0, 0.0  # a fresh shared vector per path (per row w/o leak)
                 p = lat[j]
                 x_e = x[t - 1, j]
-                best_k = -1
-                has_box = False
-                for c in range(n_cand):
-                    dist[c] = math.inf
-                    if cand_prog[slot, p, c] > x_e:
-                        if best_k < 0:
-                            best_k = c
-                        if cand_box[slot, p, c] >= 0:
-                            has_box = True
-                if best_k < 0:  # free road
-                    lx[t, j] = path_len[p]
+                seen = -1
+                if reuse:
+                    s = _memo_slot(memo_key, memo_path, memo_stamp, x_bits[t - 1, j], p, t)
+                    if memo_stamp[s] == t:
+                        seen = memo_row[s]
+                    else:
+                        memo_stamp[s], memo_key[s], memo_path[s] = t, x_bits[t - 1, j], p
+                        memo_row[s] = j
+                if seen >= 0:
+                    found_x[j], found_b[j], found_v[j] = found_x[seen], found_b[seen], found_v[seen]
+                else:
+                    found_x[j], found_b[j], found_v[j] = _lead_search(
+                        x_e, p, j, slot, t_s, cand_box, cand_red, cand_prog, path_len, bundle,
+                        row_bundle, objects, red_rings, red_start, ego_geom, cd, dist, ego_ring)
+                lx[t, j] = found_x[j]
+                b = found_b[j]
+                if b == _FREE_ROAD:
                     buf_r = e_hl
                     if not leak:
                         buf_v = 0.0
-                    lv[t, j], lr[t, j] = buf_v, buf_r
-                    continue
-                ex, ey, eh = _pose_at(x_e, row_bundle[0, j], row_bundle[1, j],
-                                      row_bundle[2, j], prog, ux, uy, uh)
-                ec, es = np.cos(eh), np.sin(eh)
-                gx, gy = ex + r2c * ec, ey + r2c * es
-                if has_box:
-                    upper = math.inf
-                    for c in range(n_cand):
-                        cd[c] = math.inf
-                        b = cand_box[slot, p, c]
-                        if b >= 0 and cand_prog[slot, p, c] > x_e:
-                            ox = objects[b, 0] + t_s * objects[b, 2]
-                            oy = objects[b, 1] + t_s * objects[b, 3]
-                            cd[c] = np.hypot(ox - gx, oy - gy)
-                            upper = min(upper, cd[c])
-                    for c in range(n_cand):
-                        b = cand_box[slot, p, c]
-                        if (b >= 0 and cand_prog[slot, p, c] > x_e
-                                and cd[c] - e_rad - objects[b, 8] <= upper + 1e-9):
-                            ox = objects[b, 0] + t_s * objects[b, 2]
-                            oy = objects[b, 1] + t_s * objects[b, 3]
-                            dist[c] = box_distance(gx, gy, ec, es, e_hl, e_hw, ox, oy,
-                                                   objects[b, 4], objects[b, 5], objects[b, 6],
-                                                   objects[b, 7])
-                for c in range(n_cand):
-                    r = cand_red[slot, p, c]
-                    if r >= 0 and cand_prog[slot, p, c] > x_e:
-                        lon_x, lon_y = e_hl * ec, e_hl * es
-                        lat_x, lat_y = -e_hw * es, e_hw * ec
-                        ego_ring[0, 0], ego_ring[0, 1] = gx + lon_x + lat_x, gy + lon_y + lat_y
-                        ego_ring[1, 0], ego_ring[1, 1] = gx - lon_x + lat_x, gy - lon_y + lat_y
-                        ego_ring[2, 0], ego_ring[2, 1] = gx - lon_x - lat_x, gy - lon_y - lat_y
-                        ego_ring[3, 0], ego_ring[3, 1] = gx + lon_x - lat_x, gy + lon_y - lat_y
-                        ego_ring[4, 0], ego_ring[4, 1] = ego_ring[0, 0], ego_ring[0, 1]
-                        dist[c] = polygon_distance(ego_ring,
-                                                   red_rings[red_start[r]:red_start[r + 1]])
-                k = 0
-                for c in range(1, n_cand):
-                    if dist[c] < dist[k]:
-                        k = c
-                lx[t, j] = x_e + dist[k]
-                b = cand_box[slot, p, k]
-                if b >= 0:
-                    buf_v = objects[b, 9] * np.cos(objects[b, 10] - eh)
-                elif not leak:
-                    buf_v = 0.0
-                if not leak:
-                    buf_r = 0.0
+                else:
+                    if b >= 0:
+                        buf_v = found_v[j]
+                    elif not leak:
+                        buf_v = 0.0
+                    if not leak:
+                        buf_r = 0.0
                 lv[t, j], lr[t, j] = buf_v, buf_r
         # IDM step (``idm_step``), the progress advancing with the old speed.
         for j in range(n):

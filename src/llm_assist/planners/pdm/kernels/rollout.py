@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.planners.pdm import kernels
 from llm_assist.planners.pdm.kernels.leads import rollout_idm
 from llm_assist.planners.pdm.paths import MIN_PROGRESS_M
 
@@ -92,7 +93,7 @@ def rollout_compiled(gen: ProposalGenerator) -> bool:
                 gen._leads.sample_times, lat, gen._group_starts(lat),
                 idm, idm_c, box, red, prog, gen._path_len.astype(np.float64),
                 table, row_table, objects, rings, starts, geom,
-                bool(gen.quirks.lead_buffer_leak))
+                bool(gen.quirks.lead_buffer_leak), kernels.DEDUPLICATE and len(lat) > 1)
     return True
 
 
@@ -120,7 +121,7 @@ def extend_compiled(gen: ProposalGenerator, index: int) -> bool:
     rollout_idm(x, v, lx, lv, lr, t0 + 1, t_end, slot, gen._leads.sample_times,
                 zero, zero, idm, idm_c, box, red, prog, np.array([path.length]),
                 gen._path_table(p), np.array([[MIN_PROGRESS_M], [path.length], [0.0]]),
-                objects, rings, starts, geom, False)
+                objects, rings, starts, geom, False, False)
     for arr, col in zip((gen._x, gen._v, gen._lx, gen._lv, gen._lr), (x, v, lx, lv, lr),
                         strict=True):
         arr[: t_end + 1, index] = col[:, 0]
