@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from llm_assist.core.ring_kernels import ring_strips
 from llm_assist.planners.pdm.kernels import drivable as kernels
 from llm_assist.world.map import Layer, Map
 
@@ -26,6 +27,14 @@ __all__ = ["DrivableAreaMap", "build_drivable_area_map"]
 
 RASTER_MIN_POINTS = 20_000
 """From this many points per polygon, containment goes through the polygon's cell raster."""
+
+EXACT_IN_KERNEL = True
+""":meth:`DrivableAreaMap.box_point_masks` decides the points near polygon edges in a kernel
+with GEOS's point-in-ring arithmetic (``core.ring_kernels``), shapely only for what it cannot
+decide; False asks shapely for all of them (the tests compare the two bit for bit)."""
+
+_RingTable = tuple[float, float, IntArray, FloatArray]
+"""A polygon's exterior-ring strip table (``ring_strips``)."""
 
 
 class _PolygonRaster:
@@ -229,11 +238,68 @@ class DrivableAreaMap:
                                     k_hi, bounds, counts, raster_at, raster_frame, raster_size,
                                     states))
         prepared = self._prepared
-        for a in np.flatnonzero(exact_count).tolist():
-            lo, hi = exact_at[a], exact_at[a] + exact_count[a]
-            inside = shapely.contains_xy(prepared[active[a]], ex[lo:hi], ey[lo:hi])
-            kernels.apply_exact(mask, exact_entry[lo:hi], exact_bit[lo:hi], inside)
+        if EXACT_IN_KERNEL and len(ex):
+            open_count, opened = kernels.decide_exact(
+                mask, exact_at, exact_count, exact_entry, exact_bit, ex, ey,
+                *self._ring_table(tuple(active.tolist())))
+            pos = 0
+            for a in np.flatnonzero(open_count).tolist():
+                n_open = int(open_count[a])
+                q = opened[pos:pos + n_open]
+                pos += n_open
+                inside = shapely.contains_xy(prepared[active[a]], ex[q], ey[q])
+                kernels.apply_exact(mask, exact_entry[q], exact_bit[q], inside)
+        else:
+            for a in np.flatnonzero(exact_count).tolist():
+                lo, hi = exact_at[a], exact_at[a] + exact_count[a]
+                inside = shapely.contains_xy(prepared[active[a]], ex[lo:hi], ey[lo:hi])
+                kernels.apply_exact(mask, exact_entry[lo:hi], exact_bit[lo:hi], inside)
         return offsets, active[poly].astype(np.int32), mask
+
+    def _ring(self, p: int) -> _RingTable | None:
+        """Polygon ``p``'s strip table of its exterior ring (``ring_strips``); None for a
+        polygon with holes (or not a polygon), whose points stay with shapely."""
+        rings: dict[int, _RingTable | None] = self.__dict__.setdefault("_rings", {})
+        if p not in rings:
+            poly = self.polygons[p]
+            table: _RingTable | None = None
+            if (shapely.get_type_id(poly) == shapely.GeometryType.POLYGON
+                    and shapely.get_num_interior_rings(poly) == 0):
+                ring = np.ascontiguousarray(shapely.get_coordinates(poly.exterior), np.float64)
+                if len(ring) >= 2:
+                    table = ring_strips(ring)
+            rings[p] = table
+        return rings[p]
+
+    def _ring_table(self, active: tuple[int, ...]
+                    ) -> tuple[IntArray, IntArray, FloatArray, IntArray, IntArray, FloatArray]:
+        """The strip tables of polygons ``active`` packed for ``kernels.decide_exact``: strip
+        start offsets (-1 without a table), strip counts, ``(y0, scale)``, edge offsets, then
+        the strip starts and edges (kept per set)."""
+        packed: dict[tuple[int, ...], tuple[IntArray, IntArray, FloatArray, IntArray, IntArray,
+                                            FloatArray]]
+        packed = self.__dict__.setdefault("_ring_tables", {})
+        if active not in packed:
+            n_a = len(active)
+            starts_at = np.full(n_a, -1, np.intp)
+            n_strips = np.zeros(n_a, np.intp)
+            frame = np.zeros((n_a, 2))
+            edges_at = np.zeros(n_a, np.intp)
+            starts, edges = [np.zeros(0, np.intp)], [np.zeros((0, 4))]
+            n_starts = n_edges = 0
+            for a, p in enumerate(active):
+                table = self._ring(p)
+                if table is None:
+                    continue
+                y0, scale, st, ed = table
+                starts_at[a], n_strips[a], edges_at[a] = n_starts, len(st) - 1, n_edges
+                frame[a] = y0, scale
+                starts.append(st)
+                edges.append(ed)
+                n_starts, n_edges = n_starts + len(st), n_edges + len(ed)
+            packed[active] = (starts_at, n_strips, frame, edges_at, np.concatenate(starts),
+                              np.ascontiguousarray(np.concatenate(edges)))
+        return packed[active]
 
     def _raster_table(self, rastered: tuple[int, ...]
                       ) -> tuple[IntArray, FloatArray, IntArray, npt.NDArray[np.uint8]]:

@@ -7,8 +7,9 @@ polygon ``a`` when its x bucket lies in the polygon's bucket window and the poin
 polygon's closed bounds (the numpy path's selection, ``DrivableAreaMap.containment``). A
 candidate of a polygon with a cell raster is decided by its cell where the cell lies wholly
 inside or outside (``_PolygonRaster``); every other candidate is left to the exact test
-(shapely), as on the numpy path. Corners are computed where they are read, not stored (1.4 M
-of them in the 8505-proposal sweep).
+(shapely on the numpy path; here :func:`decide_exact` with GEOS's point-in-ring arithmetic,
+shapely only for the points it cannot decide). Corners are computed where they are read, not
+stored (1.4 M of them in the 8505-proposal sweep).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.jit import njit
+from llm_assist.core.ring_kernels import INSIDE, UNDECIDED, locate_in_ring
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -26,7 +28,7 @@ UInt8Array = npt.NDArray[np.uint8]
 Int32Array = npt.NDArray[np.int32]
 
 __all__ = ["apply_exact", "box_point_counts", "box_point_masks", "box_points_extent",
-           "exact_inverse"]
+           "decide_exact", "exact_inverse"]
 
 N_BUCKETS = 4096
 """x buckets of the candidate selection (``DrivableAreaMap.containment``)."""
@@ -257,3 +259,52 @@ def apply_exact(mask: UInt8Array, exact_entry: IntArray, exact_bit: UInt8Array,
     for q in range(inside.shape[0]):
         if inside[q]:
             mask[exact_entry[q]] |= exact_bit[q]
+
+
+@njit
+def decide_exact(mask: UInt8Array, exact_at: IntArray, exact_count: IntArray,
+                 exact_entry: IntArray, exact_bit: UInt8Array, exact_x: FloatArray,
+                 exact_y: FloatArray, starts_at: IntArray, n_strips: IntArray,
+                 strip_frame: FloatArray, edges_at: IntArray, starts: IntArray,
+                 edges: FloatArray) -> tuple[IntArray, IntArray]:
+    """The exact candidates of :func:`box_point_masks` decided with GEOS's point-in-ring
+    arithmetic (``core.ring_kernels``): bits of the points inside set in ``mask``.
+
+    Args:
+        mask ... exact_y: :func:`box_point_masks`' results.
+        starts_at: ``(A,)`` where polygon ``a``'s strip starts begin in ``starts`` (its
+            ``n_strips[a] + 1`` of them), -1 for a polygon without a table (holes: its
+            candidates stay open); ``strip_frame (A, 2)`` the strips' ``y0`` and scale;
+            ``edges_at (A,)`` where its strip edges begin in ``edges`` (``ring_strips``).
+
+    Returns:
+        ``(open_count (A,), open)``: the candidates left to GEOS, ascending (those of polygon
+        ``a`` are ``open_count[a]`` consecutive ones).
+    """
+    n_a = exact_at.shape[0]
+    open_count = np.zeros(n_a, np.intp)
+    opened = np.empty(exact_x.shape[0], np.intp)
+    n_open = 0
+    for a in range(n_a):
+        lo, hi = exact_at[a], exact_at[a] + exact_count[a]
+        if lo == hi:
+            continue
+        s0 = starts_at[a]
+        if s0 < 0:
+            for q in range(lo, hi):
+                opened[n_open] = q
+                n_open += 1
+            open_count[a] = hi - lo
+            continue
+        strip_starts = starts[s0:s0 + n_strips[a] + 1]
+        strip_edges = edges[edges_at[a]:edges_at[a] + strip_starts[n_strips[a]]]
+        y0, scale = strip_frame[a, 0], strip_frame[a, 1]
+        for q in range(lo, hi):
+            where = locate_in_ring(exact_x[q], exact_y[q], y0, scale, strip_starts, strip_edges)
+            if where == INSIDE:
+                mask[exact_entry[q]] |= exact_bit[q]
+            elif where == UNDECIDED:
+                opened[n_open] = q
+                n_open += 1
+                open_count[a] += 1
+    return open_count, opened[:n_open]
