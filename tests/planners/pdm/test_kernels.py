@@ -427,3 +427,98 @@ def test_rear_axle_box_kernel_equals_numpy() -> None:
         for a, b in zip(fast, ref, strict=True):
             assert a.shape == b.shape
             np.testing.assert_array_equal(a, b)
+
+
+def test_collision_scores_kernel_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The collision verdict kernel against the numpy tail it replaced, bit for bit: on random
+    boxes (every verdict branch) and on the first hits of a built-in scenario's and the dense
+    test road's planning steps."""
+    from llm_assist.core.vehicle import VehicleParameters
+    from llm_assist.planners.pdm import scorer
+    from llm_assist.planners.pdm.config import ScorerConfig
+    from tests.planners.pdm.roads import ego_state, planner_input, straight_road, traffic
+
+    calls: list[tuple[Any, ...]] = []
+    original = scorer._collision_scores
+
+    def spy(*args: Any) -> tuple[np.ndarray, np.ndarray]:
+        calls.append(args)
+        out: tuple[np.ndarray, np.ndarray] = original(*args)
+        return out
+
+    monkeypatch.setattr(scorer, "_collision_scores", spy)
+    _simulate(_truncate(generate_scenario("near_multiple_vehicles", 0, seed=100), 3), "reactive")
+    road = straight_road(length_a_m=300.0, length_b_m=300.0)
+    planner = PDMClosedPlanner(FAITHFUL)
+    planner.initialize(road.initialization())
+    for step in range(6):  # the benchmark's dense traffic: first hits at most steps
+        planner.compute_trajectory(planner_input(ego_state(60.0 + step),
+                                                 traffic(50, 60.0 + step, seed=1), iteration=step))
+    assert sum(len(c[6]) > 0 for c in calls) >= 3
+
+    rng = np.random.default_rng(11)
+    k = 40
+    heading = rng.uniform(-np.pi, np.pi, k)
+    fc = _box_forecast(rng, rng.uniform(-30, 30, (k, 2)), heading, rng.uniform(0.3, 3, k),
+                       rng.uniform(0.3, 1.2, k), 2)
+    fc = dataclasses.replace(fc, is_agent=rng.random(k) < 0.7,
+                             speeds=np.where(rng.random(k) < 0.3, 0.0, 3.0),
+                             corners=rng.uniform(-30, 30, (k, 4, 2)))
+    n, t1 = 80, 41
+    states = np.zeros((n, t1, 11))
+    states[..., :2] = rng.uniform(-30, 30, (n, t1, 2))
+    states[..., 2] = rng.uniform(-np.pi, np.pi, (n, t1))
+    cos_h, sin_h = np.cos(states[..., 2]), np.sin(states[..., 2])
+    speed = np.where(rng.random((n, t1)) < 0.2, 0.0, 5.0)
+    m = 60
+    pn, pt, pk = rng.integers(0, n, m), rng.integers(0, t1, m), rng.integers(0, k, m)
+    calls.append((states, None, cos_h, sin_h, speed, rng.random((n, t1)) < 0.3, pn, pt, pk, fc,
+                  VehicleParameters(), ScorerConfig()))
+    for args in calls:
+        fast, ref = _both_paths(original, *args)
+        for a, b in zip(fast, ref, strict=True):
+            assert np.array_equal(a, b)
+    assert 0.0 < float(np.mean(fast[0] < 1.0)) < 1.0  # both verdicts on the random boxes
+
+
+def test_comfort_kernels_equal_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The comfort checks' rounding, bounds and heading unwrap in kernels against the numpy
+    path, bit for bit: on the states scored in a built-in scenario's planning steps and on
+    random states straddling every bound (headings across +-pi, a NaN row)."""
+    from llm_assist.core.indices import EgoIndex
+    from llm_assist.planners.pdm import comfort, scorer
+    from llm_assist.planners.pdm.config import ScorerConfig
+    from llm_assist.planners.pdm.kernels.comfort import unwrapped_headings
+
+    seen: list[np.ndarray] = []
+    original = comfort.comfort_checks
+
+    def spy(states: np.ndarray, *args: Any, **kwargs: Any) -> np.ndarray:
+        seen.append(states)
+        out: np.ndarray = original(states, *args, **kwargs)
+        return out
+
+    monkeypatch.setattr(scorer, "comfort_checks", spy)
+    _simulate(_truncate(generate_scenario("starting_left_turn", 0, seed=100), 3), "nonreactive")
+    assert seen
+    rng = np.random.default_rng(17)
+    states = np.zeros((60, 41, 11))
+    for col, scale in ((EgoIndex.ACCELERATION_X, 3.0), (EgoIndex.ACCELERATION_Y, 3.0)):
+        states[..., col] = np.cumsum(rng.normal(0, scale / 4, (60, 41)), axis=1)
+    states[..., EgoIndex.HEADING] = np.cumsum(rng.normal(0, 0.4, (60, 41)), axis=1) % (
+        2 * np.pi) - np.pi
+    states[7, 5, EgoIndex.ACCELERATION_X] = np.nan
+    seen.append(states)
+    cfg = ScorerConfig().comfort
+    for s in seen:
+        unwrapped = np.empty(s.shape[:2])
+        unwrapped_headings(np.ascontiguousarray(s), int(EgoIndex.HEADING), unwrapped)
+        h = s[..., EgoIndex.HEADING]
+        turns = np.cumsum(np.round(np.diff(h, axis=-1) / (2.0 * np.pi)), axis=-1) * (2.0 * np.pi)
+        assert np.array_equal(unwrapped, np.concatenate([h[:, :1], h[:, 1:] - turns], axis=1))
+        for window in (True, False):
+            fast, ref = _both_paths(functools.partial(original, yaw_default_window=window), s,
+                                    0.1, cfg)
+            assert np.array_equal(fast, ref)
+    assert 0.0 < float(np.mean(fast)) < 1.0
+    assert not fast[:, 0].all() and not fast[:, 4].all()

@@ -13,7 +13,9 @@ import numpy as np
 import numpy.typing as npt
 
 from llm_assist.core.indices import EgoIndex
+from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm.config import ComfortBounds
+from llm_assist.planners.pdm.kernels.comfort import rounded_within, unwrapped_headings
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -51,15 +53,25 @@ def _within(x: FloatArray, lo: float, hi: float) -> BoolArray:
     return out
 
 
+@lru_cache(maxsize=32)
+def _delta(n_t: int, dt: float) -> float:
+    """The filters' sample spacing: the mean step of ``n_t`` times ``dt`` apart."""
+    return float(np.diff(np.arange(n_t, dtype=np.float64) * dt).mean())
+
+
 def comfort_checks(states: FloatArray, dt: float, bounds: ComfortBounds, *,
                    yaw_default_window: bool = True) -> BoolArray:
     """The six comfort checks ``(N, 6)`` of simulated states ``(N, T, 11)`` (reference ``scoring/pdm_comfort_metrics.py``).
 
     The filtered signals are written into two reused buffers (in-place rounding, products into
     ``out``: the same values as fresh arrays, without a page-faulting allocation per signal).
+    On the compiled path the checks' rounding and bounds and the heading unwrap run in kernels
+    (``kernels/comfort.py``), the filters' products in numpy as on the numpy path.
     """
+    if compiled_enabled():
+        return _checks_compiled(states, dt, bounds, yaw_default_window)
     n_t = states.shape[1]
-    delta = float(np.diff(np.arange(n_t, dtype=np.float64) * dt).mean())
+    delta = _delta(n_t, dt)
     ax = states[..., EgoIndex.ACCELERATION_X]
     ay = states[..., EgoIndex.ACCELERATION_Y]
     b = bounds
@@ -90,3 +102,33 @@ def comfort_checks(states: FloatArray, dt: float, bounds: ComfortBounds, *,
     yaw_rate = _within(_rounded(_filt(unwrapped, yaw_window, 2, 1, delta, out=second)),
                        -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps)
     return np.stack([lon, lat, jerk, lon_jerk, yaw_acc, yaw_rate], axis=-1)
+
+
+def _checks_compiled(states: FloatArray, dt: float, b: ComfortBounds,
+                     yaw_default_window: bool) -> BoolArray:
+    """:func:`comfort_checks` with its elementwise tail in kernels (the same floats)."""
+    n_t = states.shape[1]
+    delta = _delta(n_t, dt)
+    ax = states[..., EgoIndex.ACCELERATION_X]
+    ay = states[..., EgoIndex.ACCELERATION_Y]
+    out = np.empty((states.shape[0], 6), np.bool_)
+    first, second = np.empty(ax.shape), np.empty(ax.shape)
+    rounded_within(_filt(ax, n_t, 2, out=first), b.min_lon_accel_mps2, b.max_lon_accel_mps2,
+                   out, 0)
+    rounded_within(_filt(ay, n_t, 2, out=first), -b.max_abs_lat_accel_mps2,
+                   b.max_abs_lat_accel_mps2, out, 1)
+    mag = np.hypot(ax, ay, out=second)
+    smooth = _rounded(_filt(mag, 8, 2, out=first))
+    rounded_within(_filt(smooth, n_t, 2, 1, delta, out=second), -b.max_abs_jerk_mps3,
+                   b.max_abs_jerk_mps3, out, 2)
+    smooth = _rounded(_filt(ax, 8, 2, out=first))
+    rounded_within(_filt(smooth, n_t, 2, 1, delta, out=second), -b.max_abs_lon_jerk_mps3,
+                   b.max_abs_lon_jerk_mps3, out, 3)
+    unwrapped = first
+    unwrapped_headings(states, int(EgoIndex.HEADING), unwrapped)
+    yaw_window = 5 if yaw_default_window else n_t
+    rounded_within(_filt(unwrapped, yaw_window, 3, 2, delta, out=second),
+                   -b.max_abs_yaw_accel_radps2, b.max_abs_yaw_accel_radps2, out, 4)
+    rounded_within(_filt(unwrapped, yaw_window, 2, 1, delta, out=second),
+                   -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps, out, 5)
+    return out

@@ -369,6 +369,50 @@ def _ttc_pairs(
     return pp[ia], tt[ia], f_idx[ia], k
 
 
+def _collision_scores(
+    states: FloatArray, corners: FloatArray | None, cos_h: FloatArray, sin_h: FloatArray,
+    speed: FloatArray, off_lane: BoolArray, pn: IntArray, pt: IntArray, k: IntArray,
+    forecast: Forecast, vehicle: VehicleParameters, cfg: ScorerConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """No-collision scores and first at-fault steps ``(N,)`` of the first hits ``(pn, pt, k)``
+    (reference ``scoring/pdm_scorer.py: _calculate_no_at_fault_collision``): ego corners
+    ``corners (N, T, 4, 2)``, or ``None`` to make them from the rear-axle poses and ``cos_h`` /
+    ``sin_h``. The bearing (``arccos``) stays in numpy on both paths."""
+    n = states.shape[0]
+    if len(pn) == 0:
+        return np.ones(n), np.full(n, np.inf)
+    st = states[pn, pt]
+    obj_center = forecast.centers[k] + forecast.sample_time_s(pt)[:, None] * forecast.dxy[k]
+    behind = _bearing(st[:, :3], obj_center) > cfg.agent_behind_tolerance_rad
+    if compiled_enabled() and corners is None:
+        fc = forecast
+        verdicts: tuple[FloatArray, FloatArray] = kernels.collision_scores(
+            pn, pt, k, behind, states, cos_h, sin_h, speed, off_lane, fc.corners, fc.dxy,
+            fc.is_agent, fc.speeds, fc.stride, fc.dt_s, vehicle.rear_axle_to_center_m,
+            vehicle.half_length_m, vehicle.half_width_m, cfg.collision_stopped_speed_mps,
+            cfg.track_stopped_speed_mps, cfg.static_collision_score)
+        return verdicts
+    no_collision = np.ones(n)
+    collision_idx = np.full(n, np.inf)
+    ego_stopped = speed[pn, pt] <= cfg.collision_stopped_speed_mps
+    track_stopped = ~forecast.is_agent[k] | (forecast.speeds[k] <= cfg.track_stopped_speed_mps)
+    if corners is None:
+        ego_c = box_corners_from_rear_axle_at(states[pn, pt, :3], cos_h[pn, pt], sin_h[pn, pt],
+                                              vehicle)
+    else:
+        ego_c = corners[pn, pt]
+    obj_corners = forecast.corners[k] + forecast.sample_time_s(pt)[:, None, None] * (
+        forecast.dxy[k][:, None, :])
+    front = segment_intersects_box(ego_c[:, 0], ego_c[:, 3], obj_corners)
+    active = ~ego_stopped & ~track_stopped & ~behind
+    at_fault = (~ego_stopped & track_stopped) | (active & front) | (
+        active & ~front & off_lane[pn, pt])
+    value = np.where(forecast.is_agent[k], 0.0, cfg.static_collision_score)
+    np.minimum.at(no_collision, pn[at_fault], value[at_fault])
+    np.minimum.at(collision_idx, pn[at_fault], pt[at_fault].astype(np.float64))
+    return no_collision, collision_idx
+
+
 @dataclass(frozen=True, eq=False)
 class _Metrics:
     """The per-proposal parts of :class:`Scores` (all but comfort and the aggregation)."""
@@ -422,30 +466,9 @@ def _proposal_metrics(
     off_lane = areas[..., EgoAreaIndex.MULTIPLE_LANES] | areas[..., EgoAreaIndex.NON_DRIVABLE_AREA]
 
     # --- no at-fault collision ---------------------------------------------------------
-    no_collision = np.ones(n)
-    collision_idx = np.full(n, np.inf)
     pn, pt, k = _collision_pairs(centers, cos_h, sin_h, speed, forecast, valid, vehicle)
-    if len(pn):
-        st = states[pn, pt]
-        obj_center = forecast.centers[k] + forecast.sample_time_s(pt)[:, None] * forecast.dxy[k]
-        ego_stopped = speed[pn, pt] <= cfg.collision_stopped_speed_mps
-        track_stopped = ~forecast.is_agent[k] | (forecast.speeds[k]
-                                                 <= cfg.track_stopped_speed_mps)
-        behind = _bearing(st[:, :3], obj_center) > cfg.agent_behind_tolerance_rad
-        if corners is None:
-            ego_c = box_corners_from_rear_axle_at(states[pn, pt, :3], cos_h[pn, pt],
-                                                  sin_h[pn, pt], vehicle)
-        else:
-            ego_c = corners[pn, pt]
-        obj_corners = forecast.corners[k] + forecast.sample_time_s(pt)[:, None, None] * (
-            forecast.dxy[k][:, None, :])
-        front = segment_intersects_box(ego_c[:, 0], ego_c[:, 3], obj_corners)
-        active = ~ego_stopped & ~track_stopped & ~behind
-        at_fault = (~ego_stopped & track_stopped) | (active & front) | (
-            active & ~front & off_lane[pn, pt])
-        value = np.where(forecast.is_agent[k], 0.0, cfg.static_collision_score)
-        np.minimum.at(no_collision, pn[at_fault], value[at_fault])
-        np.minimum.at(collision_idx, pn[at_fault], pt[at_fault].astype(np.float64))
+    no_collision, collision_idx = _collision_scores(states, corners, cos_h, sin_h, speed, off_lane,
+                                                    pn, pt, k, forecast, vehicle, cfg)
 
     # --- drivable area and driving direction --------------------------------------------
     drivable_score = np.where(areas[..., EgoAreaIndex.NON_DRIVABLE_AREA].any(axis=1), 0.0, 1.0)

@@ -19,6 +19,7 @@ IntArray = npt.NDArray[np.intp]
 Int32Array = npt.NDArray[np.int32]
 
 __all__ = [
+    "collision_scores",
     "corner_boxes_intersect",
     "ego_area_flags",
     "first_box_hits",
@@ -197,6 +198,89 @@ def first_box_hits(
                 hit_t[j] = -1
     return (out_p[:count].copy(), out_t[:count].copy(), out_f[:count].copy(),
             out_k[:count].copy())
+
+
+@njit
+def _separated(ax: float, ay: float, seg: FloatArray, box: FloatArray) -> bool:
+    """``boxes._separated_on`` of one segment ``(2, 2)`` and one box ``(4, 2)`` on one axis:
+    numpy's ``max`` / ``min`` carry a NaN, so any NaN projection means not separated."""
+    s_lo, s_hi = np.inf, -np.inf
+    b_lo, b_hi = np.inf, -np.inf
+    nan = False
+    for c in range(2):
+        v = seg[c, 0] * ax + seg[c, 1] * ay
+        nan |= np.isnan(v)
+        s_lo, s_hi = min(s_lo, v), max(s_hi, v)
+    for c in range(4):
+        v = box[c, 0] * ax + box[c, 1] * ay
+        nan |= np.isnan(v)
+        b_lo, b_hi = min(b_lo, v), max(b_hi, v)
+    return not nan and (s_hi < b_lo or b_hi < s_lo)
+
+
+@njit
+def collision_scores(
+    pn: IntArray, pt: IntArray, k: IntArray, behind: npt.NDArray[np.bool_], states: FloatArray,
+    cos_h: FloatArray, sin_h: FloatArray, speed: FloatArray, off_lane: npt.NDArray[np.bool_],
+    obj_corners: FloatArray, dxy: FloatArray, is_agent: npt.NDArray[np.bool_],
+    obj_speeds: FloatArray, stride: int, fc_dt: float, rear_to_center: float, half_l: float,
+    half_w: float, ego_stopped_mps: float, track_stopped_mps: float, static_score: float,
+) -> tuple[FloatArray, FloatArray]:
+    """The no-collision scores and first at-fault steps ``(N,)`` of the first hits ``(pn, pt,
+    k)`` (``scorer._collision_scores``' numpy path, the same decisions and floats).
+
+    A hit is at fault where the ego moves and the track is stopped, or all three of ego moving,
+    track moving and the track not ``behind`` hold and the ego's front edge (corners FL -> FR,
+    ``rear_axle_boxes``' arithmetic) touches the track's box at the hit's forecast time or the
+    ego box is off its lane (``off_lane (N, T)``).
+    """
+    n = speed.shape[0]
+    no_collision = np.ones(n)
+    collision_idx = np.full(n, np.inf)
+    seg = np.empty((2, 2))
+    box = np.empty((4, 2))
+    for i in range(pn.shape[0]):
+        p, t, j = pn[i], pt[i], k[i]
+        ego_stopped = speed[p, t] <= ego_stopped_mps
+        track_stopped = not is_agent[j] or obj_speeds[j] <= track_stopped_mps
+        active = not ego_stopped and not track_stopped and not behind[i]
+        at_fault = not ego_stopped and track_stopped
+        if active and not at_fault:
+            at_fault = off_lane[p, t] or _front_touches(
+                states[p, t, 0], states[p, t, 1], cos_h[p, t], sin_h[p, t], rear_to_center,
+                half_l, half_w, obj_corners[j], dxy[j],
+                float((t // stride) * stride) * fc_dt, seg, box)
+        if not at_fault:
+            continue
+        value = 0.0 if is_agent[j] else static_score
+        no_collision[p] = min(no_collision[p], value)
+        collision_idx[p] = min(collision_idx[p], float(t))
+    return no_collision, collision_idx
+
+
+@njit
+def _front_touches(x: float, y: float, c: float, s: float, rear_to_center: float, half_l: float,
+                   half_w: float, corners: FloatArray, dxy: FloatArray, time_s: float,
+                   seg: FloatArray, box: FloatArray) -> bool:
+    """``boxes.segment_intersects_box`` of the ego's front edge and an object box moved by
+    ``time_s * dxy``; ``seg``, ``box`` scratch."""
+    cx = x + rear_to_center * c
+    cy = y + rear_to_center * s
+    lon_x, lon_y = c * half_l, s * half_l
+    lat_x, lat_y = -s * half_w, c * half_w
+    seg[0, 0], seg[0, 1] = cx + lon_x + lat_x, cy + lon_y + lat_y
+    seg[1, 0], seg[1, 1] = cx + lon_x - lat_x, cy + lon_y - lat_y
+    for q in range(4):
+        box[q, 0] = corners[q, 0] + time_s * dxy[0]
+        box[q, 1] = corners[q, 1] + time_s * dxy[1]
+    dx = seg[1, 0] - seg[0, 0]
+    dy = seg[1, 1] - seg[0, 1]
+    if _separated(-dy, dx, seg, box):
+        return False
+    for q in range(2):
+        if _separated(box[q + 1, 0] - box[q, 0], box[q + 1, 1] - box[q, 1], seg, box):
+            return False
+    return True
 
 
 @njit
