@@ -522,3 +522,48 @@ def test_comfort_kernels_equal_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
             assert np.array_equal(fast, ref)
     assert 0.0 < float(np.mean(fast)) < 1.0
     assert not fast[:, 0].all() and not fast[:, 4].all()
+
+
+def test_ttc_scores_kernel_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The TTC verdict kernel (and the map query it leaves to numpy) against the numpy tail it
+    replaced, bit for bit: on the first TTC hits of built-in planning steps (an intersection
+    among them) and on random hits of those steps' states on their maps."""
+    from llm_assist.planners.pdm import scorer
+    from tests.planners.pdm.roads import ego_state, planner_input, straight_road, traffic
+
+    calls: list[tuple[Any, ...]] = []
+    original = scorer._ttc_scores
+
+    def spy(*args: Any) -> tuple[np.ndarray, np.ndarray]:
+        calls.append(args)
+        out: tuple[np.ndarray, np.ndarray] = original(*args)
+        return out
+
+    monkeypatch.setattr(scorer, "_ttc_scores", spy)
+    for scenario_type in ("near_multiple_vehicles", "starting_left_turn"):
+        _simulate(_truncate(generate_scenario(scenario_type, 0, seed=100), 3), "reactive")
+    road = straight_road(length_a_m=300.0, length_b_m=300.0)
+    planner = PDMClosedPlanner(FAITHFUL)
+    planner.initialize(road.initialization())
+    for step in range(6):
+        planner.compute_trajectory(planner_input(ego_state(60.0 + step),
+                                                 traffic(50, 60.0 + step, seed=1), iteration=step))
+    assert sum(len(c[2]) > 0 for c in calls) >= 3
+    rng = np.random.default_rng(23)
+    for c in calls[:: max(1, len(calls) // 6)]:  # random hits on a few steps' states and maps
+        states, fc = c[0], c[6]
+        n, t1 = states.shape[:2]
+        m = 80
+        calls.append((states, rng.random((n, t1)) < 0.3, rng.integers(0, n, m),
+                      rng.integers(0, t1, m), rng.integers(0, 10, m),
+                      rng.integers(0, max(fc.num_boxes, 1), m) if fc.num_boxes else
+                      np.zeros(0, np.intp), *c[6:]))
+    infractions = 0
+    for args in calls:
+        if len(args[2]) != len(args[5]):
+            continue  # a step without objects: no random hits
+        fast, ref = _both_paths(original, *args)
+        for a, b in zip(fast, ref, strict=True):
+            assert np.array_equal(a, b)
+        infractions += int((fast[0] == 0.0).sum())
+    assert infractions > 0

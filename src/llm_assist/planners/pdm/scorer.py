@@ -413,6 +413,45 @@ def _collision_scores(
     return no_collision, collision_idx
 
 
+def _ttc_scores(
+    states: FloatArray, off_lane: BoolArray, pn: IntArray, pt: IntArray, shift: IntArray,
+    k: IntArray, forecast: Forecast, scene_map: Map, cfg: ScorerConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """TTC scores and first infraction steps ``(N,)`` of the first TTC hits ``(pn, pt, k)``
+    projected ``shift`` steps ahead (reference ``scoring/pdm_scorer.py:
+    _calculate_ttc``): an object ahead, or one not behind while the ego is off its lane or in an
+    intersection. The bearing (``arccos``) and the map query stay in numpy on both paths."""
+    n = states.shape[0]
+    if len(pn) == 0:
+        return np.ones(n), np.full(n, np.inf)
+    obj_center = forecast.centers[k] + forecast.sample_time_s(pt + shift)[:, None] * (
+        forecast.dxy[k])
+    rear = states[pn, pt, :3]
+    bearing = _bearing(rear, obj_center)
+    if compiled_enabled():
+        ttc, ttc_idx, need_map = kernels.ttc_scores(pn, pt, bearing, off_lane, n,
+                                                    cfg.agent_ahead_tolerance_rad,
+                                                    cfg.agent_behind_tolerance_rad)
+        if need_map.any():  # the pairs only the intersection layer can make infractions
+            ask = np.flatnonzero(need_map)
+            hit = ask[scene_map.points_in_layer(Layer.INTERSECTION, rear[ask, :2])]
+            ttc[pn[hit]] = 0.0
+            np.minimum.at(ttc_idx, pn[hit], pt[hit].astype(np.float64))
+        return ttc, ttc_idx
+    ttc = np.ones(n)
+    ttc_idx = np.full(n, np.inf)
+    ahead = bearing < cfg.agent_ahead_tolerance_rad
+    not_behind = ~(bearing > cfg.agent_behind_tolerance_rad)
+    risky = off_lane[pn, pt].copy()
+    need_map = ~ahead & not_behind & ~risky
+    if need_map.any():
+        risky[need_map] = scene_map.points_in_layer(Layer.INTERSECTION, rear[need_map, :2])
+    infraction = ahead | (risky & not_behind)
+    ttc[pn[infraction]] = 0.0
+    np.minimum.at(ttc_idx, pn[infraction], pt[infraction].astype(np.float64))
+    return ttc, ttc_idx
+
+
 @dataclass(frozen=True, eq=False)
 class _Metrics:
     """The per-proposal parts of :class:`Scores` (all but comfort and the aggregation)."""
@@ -450,7 +489,6 @@ def _proposal_metrics(
     """Every metric of a proposal that depends on its states alone (no comfort: its filters'
     BLAS products run on the whole batch); ``trig`` the heading cos / sin on the compiled path
     (``None``: the numpy path), ``weights`` the proposals each row stands for."""
-    n = states.shape[0]
     corners: FloatArray | None = None
     if trig is not None:  # no corner arrays: the kernels make the corners they read
         cos_h, sin_h = trig
@@ -481,26 +519,10 @@ def _proposal_metrics(
         progress_raw = np.maximum(progress_raw, 0.0)
 
     # --- time to collision ------------------------------------------------------------
-    ttc = np.ones(n)
-    ttc_idx = np.full(n, np.inf)
     offsets = np.asarray(cfg.ttc_future_steps, np.intp)
     pn, pt, pf, k = _ttc_pairs(states, centers, speed, cos_h, sin_h, offsets, forecast, valid,
                                vehicle, cfg, dt)
-    if len(pn):
-        future = pt + offsets[pf]
-        obj_center = forecast.centers[k] + forecast.sample_time_s(future)[:, None] * (
-            forecast.dxy[k])
-        rear = states[pn, pt, :3]
-        bearing = _bearing(rear, obj_center)
-        ahead = bearing < cfg.agent_ahead_tolerance_rad
-        not_behind = ~(bearing > cfg.agent_behind_tolerance_rad)
-        risky = off_lane[pn, pt].copy()
-        need_map = ~ahead & not_behind & ~risky
-        if need_map.any():
-            risky[need_map] = scene_map.points_in_layer(Layer.INTERSECTION, rear[need_map, :2])
-        infraction = ahead | (risky & not_behind)
-        ttc[pn[infraction]] = 0.0
-        np.minimum.at(ttc_idx, pn[infraction], pt[infraction].astype(np.float64))
+    ttc, ttc_idx = _ttc_scores(states, off_lane, pn, pt, offsets[pf], k, forecast, scene_map, cfg)
 
     return _Metrics(no_collision, collision_idx, drivable_score, direction, progress_raw, ttc,
                     ttc_idx, areas)

@@ -25,6 +25,7 @@ __all__ = [
     "first_box_hits",
     "rear_axle_boxes",
     "rear_axle_centers",
+    "ttc_scores",
     "unique_rows",
     "worst_oncoming_stretch",
 ]
@@ -256,6 +257,29 @@ def collision_scores(
         no_collision[p] = min(no_collision[p], value)
         collision_idx[p] = min(collision_idx[p], float(t))
     return no_collision, collision_idx
+
+
+@njit
+def ttc_scores(pn: IntArray, pt: IntArray, bearing: FloatArray,
+               off_lane: npt.NDArray[np.bool_], n: int, ahead_rad: float, behind_rad: float,
+               ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """TTC scores and first infraction steps ``(N,)`` of the first TTC hits ``(pn, pt)`` with
+    their bearings (``scorer._ttc_scores``' numpy path), and the hits whose verdict needs the
+    intersection layer (neither ahead nor behind, the ego box on its lane): the caller adds
+    those the map puts in an intersection. A NaN bearing is neither ahead nor behind."""
+    ttc = np.ones(n)
+    ttc_idx = np.full(n, np.inf)
+    need = np.zeros(pn.shape[0], np.bool_)
+    for i in range(pn.shape[0]):
+        p, t = pn[i], pt[i]
+        ahead = bearing[i] < ahead_rad
+        not_behind = not bearing[i] > behind_rad
+        if ahead or (off_lane[p, t] and not_behind):
+            ttc[p] = 0.0
+            ttc_idx[p] = min(ttc_idx[p], float(t))
+        elif not_behind:
+            need[i] = True
+    return ttc, ttc_idx, need
 
 
 @njit
