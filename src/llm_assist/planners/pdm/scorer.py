@@ -374,10 +374,8 @@ def _collision_scores(
     speed: FloatArray, off_lane: BoolArray, pn: IntArray, pt: IntArray, k: IntArray,
     forecast: Forecast, vehicle: VehicleParameters, cfg: ScorerConfig,
 ) -> tuple[FloatArray, FloatArray]:
-    """No-collision scores and first at-fault steps ``(N,)`` of the first hits ``(pn, pt, k)``
-    (reference ``scoring/pdm_scorer.py: _calculate_no_at_fault_collision``): ego corners
-    ``corners (N, T, 4, 2)``, or ``None`` to make them from the rear-axle poses and ``cos_h`` /
-    ``sin_h``. The bearing (``arccos``) stays in numpy on both paths."""
+    """No-collision scores, first at-fault steps ``(N,)`` of the first hits (reference
+    ``_calculate_no_at_fault_collision``); ``corners`` ``None``: made from the poses and trig."""
     n = states.shape[0]
     if len(pn) == 0:
         return np.ones(n), np.full(n, np.inf)
@@ -385,22 +383,18 @@ def _collision_scores(
     obj_center = forecast.centers[k] + forecast.sample_time_s(pt)[:, None] * forecast.dxy[k]
     behind = _bearing(st[:, :3], obj_center) > cfg.agent_behind_tolerance_rad
     if compiled_enabled() and corners is None:
-        fc = forecast
+        fc = forecast  # the bearing's arccos stays in numpy
         verdicts: tuple[FloatArray, FloatArray] = kernels.collision_scores(
             pn, pt, k, behind, states, cos_h, sin_h, speed, off_lane, fc.corners, fc.dxy,
             fc.is_agent, fc.speeds, fc.stride, fc.dt_s, vehicle.rear_axle_to_center_m,
             vehicle.half_length_m, vehicle.half_width_m, cfg.collision_stopped_speed_mps,
             cfg.track_stopped_speed_mps, cfg.static_collision_score)
         return verdicts
-    no_collision = np.ones(n)
-    collision_idx = np.full(n, np.inf)
+    no_collision, collision_idx = np.ones(n), np.full(n, np.inf)
     ego_stopped = speed[pn, pt] <= cfg.collision_stopped_speed_mps
     track_stopped = ~forecast.is_agent[k] | (forecast.speeds[k] <= cfg.track_stopped_speed_mps)
-    if corners is None:
-        ego_c = box_corners_from_rear_axle_at(states[pn, pt, :3], cos_h[pn, pt], sin_h[pn, pt],
-                                              vehicle)
-    else:
-        ego_c = corners[pn, pt]
+    ego_c = corners[pn, pt] if corners is not None else box_corners_from_rear_axle_at(
+        states[pn, pt, :3], cos_h[pn, pt], sin_h[pn, pt], vehicle)
     obj_corners = forecast.corners[k] + forecast.sample_time_s(pt)[:, None, None] * (
         forecast.dxy[k][:, None, :])
     front = segment_intersects_box(ego_c[:, 0], ego_c[:, 3], obj_corners)
@@ -417,10 +411,8 @@ def _ttc_scores(
     states: FloatArray, off_lane: BoolArray, pn: IntArray, pt: IntArray, shift: IntArray,
     k: IntArray, forecast: Forecast, scene_map: Map, cfg: ScorerConfig,
 ) -> tuple[FloatArray, FloatArray]:
-    """TTC scores and first infraction steps ``(N,)`` of the first TTC hits ``(pn, pt, k)``
-    projected ``shift`` steps ahead (reference ``scoring/pdm_scorer.py:
-    _calculate_ttc``): an object ahead, or one not behind while the ego is off its lane or in an
-    intersection. The bearing (``arccos``) and the map query stay in numpy on both paths."""
+    """TTC scores, first infraction steps ``(N,)`` of the first TTC hits projected ``shift``
+    steps ahead (reference ``_calculate_ttc``); bearings and the map query in numpy."""
     n = states.shape[0]
     if len(pn) == 0:
         return np.ones(n), np.full(n, np.inf)
@@ -429,17 +421,15 @@ def _ttc_scores(
     rear = states[pn, pt, :3]
     bearing = _bearing(rear, obj_center)
     if compiled_enabled():
-        ttc, ttc_idx, need_map = kernels.ttc_scores(pn, pt, bearing, off_lane, n,
-                                                    cfg.agent_ahead_tolerance_rad,
-                                                    cfg.agent_behind_tolerance_rad)
+        ttc, ttc_idx, need_map = kernels.ttc_scores(
+            pn, pt, bearing, off_lane, n, cfg.agent_ahead_tolerance_rad, cfg.agent_behind_tolerance_rad)
         if need_map.any():  # the pairs only the intersection layer can make infractions
             ask = np.flatnonzero(need_map)
             hit = ask[scene_map.points_in_layer(Layer.INTERSECTION, rear[ask, :2])]
             ttc[pn[hit]] = 0.0
             np.minimum.at(ttc_idx, pn[hit], pt[hit].astype(np.float64))
         return ttc, ttc_idx
-    ttc = np.ones(n)
-    ttc_idx = np.full(n, np.inf)
+    ttc, ttc_idx = np.ones(n), np.full(n, np.inf)
     ahead = bearing < cfg.agent_ahead_tolerance_rad
     not_behind = ~(bearing > cfg.agent_behind_tolerance_rad)
     risky = off_lane[pn, pt].copy()
