@@ -118,6 +118,21 @@ def test_workers_load_the_compiled_cache(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stdout + done.stderr
 
 
+def _record_calls(monkeypatch: pytest.MonkeyPatch, module: Any, name: str
+                  ) -> list[tuple[Any, ...]]:
+    """Replace ``module.name`` by a wrapper that records each call's arguments (the list fills
+    as the code under test runs) and returns what the original returns."""
+    calls: list[tuple[Any, ...]] = []
+    original = getattr(module, name)
+
+    def spy(*args: Any) -> Any:
+        calls.append(args)
+        return original(*args)
+
+    monkeypatch.setattr(module, name, spy)
+    return calls
+
+
 def _both_paths(fn: Callable[..., Any], *args: Any) -> tuple[Any, Any]:
     """``fn(*args)`` on the compiled path, then on the numpy reference."""
     fast = fn(*args)
@@ -438,15 +453,8 @@ def test_collision_scores_kernel_equals_numpy(monkeypatch: pytest.MonkeyPatch) -
     from llm_assist.planners.pdm.config import ScorerConfig
     from tests.planners.pdm.roads import ego_state, planner_input, straight_road, traffic
 
-    calls: list[tuple[Any, ...]] = []
     original = scorer._collision_scores
-
-    def spy(*args: Any) -> tuple[np.ndarray, np.ndarray]:
-        calls.append(args)
-        out: tuple[np.ndarray, np.ndarray] = original(*args)
-        return out
-
-    monkeypatch.setattr(scorer, "_collision_scores", spy)
+    calls = _record_calls(monkeypatch, scorer, "_collision_scores")
     _simulate(_truncate(generate_scenario("near_multiple_vehicles", 0, seed=100), 3), "reactive")
     road = straight_road(length_a_m=300.0, length_b_m=300.0)
     planner = PDMClosedPlanner(FAITHFUL)
@@ -531,15 +539,8 @@ def test_ttc_scores_kernel_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None
     from llm_assist.planners.pdm import scorer
     from tests.planners.pdm.roads import ego_state, planner_input, straight_road, traffic
 
-    calls: list[tuple[Any, ...]] = []
     original = scorer._ttc_scores
-
-    def spy(*args: Any) -> tuple[np.ndarray, np.ndarray]:
-        calls.append(args)
-        out: tuple[np.ndarray, np.ndarray] = original(*args)
-        return out
-
-    monkeypatch.setattr(scorer, "_ttc_scores", spy)
+    calls = _record_calls(monkeypatch, scorer, "_ttc_scores")
     for scenario_type in ("near_multiple_vehicles", "starting_left_turn"):
         _simulate(_truncate(generate_scenario(scenario_type, 0, seed=100), 3), "reactive")
     road = straight_road(length_a_m=300.0, length_b_m=300.0)
