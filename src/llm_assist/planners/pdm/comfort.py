@@ -68,67 +68,51 @@ def comfort_checks(states: FloatArray, dt: float, bounds: ComfortBounds, *,
     On the compiled path the checks' rounding and bounds and the heading unwrap run in kernels
     (``kernels/comfort.py``), the filters' products in numpy as on the numpy path.
     """
-    if compiled_enabled():
-        return _checks_compiled(states, dt, bounds, yaw_default_window)
+    compiled = compiled_enabled()
     n_t = states.shape[1]
     delta = _delta(n_t, dt)
     ax = states[..., EgoIndex.ACCELERATION_X]
     ay = states[..., EgoIndex.ACCELERATION_Y]
     b = bounds
+    out = np.empty((states.shape[0], 6), np.bool_)
     first, second = np.empty(ax.shape), np.empty(ax.shape)
-    lon = _within(_rounded(_filt(ax, n_t, 2, out=first)), b.min_lon_accel_mps2,
-                  b.max_lon_accel_mps2)
-    lat = _within(_rounded(_filt(ay, n_t, 2, out=first)), -b.max_abs_lat_accel_mps2,
-                  b.max_abs_lat_accel_mps2)
+
+    def check(col: int, x: FloatArray, lo: float, hi: float) -> None:
+        """``out[:, col]``: every sample of ``x`` rounded to 8 decimals inside ``(lo, hi)``."""
+        if compiled:
+            rounded_within(x, lo, hi, out, col)
+        else:
+            out[:, col] = _within(_rounded(x), lo, hi)
+
+    check(0, _filt(ax, n_t, 2, out=first), b.min_lon_accel_mps2, b.max_lon_accel_mps2)
+    check(1, _filt(ay, n_t, 2, out=first), -b.max_abs_lat_accel_mps2, b.max_abs_lat_accel_mps2)
     mag = np.hypot(ax, ay, out=second)
     smooth = _rounded(_filt(mag, 8, 2, out=first))
-    jerk = _within(_rounded(_filt(smooth, n_t, 2, 1, delta, out=second)),
-                   -b.max_abs_jerk_mps3, b.max_abs_jerk_mps3)
+    check(2, _filt(smooth, n_t, 2, 1, delta, out=second), -b.max_abs_jerk_mps3,
+          b.max_abs_jerk_mps3)
     smooth = _rounded(_filt(ax, 8, 2, out=first))
-    lon_jerk = _within(_rounded(_filt(smooth, n_t, 2, 1, delta, out=second)),
-                       -b.max_abs_lon_jerk_mps3, b.max_abs_lon_jerk_mps3)
-    h = states[..., EgoIndex.HEADING]
+    check(3, _filt(smooth, n_t, 2, 1, delta, out=second), -b.max_abs_lon_jerk_mps3,
+          b.max_abs_lon_jerk_mps3)
+    unwrapped = first
+    if compiled:
+        unwrapped_headings(states, int(EgoIndex.HEADING), unwrapped)
+    else:
+        _unwrap_headings(states[..., EgoIndex.HEADING], unwrapped)
+    yaw_window = 5 if yaw_default_window else n_t
+    check(4, _filt(unwrapped, yaw_window, 3, 2, delta, out=second), -b.max_abs_yaw_accel_radps2,
+          b.max_abs_yaw_accel_radps2)
+    check(5, _filt(unwrapped, yaw_window, 2, 1, delta, out=second), -b.max_abs_yaw_rate_radps,
+          b.max_abs_yaw_rate_radps)
+    return out
+
+
+def _unwrap_headings(h: FloatArray, out: FloatArray) -> None:
+    """Headings ``h (N, T)`` unwrapped into ``out``: the step differences in whole turns
+    (rounded half to even), summed, subtracted."""
     turns = np.diff(h, axis=-1)
     turns /= 2.0 * np.pi
     np.round(turns, out=turns)
     np.cumsum(turns, axis=-1, out=turns)
     turns *= 2.0 * np.pi
-    unwrapped = first
-    unwrapped[..., 0] = h[..., 0]
-    np.subtract(h[..., 1:], turns, out=unwrapped[..., 1:])
-    yaw_window = 5 if yaw_default_window else n_t
-    yaw_acc = _within(_rounded(_filt(unwrapped, yaw_window, 3, 2, delta, out=second)),
-                      -b.max_abs_yaw_accel_radps2, b.max_abs_yaw_accel_radps2)
-    yaw_rate = _within(_rounded(_filt(unwrapped, yaw_window, 2, 1, delta, out=second)),
-                       -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps)
-    return np.stack([lon, lat, jerk, lon_jerk, yaw_acc, yaw_rate], axis=-1)
-
-
-def _checks_compiled(states: FloatArray, dt: float, b: ComfortBounds,
-                     yaw_default_window: bool) -> BoolArray:
-    """:func:`comfort_checks` with its elementwise tail in kernels (the same floats)."""
-    n_t = states.shape[1]
-    delta = _delta(n_t, dt)
-    ax = states[..., EgoIndex.ACCELERATION_X]
-    ay = states[..., EgoIndex.ACCELERATION_Y]
-    out = np.empty((states.shape[0], 6), np.bool_)
-    first, second = np.empty(ax.shape), np.empty(ax.shape)
-    rounded_within(_filt(ax, n_t, 2, out=first), b.min_lon_accel_mps2, b.max_lon_accel_mps2,
-                   out, 0)
-    rounded_within(_filt(ay, n_t, 2, out=first), -b.max_abs_lat_accel_mps2,
-                   b.max_abs_lat_accel_mps2, out, 1)
-    mag = np.hypot(ax, ay, out=second)
-    smooth = _rounded(_filt(mag, 8, 2, out=first))
-    rounded_within(_filt(smooth, n_t, 2, 1, delta, out=second), -b.max_abs_jerk_mps3,
-                   b.max_abs_jerk_mps3, out, 2)
-    smooth = _rounded(_filt(ax, 8, 2, out=first))
-    rounded_within(_filt(smooth, n_t, 2, 1, delta, out=second), -b.max_abs_lon_jerk_mps3,
-                   b.max_abs_lon_jerk_mps3, out, 3)
-    unwrapped = first
-    unwrapped_headings(states, int(EgoIndex.HEADING), unwrapped)
-    yaw_window = 5 if yaw_default_window else n_t
-    rounded_within(_filt(unwrapped, yaw_window, 3, 2, delta, out=second),
-                   -b.max_abs_yaw_accel_radps2, b.max_abs_yaw_accel_radps2, out, 4)
-    rounded_within(_filt(unwrapped, yaw_window, 2, 1, delta, out=second),
-                   -b.max_abs_yaw_rate_radps, b.max_abs_yaw_rate_radps, out, 5)
-    return out
+    out[..., 0] = h[..., 0]
+    np.subtract(h[..., 1:], turns, out=out[..., 1:])
