@@ -19,7 +19,7 @@ from llm_assist.core.indices import TrafficLightStatus
 from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm import FAITHFUL, PDMClosedPlanner, kernels
 from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
-from llm_assist.planners.pdm.kernels.scorer import unique_rows
+from llm_assist.planners.pdm.kernels.scorer import distinct_rows
 from llm_assist.planners.pdm.planner import PDMStepResult
 from llm_assist.planners.pdm.simulation import (
     _heading_displacements,
@@ -70,7 +70,7 @@ def _both(monkeypatch: pytest.MonkeyPatch, planner: PDMClosedPlanner, inp: Plann
 
 def _has_repeats(rows: np.ndarray) -> bool:
     n = len(rows)
-    return len(unique_rows(np.ascontiguousarray(rows).reshape(n, -1).view(np.uint64))[0]) < n
+    return len(distinct_rows(rows)[0]) < n
 
 
 class _Probe(PDMClosedPlanner):

@@ -38,7 +38,7 @@ from llm_assist.planners.pdm.config import IDMConfig, PDMQuirks, SamplingConfig
 from llm_assist.planners.pdm.corridor_leads import CorridorLeads
 from llm_assist.planners.pdm.idm import IDMPolicySet, idm_step, idm_step_scalar
 from llm_assist.planners.pdm.kernels.rollout import extend_compiled, rollout_compiled
-from llm_assist.planners.pdm.kernels.scorer import unique_rows
+from llm_assist.planners.pdm.kernels.scorer import distinct_rows
 from llm_assist.planners.pdm.observation import Forecast
 from llm_assist.planners.pdm.paths import MIN_PROGRESS_M, PDMPath
 
@@ -423,7 +423,7 @@ class ProposalGenerator:
             path = self.proposals.paths[p]
             if n_l > 1 and kernels.DEDUPLICATE and compiled_enabled():
                 x = np.ascontiguousarray(x)
-                first, inverse = unique_rows(x.view(np.uint64))
+                first, inverse = distinct_rows(x)
                 if len(first) < n_l:
                     out[sl, : t_end + 1] = path.interpolate(x[first])[inverse]
                     continue

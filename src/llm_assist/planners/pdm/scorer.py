@@ -564,8 +564,7 @@ def score(
         # Bitwise-equal proposals (a sweep's policies often coincide) are scored once: every
         # metric but comfort is a function of the proposal's own rows (speed and heading trig
         # too: elementwise).
-        first, inverse = kernels.unique_rows(
-            np.ascontiguousarray(states, np.float64).reshape(n, -1).view(np.uint64))
+        first, inverse = kernels.distinct_rows(states)
         distinct = states[first] if len(first) < n else states
         heading = distinct[..., EgoIndex.HEADING]
         trig = np.cos(heading), np.sin(heading)

@@ -25,7 +25,7 @@ from llm_assist.core.jit import compiled_enabled
 from llm_assist.planners.pdm import kernels as pdm_kernels
 from llm_assist.planners.pdm.config import BicycleConfig, TrackerConfig
 from llm_assist.planners.pdm.kernels import tracker as kernels
-from llm_assist.planners.pdm.kernels.scorer import unique_rows
+from llm_assist.planners.pdm.kernels.scorer import distinct_rows, unique_rows
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -280,7 +280,7 @@ def simulate_proposals(
     ref = np.asarray(reference_poses, np.float64)
     bsz, k1, _ = ref.shape
     if compiled_enabled() and pdm_kernels.DEDUPLICATE and bsz > 1:
-        first, inverse = unique_rows(np.ascontiguousarray(ref).reshape(bsz, -1).view(np.uint64))
+        first, inverse = distinct_rows(ref)
         if len(first) < bsz:
             # The velocity fit's product runs on the whole batch, every row in its place (its
             # bits depend on the position); all before it and after it is row by row, so it

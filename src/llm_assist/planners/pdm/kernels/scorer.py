@@ -21,6 +21,7 @@ Int32Array = npt.NDArray[np.int32]
 __all__ = [
     "collision_scores",
     "corner_boxes_intersect",
+    "distinct_rows",
     "ego_area_flags",
     "first_box_hits",
     "rear_axle_boxes",
@@ -384,6 +385,13 @@ def unique_rows(rows: npt.NDArray[np.uint64]) -> tuple[IntArray, IntArray]:
                 break
             slot = np.int64((slot + 1) & (size - 1))
     return first[:n_u].copy(), inverse
+
+
+def distinct_rows(a: FloatArray) -> tuple[IntArray, IntArray]:
+    """:func:`unique_rows` of the float64 rows ``a (N, ...)``: rows are equal where their bits
+    are (the values a row-by-row computation cannot tell apart)."""
+    rows = np.ascontiguousarray(a, np.float64).reshape(a.shape[0], -1)
+    return unique_rows(rows.view(np.uint64))
 
 
 @njit
