@@ -28,8 +28,8 @@ from llm_assist.scenarios.builtin.suite import generate_scenario
 from llm_assist.sim.simulator import run_simulation
 from llm_assist.world.scenario import Scenario
 
-__all__ = ["MIN_GAIN", "TIE_RULES", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel", "choose",
-           "label_scenario"]
+__all__ = ["MIN_GAIN", "TIE_RULES", "CandidateResult", "LabelJob", "Prompt", "ScenarioLabel",
+           "choose", "label_scenario"]
 
 TIE_TOLERANCE = 1e-9
 """Scores closer than this count as equal (the earlier menu item wins)."""
